@@ -27,10 +27,10 @@ from rpc.signals import TimeHistory, resample_history
 
 from ._kernel import run_rig
 from ._laws import N_CTRL_STATE, nlc_terms
-from .controllers import PID, Controller, OpenLoop
+from .controllers import NLC, PID, Controller, OpenLoop
 from .references import reference_time_major
 
-__all__ = ["Rig", "RigResult", "RigLimitError"]
+__all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state"]
 
 _STATUS_TEXT = {
     ph.STATUS_NAN: "the state became NaN/Inf",
@@ -50,6 +50,36 @@ class RigLimitError(RuntimeError):
         self.kind = kind
         self.corner = corner
         self.time = time
+
+
+def controller_rest_residual(controller: Controller, j: int, xp: float, pb: float, pt: float,
+                             i: float) -> float:
+    """Residual (1 ~ 1 mm or 1 mA) that is zero when actuator j's controller, sampled at rest with
+    zero reference in state (x_p, p_b, p_t), commands the current ``i`` (A).
+
+    The static equilibrium of any loaded actuator (full or quarter bus) solves it together with
+    the plant's force and flow balances.
+    """
+    if isinstance(controller, PID):
+        if controller.ki[j] > 0:      # the integrator takes the make-up current, the plate sits at zero
+            return xp * 1e3
+        return (i - controller.kp[j] * (0.0 - xp)) * 1e3   # Delta-p is tared at this state
+    # NLC (and open loop, which starts from the NLC's rest state): x_p''' = v = -k1 x_p = 0
+    return xp * 1e3
+
+
+def initial_controller_state(controller: Controller, current: np.ndarray, actuators, i_off: float
+                             ) -> np.ndarray:
+    """Controller states (4, N_CTRL_STATE) at a rest state: ``current`` (4,) the equilibrium
+    valve currents (A), ``actuators[j]`` actuator j's states (x_p, v_p, p_b, p_t, ...)."""
+    cs = np.zeros((4, N_CTRL_STATE))
+    for j in range(4):
+        cs[j, 0] = current[j] - i_off
+        if isinstance(controller, PID):
+            cs[j, 2] = actuators[j][2] - actuators[j][3]
+            if controller.ki[j] > 0:
+                cs[j, 1] = current[j] / controller.ki[j]
+    return cs
 
 
 @dataclass(frozen=True)
@@ -114,14 +144,25 @@ class Rig:
         Control rate and Runge-Kutta sub-steps (default ``data/rig.toml``).
     substeps : int, optional
         Overrides ``settings.substeps`` (RK3 steps per control sample).
+    nlc_model : ActuatorParameters, optional
+        The actuator the NLC's f_p and g_p (Eq 15-16) are computed from, when it differs from the
+        plant's ``actuator`` (model mismatch, e.g.
+        ``default_actuator().replace(bulk_modulus=0.8 * beta)``; see
+        :func:`plant.parameters.scaled_actuator`).  Default: the plant's own actuator (the paper's
+        perfect knowledge).  Only the NLC reads it; the model must share the plant's rated and
+        offset currents (the saturation and the current bookkeeping are the valve's).
     """
 
     def __init__(self, controller: Controller, *, bus: BusParameters | None = None,
                  actuator: ActuatorParameters | None = None, settings: RigSettings | None = None,
-                 substeps: int | None = None) -> None:
+                 substeps: int | None = None, nlc_model: ActuatorParameters | None = None) -> None:
         self.controller = controller
         self.bus = bus or default_bus()
         self.actuator = actuator or default_actuator()
+        self.nlc_model = nlc_model
+        if nlc_model is not None and (nlc_model.rated_current != self.actuator.rated_current
+                                      or nlc_model.current_offset != self.actuator.current_offset):
+            raise ValueError("nlc_model must have the plant actuator's rated_current and current_offset")
         self.settings = settings or default_rig_settings()
         self.substeps = int(substeps or self.settings.substeps)
         if self.substeps < 1:
@@ -129,17 +170,12 @@ class Rig:
         self.fs = float(self.settings.control_rate)
         self._bus = pack_bus(self.bus)
         self._act = pack_actuator(self.actuator)
+        self._model = pack_actuator(nlc_model) if nlc_model is not None else None
         self._eq: RigEquilibrium | None = None
 
     # -- equilibrium ---------------------------------------------------------------------------
     def _controller_residual(self, j: int, xp: float, pb: float, pt: float, i: float) -> float:
-        c = self.controller
-        if isinstance(c, PID):
-            if c.ki[j] > 0:      # the integrator takes the make-up current, the plate sits at zero
-                return xp * 1e3
-            return (i - c.kp[j] * (0.0 - xp)) * 1e3   # Delta-p is tared at this state
-        # NLC (and open loop, which starts from the NLC's rest state): x_p''' = v = -k1 x_p = 0
-        return xp * 1e3
+        return controller_rest_residual(self.controller, j, xp, pb, pt, i)
 
     def equilibrium(self) -> RigEquilibrium:
         """Static equilibrium of the loaded rig under this controller (cached)."""
@@ -148,17 +184,8 @@ class Rig:
         return self._eq
 
     def _initial_controller_state(self, eq: RigEquilibrium) -> np.ndarray:
-        cs = np.zeros((4, N_CTRL_STATE))
-        c = self.controller
-        for j in range(4):
-            b = ph.ACT0 + ph.N_ACT * j
-            inet = eq.current[j] - self._act.i_off
-            cs[j, 0] = inet
-            if isinstance(c, PID):
-                cs[j, 2] = eq.y[b + 2] - eq.y[b + 3]
-                if c.ki[j] > 0:
-                    cs[j, 1] = eq.current[j] / c.ki[j]
-        return cs
+        acts = [eq.y[ph.ACT0 + ph.N_ACT * j: ph.ACT0 + ph.N_ACT * (j + 1)] for j in range(4)]
+        return initial_controller_state(self.controller, eq.current, acts, self._act.i_off)
 
     # -- simulation ----------------------------------------------------------------------------
     def simulate(self, drive: TimeHistory | np.ndarray | None = None, *, fs: float | None = None,
@@ -210,9 +237,13 @@ class Rig:
         out = np.empty((n, len(RIG_CHANNELS)))
         info = np.zeros(3)
         liftoff = np.zeros(4)
-        status = run_rig(y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
-                         cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
-                         np.ascontiguousarray(eq.deflection), out, info, liftoff)
+        args = (y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
+                cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
+                np.ascontiguousarray(eq.deflection), out, info, liftoff)
+        if self._model is not None and isinstance(self.controller, NLC):
+            status = run_rig(*args, self._model)
+        else:   # the perfect-knowledge kernel (the model argument omitted: no extra work)
+            status = run_rig(*args)
         n_ok = n if status == ph.STATUS_OK else int(info[2])
         result = self._result(out[:n_ok].T, ref_t[:n_ok, :, 0].T, liftoff, y)
         if status != ph.STATUS_OK:
@@ -223,7 +254,8 @@ class Rig:
         meta = {"controller": self.controller.describe(), "bus_file": self.bus.source_file,
                 "bus_sha256": self.bus.source_hash, "actuator_file": self.actuator.source_file,
                 "actuator_sha256": self.actuator.source_hash, "control_rate_hz": self.fs,
-                "substeps": self.substeps}
+                "substeps": self.substeps,
+                "nlc_model": None if self.nlc_model is None else self.nlc_model.name}
         outputs = TimeHistory(out, self.fs, RIG_CHANNELS, RIG_UNITS, meta=meta)
         names = drive_channels() if not isinstance(self.controller, OpenLoop) else \
             tuple(f"valve_{c}_command" for c in CORNERS)

@@ -280,17 +280,23 @@ def rig_derivatives(y, i_cmd, bus, act, dy, aux):
     """
     bus_derivatives(y, y, y, ACT0, ACT0 + 1, N_ACT, bus, dy, aux)
     for j in range(4):
-        ap, ff, iv, cb, ct, th, phib, phit = _actuator(ACT0 + N_ACT * j, y, i_cmd[j], aux[AUX_FT, j],
-                                                      act, dy)
-        aux[AUX_AP, j] = ap
-        aux[AUX_FF, j] = ff
-        aux[AUX_IV, j] = iv
-        aux[AUX_CAPB, j] = cb
-        aux[AUX_CAPT, j] = ct
-        aux[AUX_SHAPE_SLOPE, j] = th
-        aux[AUX_PHIB, j] = phib
-        aux[AUX_PHIT, j] = phit
-        aux[AUX_PHISIGN, j] = 1.0 if iv - act.i_off >= 0.0 else -1.0
+        loaded_actuator(j, ACT0 + N_ACT * j, y, i_cmd[j], act, dy, aux)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def loaded_actuator(j, b, y, i_cmd_j, act, dy, aux):
+    """Derivatives of actuator ``j`` (states from ``y[b]``) under the tyre force ``aux[AUX_FT, j]``;
+    stores in column j of ``aux`` what the controllers read at the control sample."""
+    ap, ff, iv, cb, ct, th, phib, phit = _actuator(b, y, i_cmd_j, aux[AUX_FT, j], act, dy)
+    aux[AUX_AP, j] = ap
+    aux[AUX_FF, j] = ff
+    aux[AUX_IV, j] = iv
+    aux[AUX_CAPB, j] = cb
+    aux[AUX_CAPT, j] = ct
+    aux[AUX_SHAPE_SLOPE, j] = th
+    aux[AUX_PHIB, j] = phib
+    aux[AUX_PHIT, j] = phit
+    aux[AUX_PHISIGN, j] = 1.0 if iv - act.i_off >= 0.0 else -1.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -313,6 +319,32 @@ STATUS_OK, STATUS_NAN, STATUS_END_STOP, STATUS_CAVITATION, STATUS_OVERPRESSURE =
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def check_actuator(j, b, y, act, info):
+    """Stroke and chamber-pressure check of actuator ``j`` (states from ``y[b]``); see
+    :func:`check_rig_state`."""
+    x = y[b]
+    if not abs(x) < act.half_stroke:
+        if math.isnan(x):
+            info[0] = -1.0
+            info[1] = b
+            return STATUS_NAN
+        info[0] = j
+        info[1] = x
+        return STATUS_END_STOP
+    for c in range(2):
+        p = y[b + 2 + c]
+        if not (act.p_cav <= p <= act.p_max):
+            info[0] = j + 10 * c
+            info[1] = p
+            if math.isnan(p):
+                info[0] = -1.0
+                info[1] = b + 2 + c
+                return STATUS_NAN
+            return STATUS_CAVITATION if p < act.p_cav else STATUS_OVERPRESSURE
+    return STATUS_OK
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def check_rig_state(y, act, info, full):
     """Return a status code for the rig state; on failure ``info`` = (corner, value).
 
@@ -322,26 +354,9 @@ def check_rig_state(y, act, info, full):
     (the kernel does so every 64 samples and at the end).
     """
     for j in range(4):
-        b = ACT0 + N_ACT * j
-        x = y[b]
-        if not abs(x) < act.half_stroke:
-            if math.isnan(x):
-                info[0] = -1.0
-                info[1] = b
-                return STATUS_NAN
-            info[0] = j
-            info[1] = x
-            return STATUS_END_STOP
-        for c in range(2):
-            p = y[b + 2 + c]
-            if not (act.p_cav <= p <= act.p_max):
-                info[0] = j + 10 * c
-                info[1] = p
-                if math.isnan(p):
-                    info[0] = -1.0
-                    info[1] = b + 2 + c
-                    return STATUS_NAN
-                return STATUS_CAVITATION if p < act.p_cav else STATUS_OVERPRESSURE
+        status = check_actuator(j, ACT0 + N_ACT * j, y, act, info)
+        if status != STATUS_OK:
+            return status
     if full:
         for s in range(y.shape[0]):
             if not math.isfinite(y[s]):

@@ -1,0 +1,132 @@
+"""The compiled closed-loop simulation of four quarter buses on their actuators (paper Fig 5).
+
+Same integration as :mod:`innerloop._kernel` (digital controllers with zero-order hold, Ralston
+RK3 sub-steps) around :func:`plant._quarter.quarter_derivatives`, with the control laws of
+:mod:`innerloop._laws` sampled per actuator.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+import plant._physics
+import plant._quarter
+from plant._jitcache import invalidate_if_changed
+
+invalidate_if_changed(__file__, plant._physics.__file__, plant._quarter.__file__,
+                      str(Path(__file__).with_name("_laws.py")))
+
+from plant._physics import (AUX_AP, AUX_CAPB, AUX_CAPT, AUX_FFD, AUX_FT, AUX_FTD,  # noqa: E402
+                            AUX_PHIB, AUX_PHISIGN, AUX_PHIT, AUX_ZSDD, AUX_ZUDD, N_ACT, N_AUX,
+                            STATUS_NAN, STATUS_OK, check_actuator, rig_measurements)
+from plant._quarter import Q_ACT0, quarter_derivatives  # noqa: E402
+
+from ._laws import KIND_NLC, KIND_PID, _saturate, nlc_current, pid_current  # noqa: E402
+
+__all__ = ["run_quarter", "N_QUARTER_CHANNELS", "QUARTER_CHANNELS"]
+
+QUARTER_CHANNELS = ("plate_pos", "plate_vel", "chamber_pb", "chamber_pt", "valve_current",
+                    "sprung_acc", "unsprung_acc", "tire_force")
+N_QUARTER_CHANNELS = len(QUARTER_CHANNELS)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _control_and_record(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, out):
+    """Sample the four controllers at step ``k`` (laws of innerloop._laws) and record."""
+    for j in range(4):
+        b = Q_ACT0 + N_ACT * j
+        if kind == KIND_NLC:
+            i = nlc_current(ref[k, j, 0], ref[k, j, 1], ref[k, j, 2], ref[k, j, 3], y[b], y[b + 1],
+                            aux[AUX_AP, j], y[b + 2], y[b + 3], aux[AUX_CAPB, j], aux[AUX_CAPT, j],
+                            aux[AUX_FTD, j], aux[AUX_FFD, j], gains[j, 0], gains[j, 1], gains[j, 2],
+                            cs[j, 0], aux[AUX_PHIB, j], aux[AUX_PHIT, j], aux[AUX_PHISIGN, j], act)
+        elif kind == KIND_PID:
+            i, saturated = pid_current(ref[k, j, 0], ref[k, j, 1], y[b], y[b + 1], y[b + 2], y[b + 3],
+                                       gains[j, 0], gains[j, 1], gains[j, 2], gains[j, 3], cs[j, 1],
+                                       cs[j, 2], act)
+            if not saturated:
+                cs[j, 1] += (ref[k, j, 0] - y[b]) * dt_ctrl
+        else:
+            i = _saturate(ref[k, j, 0], act)
+        i_cmd[j] = i
+        cs[j, 0] = i - act.i_off
+        if act.spool == 0.0:
+            y[b + 4] = i
+        out[k, j, 0] = y[b]
+        out[k, j, 1] = y[b + 1]
+        out[k, j, 2] = y[b + 2]
+        out[k, j, 3] = y[b + 3]
+        out[k, j, 4] = i
+        out[k, j, 5] = aux[AUX_ZSDD, j]
+        out[k, j, 6] = aux[AUX_ZUDD, j]
+        out[k, j, 7] = aux[AUX_FT, j]
+
+
+@njit(cache=True, error_model="numpy")
+def run_quarter(y, ref, kind, gains, cs, inv_m, bus, act, dt_ctrl, n_sub, out, info):
+    """Simulate ``ref.shape[0]`` control samples of the four quarter buses from ``y`` (in place).
+
+    Arguments as :func:`innerloop._kernel.run_rig` (``ref`` (n, 4, 4), ``gains`` (4, 4), ``cs``
+    (4, N_CTRL_STATE)), with ``inv_m`` (4, 2) the reciprocal sprung and unsprung masses and
+    ``out`` (n, 4, N_QUARTER_CHANNELS) the recorded channels (:data:`QUARTER_CHANNELS`, SI).
+    Returns a plant._physics status code.
+    """
+    n = ref.shape[0]
+    m = y.shape[0]
+    aux = np.zeros((N_AUX, 4))
+    k1 = np.empty(m)
+    k2 = np.empty(m)
+    k3 = np.empty(m)
+    yt = np.empty(m)
+    i_cmd = np.empty(4)
+    for j in range(4):
+        i_cmd[j] = cs[j, 0] + act.i_off
+    h = dt_ctrl / n_sub
+    for k in range(n):
+        for j in range(4):
+            status = check_actuator(j, Q_ACT0 + N_ACT * j, y, act, info)
+            if status != STATUS_OK:
+                info[2] = k
+                return status
+        for sub in range(n_sub):
+            for stage in range(4):
+                # stage 0: the control sample (sub-step 0 only); 1-3: the RK3 stages.  One call
+                # site of the plant's equations keeps the compiled kernel small (as in run_rig).
+                if stage == 0 and sub != 0:
+                    continue
+                if stage <= 1:
+                    src = y
+                    dst = k1
+                elif stage == 2:
+                    src = yt
+                    dst = k2
+                else:
+                    src = yt
+                    dst = k3
+                quarter_derivatives(src, i_cmd, inv_m, bus, act, dst, aux)
+                if stage == 0:
+                    rig_measurements(y, bus, act, aux)        # reads aux only: the same rates
+                    _control_and_record(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, out)
+                elif stage == 1:
+                    for s in range(m):
+                        yt[s] = y[s] + 0.5 * h * k1[s]
+                elif stage == 2:
+                    for s in range(m):
+                        yt[s] = y[s] + 0.75 * h * k2[s]
+            for s in range(m):
+                y[s] += h * (2.0 * k1[s] + 3.0 * k2[s] + 4.0 * k3[s]) / 9.0
+    for j in range(4):
+        status = check_actuator(j, Q_ACT0 + N_ACT * j, y, act, info)
+        if status != STATUS_OK:
+            info[2] = n
+            return status
+    for s in range(m):
+        if not np.isfinite(y[s]):
+            info[0] = -1.0
+            info[1] = s
+            info[2] = n
+            return STATUS_NAN
+    return STATUS_OK
