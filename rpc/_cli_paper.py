@@ -1,0 +1,83 @@
+"""``rpc paper``: the paper's tuning, interaction and road-tracking results on our simulator
+(issue 4).
+
+Exit codes: 0 the report was written, 1 bad input (one line on stderr), 2 usage error (click),
+3 ``DIR/report.md`` exists and ``--force`` was not given.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import click
+
+from ._cli_common import fail as _fail
+
+__all__ = ["paper_cmd"]
+
+
+@click.command("paper")
+@click.option("--speed", "speeds", multiple=True, metavar="SPEED",
+              help="Road speed (repeatable, or comma-separated); default 35mph and 55mph.")
+@click.option("--length", default="500m", show_default=True, metavar="LENGTH",
+              help="Length of the default road (the paper's 500 m).")
+@click.option("--parts", default="tuning,interaction,road,sensitivity", show_default=True,
+              help="Parts to run, comma-separated.")
+@click.option("-o", "--output", "out_dir", default="paper_out", show_default=True,
+              type=click.Path(file_okay=False, path_type=str), help="Report folder.")
+@click.option("--force", is_flag=True, help="Overwrite an existing report.")
+@click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout.")
+def paper_cmd(speeds, length, parts, out_dir, force, as_json) -> None:
+    """Reproduce the paper: quarter-bus tuning (Fig 5), loop interaction and the time-domain RGA
+    (Fig 6-7), road tracking (Tables 1-3, Fig 8-9); write DIR/report.md and DIR/results.json."""
+    import shlex
+
+    from plant.road import parse_length
+
+    from .paper import run_paper
+
+    sp = [s.strip() for text in speeds for s in text.split(",") if s.strip()] or ["35mph", "55mph"]
+    if len(set(sp)) != len(sp):
+        _fail(f"--speed {','.join(sp)}: speeds repeat")
+    try:
+        length_m = parse_length(length)
+    except ValueError as exc:
+        _fail(f"--length {length!r}: {exc}")
+    report = os.path.join(out_dir, "report.md")
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        _fail(f"{out_dir}: exists and is not a folder")
+    if os.path.exists(report) and not force:
+        _fail(f"{report}: report exists; refusing to overwrite (use --force)", 3)
+    say = lambda m: click.echo(f"rpc paper: {m}", err=True)  # noqa: E731
+    try:
+        res = run_paper(speeds=sp, length_m=length_m, parts=[p.strip() for p in parts.split(",") if p.strip()],
+                        progress=say)
+        from ._paper_report import write_report
+
+        command = "rpc paper" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
+            if len(sys.argv) > 1 and sys.argv[1] == "paper" else "rpc paper"
+        rpath = write_report(res, out_dir, command=command)
+        data = res.to_json(str(rpath))
+        jpath = os.path.join(out_dir, "results.json")
+        tmp = jpath + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2)
+        os.replace(tmp, jpath)
+    except (ValueError, OSError) as exc:
+        _fail(str(exc))
+    if as_json:
+        click.echo(json.dumps(data, indent=2))
+        return
+    click.echo(f"rpc paper: {res.wall_time_s:.1f} s")
+    for lab, v in data["tracking_error_mm"].items():
+        for k in ("pid", "nlc"):
+            click.echo(f"  tracking error {lab} {k:<3} (mm, FL FR RR RL): " + " ".join(f"{x:.4f}" for x in v[k]))
+    for lab, v in data["psd_error"].items():
+        click.echo(f"  sprung PSD error {lab} ((g^2/Hz)e-6): PID {v['pid']:.3f}, NLC {v['nlc']:.4f}")
+    for k, s in data["rga_number_decay_s"].items():
+        click.echo(f"  RGA number below 0.1 after {s:.3f} s ({k})")
+    for f in data["findings"]:
+        click.echo(f"  [{'holds' if f['holds'] else 'does not hold'}] {f['claim']}: {f['evidence']}")
+    click.echo(f"wrote {rpath} and {jpath}")
