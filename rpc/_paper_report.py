@@ -111,8 +111,7 @@ def _fig_road(res: PaperResult, out: Path) -> list[str]:
     mid = t[-1] / 2
     sel = (t >= mid) & (t < mid + 2.0)
     fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    axes[0].plot(t[sel], nlc.reference["plate_RL_pos"][sel] * 1e3 if "plate_RL_pos" in nlc.reference.names
-                 else nlc.reference.data[3][sel] * 1e3, "k--", lw=1, label="road reference")
+    axes[0].plot(t[sel], nlc.reference.data[3][sel] * 1e3, "k--", lw=0.9, label="road reference", zorder=3)
     for k, r in (("nlc", nlc), ("pid", pid)):
         x = r.outputs["plate_RL_pos"]
         axes[0].plot(t[sel], x[sel] * 1e3, color=_COLOURS[k], lw=1, label=_LABELS[k])
