@@ -14,6 +14,7 @@ from click.testing import CliRunner
 from innerloop import NLC, PID
 from innerloop.quarter import QuarterRig
 from innerloop.references import step_reference
+from plant.equilibrium import bus_equilibrium
 from plant.parameters import default_bus, pack_bus
 from plant._quarter import quarter_masses
 from rpc.cli import main
@@ -31,6 +32,7 @@ def test_quarter_buses_carry_the_full_bus_static_loads():
     res = q.simulate(step_reference(200, q.fs, None, amplitude=0.0))
     tyre = res.channels["tire_force"][:, 0]
     np.testing.assert_allclose(tyre, m.sum(axis=1) * bus.g, rtol=1e-9)
+    np.testing.assert_allclose(tyre, bus_equilibrium(bus).tyre_loads, rtol=1e-9)   # = the full bus's
     assert tyre[0] == tyre[1] and tyre[2] == tyre[3]          # left = right
     assert np.all(np.abs(res.channels["plate_pos"]) < 1e-9)     # at rest, NLC holds zero
     assert np.all(cur > 0)                                      # leakage make-up current
