@@ -14,7 +14,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from ._estimators import estimate_frf
 from ._bla import estimate_bla
 from ._excitation import Excitation, multisine, random_noise
 from ._frf import FrequencyResponse
+
+if TYPE_CHECKING:
+    from innerloop import Rig
 
 __all__ = ["RigIdentification", "ExcitationPlan", "identify_rig", "plan_excitation",
            "check_drive_limits", "rest_check", "write_identification", "linearity_table",
@@ -265,7 +268,7 @@ class RigIdentification:
         }
 
 
-def identify_rig(controller: str = "nlc", *, target: str | Path | None = None,
+def identify_rig(controller: "str | Rig" = "nlc", *, target: str | Path | None = None,
                  excitation: str = "multisine", band: tuple[float, float] = DEFAULT_BAND,
                  level: str | float = "auto", duration: float | None = None, seed: int = 0,
                  responses: Sequence[str] = SPINDLE_CHANNELS, estimator: str = "H1",
@@ -275,7 +278,9 @@ def identify_rig(controller: str = "nlc", *, target: str | Path | None = None,
 
     Parameters
     ----------
-    controller : "nlc" or "pid"
+    controller : "nlc", "pid" or an :class:`innerloop.Rig`
+        A name: the shipped rig with that inner loop and the paper's road-test gains.  A ``Rig``:
+        that rig as built (its controller and gains, bus, actuator and NLC model).
     target : path, optional
         Road-response target; its ``wheel_inputs`` shape the excitation (:func:`plan_excitation`).
     excitation : "multisine" (BLA, noise and distortion) or "random" (Welch, ``estimator``)
@@ -307,11 +312,16 @@ def identify_rig(controller: str = "nlc", *, target: str | Path | None = None,
         raise IdentificationError("response channels must be unique")
     if excitation == "random" and estimator not in ("H1", "H2", "Hv"):
         raise IdentificationError(f"unknown estimator {estimator!r}; choose H1, H2 or Hv")
-    try:
-        ctrl = controller_from_name(controller)
-    except ValueError as exc:
-        raise IdentificationError(str(exc)) from None
-    rig = Rig(ctrl)
+    if isinstance(controller, Rig):
+        rig = controller
+        ctrl = rig.controller
+        controller = ctrl.name
+    else:
+        try:
+            ctrl = controller_from_name(controller)
+        except ValueError as exc:
+            raise IdentificationError(str(exc)) from None
+        rig = Rig(ctrl)
     act = rig.actuator
 
     plan = plan_excitation(band, level, target=target, fs=fs)

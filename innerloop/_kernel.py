@@ -23,7 +23,8 @@ __all__ = ["run_rig"]
 
 
 @njit(cache=True, error_model="numpy")
-def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info, liftoff):
+def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info, liftoff,
+            model=None):
     """Simulate ``ref.shape[0]`` control samples from state ``y`` (updated in place).
 
     Parameters
@@ -49,6 +50,9 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
         On failure: (corner code, offending value, sample index).
     liftoff : ndarray (4,)
         Number of samples each tyre was off its plate (updated).
+    model : ActuatorPacked, optional
+        The actuator parameters the NLC uses for f_p, g_p (model mismatch); default the plant's
+        ``act`` (perfect knowledge; see :func:`innerloop._laws.control_currents`).
 
     Returns
     -------
@@ -91,7 +95,7 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
                 if stage == 0:
                     if sub == 0:    # the control sample: measure, control, record
                         rig_measurements(y, bus, act, aux)
-                        control_currents(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd)
+                        control_currents(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, model)
                         if act.spool == 0.0:
                             for j in range(4):
                                 y[ACT0 + N_ACT * j + 4] = i_cmd[j]

@@ -25,7 +25,7 @@ from plant._jitcache import invalidate_if_changed
 invalidate_if_changed(__file__, plant._physics.__file__)
 
 from plant._physics import (ACT0, AUX_AP, AUX_CAPB, AUX_CAPT, AUX_FFD, AUX_FTD, AUX_PHIB, AUX_PHISIGN,
-                            AUX_PHIT, N_ACT,
+                            AUX_PHIT, N_ACT, chamber_capacitances,
                             valve_port_functions)
 
 __all__ = ["KIND_NLC", "KIND_PID", "KIND_OPEN_LOOP", "N_CTRL_STATE"]
@@ -98,17 +98,34 @@ def pid_current(xd, xd1, xp, vp, pb, pt, kp, ki, kd, kdp, integral, dp0, act):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def control_currents(kind, y, aux, ref, k, gains, cs, dt, act, i_out):
+def control_currents(kind, y, aux, ref, k, gains, cs, dt, act, i_out, model=None, a0=ACT0):
     """Sample all four controllers at control step ``k``; writes the currents ``i_out`` (A, (4,)).
 
     ``aux`` must hold the auxiliary quantities of the current state (filled by
     ``rig_derivatives`` and ``rig_measurements``).  ``ref`` (n, 4, 4), time-major: sample,
     actuator, derivative order.  For ``KIND_OPEN_LOOP`` ``ref[k, j, 0]`` is the valve current (A).
     The integrator of the PID stops while the output is saturated (anti-windup).
+
+    ``model`` (optional, an ``ActuatorPacked``): the actuator parameters the NLC *believes*
+    (model mismatch).  Without it (the default) the NLC uses the plant's own ``act`` and the
+    capacitances and port functions the plant evaluated (perfect knowledge); numba prunes the
+    branch, so the default costs nothing.  With it, f_p and g_p of Eq 15-16 are evaluated from
+    ``model`` (chamber capacitances at the measured x_p, port functions at the measured
+    pressures); the measured rates dF_t/dt and dF_f/dt still come from the plant states.
+
+    ``a0``: index of actuator 0's first state in ``y`` (the rig's layout by default; the quarter
+    buses of plant._quarter pass theirs).
     """
     for j in range(4):
-        b = ACT0 + N_ACT * j
-        if kind == KIND_NLC:
+        b = a0 + N_ACT * j
+        if kind == KIND_NLC and model is not None:
+            cbm, ctm = chamber_capacitances(y[b], model)
+            # phi_sign 0.0 matches neither branch: nlc_current evaluates the model's port functions
+            i = nlc_current(ref[k, j, 0], ref[k, j, 1], ref[k, j, 2], ref[k, j, 3], y[b], y[b + 1],
+                            aux[AUX_AP, j], y[b + 2], y[b + 3], cbm, ctm,
+                            aux[AUX_FTD, j], aux[AUX_FFD, j], gains[j, 0], gains[j, 1], gains[j, 2],
+                            cs[j, 0], 0.0, 0.0, 0.0, model)
+        elif kind == KIND_NLC:
             i = nlc_current(ref[k, j, 0], ref[k, j, 1], ref[k, j, 2], ref[k, j, 3], y[b], y[b + 1],
                             aux[AUX_AP, j], y[b + 2], y[b + 3], aux[AUX_CAPB, j], aux[AUX_CAPT, j],
                             aux[AUX_FTD, j], aux[AUX_FFD, j], gains[j, 0], gains[j, 1], gains[j, 2],

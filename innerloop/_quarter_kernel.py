@@ -2,7 +2,7 @@
 
 Same integration as :mod:`innerloop._kernel` (digital controllers with zero-order hold, Ralston
 RK3 sub-steps) around :func:`plant._quarter.quarter_derivatives`, with the control laws of
-:mod:`innerloop._laws` sampled per actuator.
+:mod:`innerloop._laws` (``control_currents``, pointed at this layout's actuator states).
 """
 
 from __future__ import annotations
@@ -19,12 +19,11 @@ from plant._jitcache import invalidate_if_changed
 invalidate_if_changed(__file__, plant._physics.__file__, plant._quarter.__file__,
                       str(Path(__file__).with_name("_laws.py")))
 
-from plant._physics import (AUX_AP, AUX_CAPB, AUX_CAPT, AUX_FFD, AUX_FT, AUX_FTD,  # noqa: E402
-                            AUX_PHIB, AUX_PHISIGN, AUX_PHIT, AUX_ZSDD, AUX_ZUDD, N_ACT, N_AUX,
+from plant._physics import (AUX_FT, AUX_ZSDD, AUX_ZUDD, N_ACT, N_AUX,  # noqa: E402
                             STATUS_NAN, STATUS_OK, check_actuator, rig_measurements)
 from plant._quarter import Q_ACT0, quarter_derivatives  # noqa: E402
 
-from ._laws import KIND_NLC, KIND_PID, _saturate, nlc_current, pid_current  # noqa: E402
+from ._laws import control_currents  # noqa: E402
 
 __all__ = ["run_quarter", "N_QUARTER_CHANNELS", "QUARTER_CHANNELS"]
 
@@ -35,31 +34,17 @@ N_QUARTER_CHANNELS = len(QUARTER_CHANNELS)
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _control_and_record(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, out):
-    """Sample the four controllers at step ``k`` (laws of innerloop._laws) and record."""
+    """Sample the four controllers at step ``k`` (innerloop._laws.control_currents) and record."""
+    control_currents(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, None, Q_ACT0)
     for j in range(4):
         b = Q_ACT0 + N_ACT * j
-        if kind == KIND_NLC:
-            i = nlc_current(ref[k, j, 0], ref[k, j, 1], ref[k, j, 2], ref[k, j, 3], y[b], y[b + 1],
-                            aux[AUX_AP, j], y[b + 2], y[b + 3], aux[AUX_CAPB, j], aux[AUX_CAPT, j],
-                            aux[AUX_FTD, j], aux[AUX_FFD, j], gains[j, 0], gains[j, 1], gains[j, 2],
-                            cs[j, 0], aux[AUX_PHIB, j], aux[AUX_PHIT, j], aux[AUX_PHISIGN, j], act)
-        elif kind == KIND_PID:
-            i, saturated = pid_current(ref[k, j, 0], ref[k, j, 1], y[b], y[b + 1], y[b + 2], y[b + 3],
-                                       gains[j, 0], gains[j, 1], gains[j, 2], gains[j, 3], cs[j, 1],
-                                       cs[j, 2], act)
-            if not saturated:
-                cs[j, 1] += (ref[k, j, 0] - y[b]) * dt_ctrl
-        else:
-            i = _saturate(ref[k, j, 0], act)
-        i_cmd[j] = i
-        cs[j, 0] = i - act.i_off
         if act.spool == 0.0:
-            y[b + 4] = i
+            y[b + 4] = i_cmd[j]
         out[k, j, 0] = y[b]
         out[k, j, 1] = y[b + 1]
         out[k, j, 2] = y[b + 2]
         out[k, j, 3] = y[b + 3]
-        out[k, j, 4] = i
+        out[k, j, 4] = i_cmd[j]
         out[k, j, 5] = aux[AUX_ZSDD, j]
         out[k, j, 6] = aux[AUX_ZUDD, j]
         out[k, j, 7] = aux[AUX_FT, j]

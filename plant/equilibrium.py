@@ -101,7 +101,8 @@ def bus_equilibrium(bus: BusPacked, contact: np.ndarray | None = None) -> BusEqu
 
     sol = optimize.root(residual, _bus_guess(bus, w), method="hybr", options={"xtol": 1e-13})
     res = float(np.max(np.abs(residual(sol.x))))
-    if not sol.success or res > 1e-8:
+    # the residual decides (hybr may report "not making good progress" at a residual of 1e-15)
+    if res > 1e-8:
         raise EquilibriumError(f"bus equilibrium not found ({sol.message}; residual {res:.3g})")
     return BusEquilibrium(sol.x.copy(), aux[AUX_FT].copy(), aux[AUX_DEFL].copy(), res)
 
@@ -152,7 +153,17 @@ def rig_equilibrium(bus: BusPacked, act: ActuatorPacked,
     sol = optimize.root(residual, x0, method="hybr", options={"xtol": 1e-14})
     r = residual(sol.x)
     res = float(np.max(np.abs(r)))
-    if not sol.success and res > 1e-9 or res > 1e-7:
+    if res > 1e-9:
+        # Powell's hybrid method can stall on some parameter variants (e.g. a 10 % or 25 % heavier
+        # body, seen in studies): Levenberg-Marquardt from there, then hybr again to polish
+        lm = optimize.root(residual, sol.x, method="lm", options={"xtol": 1e-15, "ftol": 1e-15})
+        sol2 = optimize.root(residual, lm.x, method="hybr", options={"xtol": 1e-14})
+        for cand in (sol2, lm):
+            rc = float(np.max(np.abs(residual(cand.x))))
+            if rc < res:
+                sol, res = cand, rc
+        r = residual(sol.x)
+    if not sol.success and res > 1e-8 or res > 1e-7:
         raise EquilibriumError(f"rig equilibrium not found ({sol.message}; residual {res:.3g})")
     unpack(sol.x)
     rig_derivatives(y, icmd, bus, act, dy, aux)

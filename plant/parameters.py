@@ -26,7 +26,7 @@ __all__ = [
     "ParameterError", "BusParameters", "ActuatorParameters", "RigSettings",
     "load_bus", "load_actuator", "load_rig_settings", "data_dir", "default_bus",
     "default_actuator", "default_rig_settings", "file_hash", "BusPacked", "ActuatorPacked",
-    "pack_bus", "pack_actuator",
+    "pack_bus", "pack_actuator", "scaled_bus", "scaled_actuator", "ACTUATOR_MODEL_FACTORS",
 ]
 
 
@@ -232,6 +232,12 @@ class BusParameters:
     def total_mass(self) -> float:
         return self.sprung_mass + self.front_mass + self.rear_mass
 
+    def replace(self, **changes: Any) -> "BusParameters":
+        """A copy with some fields changed (see :func:`scaled_bus` for mass and damper variants)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return BusParameters(**values)
+
 
 def load_bus(path: str | os.PathLike | None = None) -> BusParameters:
     """Load bus parameters from a TOML file (default ``data/bus_12m.toml``)."""
@@ -434,6 +440,76 @@ def default_rig_settings() -> RigSettings:
     if "rig" not in _CACHE:
         _CACHE["rig"] = load_rig_settings()
     return _CACHE["rig"]
+
+
+# --------------------------------------------------------------------------------------------
+# Parameter variants (studies): vehicle mass and damping, the NLC's model errors
+# --------------------------------------------------------------------------------------------
+def _factor(name: str, value: Any, lo: float, hi: float) -> float:
+    if not _is_number(value) or not lo <= float(value) <= hi:
+        raise ParameterError(f"{name}={value!r} must be a number in [{lo:g}, {hi:g}]")
+    return float(value)
+
+
+def scaled_bus(bus: BusParameters, *, mass: float = 1.0, damping: float = 1.0) -> BusParameters:
+    """A vehicle variant of ``bus``: the sprung body ``mass`` times heavier, its dampers
+    ``damping`` times stiffer.
+
+    ``mass`` scales the sprung mass and, with it, the pitch and roll inertias (the load is spread
+    like the body's own mass: the radii of gyration stay); the axles (unsprung masses), the air
+    springs and the tyres are unchanged, so a heavier body sits lower on its springs (the static
+    equilibrium is solved again).  ``damping`` scales both damper force tables (front and rear,
+    rebound and compression alike).  Both factors must lie in [0.25, 4]; 1.0 returns ``bus``
+    itself.  The variant's ``name`` records the factors; ``source_file`` and ``source_hash`` stay
+    those of the base file.
+    """
+    m = _factor("mass", mass, 0.25, 4.0)
+    d = _factor("damping", damping, 0.25, 4.0)
+    if m == 1.0 and d == 1.0:
+        return bus
+    tag = ", ".join(t for t in (f"sprung mass x{m:g}" if m != 1.0 else "",
+                                f"dampers x{d:g}" if d != 1.0 else "") if t)
+    return bus.replace(sprung_mass=bus.sprung_mass * m, pitch_inertia=bus.pitch_inertia * m,
+                       roll_inertia=bus.roll_inertia * m,
+                       damper_f_front=np.asarray(bus.damper_f_front) * d,
+                       damper_f_rear=np.asarray(bus.damper_f_rear) * d,
+                       name=f"{bus.name} ({tag})")
+
+
+#: Model-error factors :func:`scaled_actuator` accepts, and the fields each one scales.  These
+#: are the quantities the NLC's f_p and g_p (Eq 15-16) are computed from.
+ACTUATOR_MODEL_FACTORS: dict[str, tuple[str, ...]] = {
+    "bulk_modulus": ("bulk_modulus",),
+    "valve_gain": ("rated_flow",),              # C_v of Eq 13 is proportional to the rated flow
+    "leakage_coefficient": ("leakage_coefficient",),
+    "moving_mass": ("moving_mass",),
+    "chamber_volume": ("volume_bottom", "volume_top"),
+}
+
+
+def scaled_actuator(act: ActuatorParameters, **factors: float) -> ActuatorParameters:
+    """``act`` with fields scaled by factors: the model an NLC with parameter errors believes.
+
+    Keys are those of :data:`ACTUATOR_MODEL_FACTORS` (e.g. ``bulk_modulus=0.8, valve_gain=1.1``);
+    each factor must lie in [0.1, 10].  An unknown key raises :class:`ParameterError`; so does a
+    chamber volume scaled to no more than the half-stroke swept volume.
+    """
+    unknown = set(factors) - set(ACTUATOR_MODEL_FACTORS)
+    if unknown:
+        raise ParameterError(f"unknown model factor(s) {sorted(unknown)}; known: "
+                             f"{sorted(ACTUATOR_MODEL_FACTORS)}")
+    changes: dict[str, Any] = {}
+    for key, value in factors.items():
+        f = _factor(key, value, 0.1, 10.0)
+        for fld in ACTUATOR_MODEL_FACTORS[key]:
+            changes[fld] = getattr(act, fld) * f
+    out = act.replace(**changes, name=f"{act.name} (model: " + ", ".join(
+        f"{k} x{float(v):g}" for k, v in sorted(factors.items())) + ")")
+    for side in ("bottom", "top"):
+        if getattr(out, f"volume_{side}") <= getattr(out, f"area_{side}") * out.half_stroke:
+            raise ParameterError(f"chamber_volume={factors.get('chamber_volume')!r}: volume_{side} "
+                                 "would not exceed the half-stroke swept volume")
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -20,6 +20,8 @@ from ._cli_road import iri_cmd
 from ._cli_identify import identify_cmd
 from ._cli_iterate import iterate_cmd
 from ._cli_compare import compare_cmd
+from ._cli_paper import paper_cmd
+from ._cli_study import study_cmd
 
 __all__ = ["main"]
 
@@ -133,6 +135,8 @@ main.add_command(convert_cmd)
 main.add_command(identify_cmd)
 main.add_command(iterate_cmd)
 main.add_command(compare_cmd)
+main.add_command(paper_cmd)
+main.add_command(study_cmd)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -247,12 +247,15 @@ def _apply(M: np.ndarray, X: np.ndarray) -> np.ndarray:
 
 
 # -- the rig as a simulate callable ----------------------------------------------------------
-def rig_simulator(controller: str, channels: Sequence[str]) -> tuple[Simulate, Any]:
+def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, Any]:
     """A ``simulate(drive) -> responses`` callable for the rig (responses at the drive's rate,
-    ``meta['max_current_a']`` the per-corner max |valve current| at 5 kHz) and the rig."""
+    ``meta['max_current_a']`` the per-corner max |valve current| at 5 kHz) and the rig.
+
+    ``controller``: ``"nlc"``/``"pid"`` (the shipped rig, paper gains) or an
+    :class:`innerloop.Rig` (used as built)."""
     from innerloop import Rig, controller_from_name
 
-    rig = Rig(controller_from_name(controller))
+    rig = controller if isinstance(controller, Rig) else Rig(controller_from_name(controller))
     cur = [f"valve_{c}_current" for c in CORNERS]
 
     def simulate(drive: TimeHistory) -> TimeHistory:
@@ -306,7 +309,7 @@ def _load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory
 
 
 # -- the iteration -------------------------------------------------------------------------------
-def iterate(target: TimeHistory, *, controller: str = "nlc", frf: Any = None, method: str = "classic",
+def iterate(target: TimeHistory, *, controller: Any = "nlc", frf: Any = None, method: str = "classic",
             gain: float = 0.5, tol_pct: float = 2.0, max_iter: int = 10,
             band: tuple[float, float] = (0.5, 50.0), channels: Sequence[str] | None = None,
             weights: Sequence[float] | Mapping[str, float] | None = None,
@@ -321,8 +324,10 @@ def iterate(target: TimeHistory, *, controller: str = "nlc", frf: Any = None, me
     ----------
     target : TimeHistory
         Target responses (any fs >= 256 Hz: resampled to 1024 Hz), at least 2 s.
-    controller : "nlc" or "pid"
-        Inner loop of the rig (ignored for the physics when ``simulate`` is given).
+    controller : "nlc", "pid" or an :class:`innerloop.Rig`
+        Inner loop of the rig (ignored for the physics when ``simulate`` is given).  A ``Rig`` is
+        played as built (its gains, bus, actuator, NLC model); the run records its controller's
+        name ("nlc"/"pid").
     frf : FrequencyResponse, rpc.io.FRFData or path, optional
         Drives -> responses FRF.  None: identify the rig first (``identify_target``, a target
         file, shapes the excitation with its ``wheel_inputs``).
@@ -353,8 +358,15 @@ def iterate(target: TimeHistory, *, controller: str = "nlc", frf: Any = None, me
     method = str(method).strip().lower()
     if method not in ("classic", "improved"):
         raise IterationError(f"unknown method {method!r}; choose classic or improved")
+    rig_obj = None
+    if not isinstance(controller, str):
+        from innerloop import Rig
+
+        if not isinstance(controller, Rig):
+            raise IterationError(f"controller must be 'nlc', 'pid' or a Rig, got {type(controller).__name__}")
+        rig_obj, controller = controller, controller.controller.name
     controller = str(controller).strip().lower()
-    if simulate is None and controller not in ("nlc", "pid"):
+    if simulate is None and rig_obj is None and controller not in ("nlc", "pid"):
         raise IterationError(f"unknown controller {controller!r}; choose nlc or pid")
     if not (0 < gain < 2):
         raise IterationError(f"gain {gain:g} must be in (0, 2)")
@@ -379,7 +391,7 @@ def iterate(target: TimeHistory, *, controller: str = "nlc", frf: Any = None, me
 
     rig = None
     if simulate is None:
-        simulate, rig = rig_simulator(controller, chans)
+        simulate, rig = rig_simulator(rig_obj if rig_obj is not None else controller, chans)
     if half_stroke is None:
         half_stroke = rig.actuator.half_stroke if rig is not None else 0.125
     if rated_current is None:
@@ -419,7 +431,7 @@ def iterate(target: TimeHistory, *, controller: str = "nlc", frf: Any = None, me
             from identification.rig_identification import identify_rig
 
             say(f"identifying the rig ({controller}) ...")
-            ident = identify_rig(controller, target=identify_target, excitation="multisine",
+            ident = identify_rig(rig if rig is not None else controller, target=identify_target, excitation="multisine",
                                  band=band, responses=chans, seed=0, progress=say)
             parts = _frf_parts(ident.frf)
         missing = [c for c in chans if c not in parts["outputs"]]
