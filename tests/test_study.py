@@ -197,3 +197,28 @@ def test_cli_refuses_bad_study_with_one_line(tmp_path):
     assert not (tmp_path / "out").exists()
     r = CliRunner().invoke(main, ["study", str(tmp_path / "missing.toml")])
     assert r.exit_code == 1 and "no such study file" in r.output
+
+
+def test_cli_runs_on_an_existing_scheduler_and_resumes(client, one_by_one, tmp_path):
+    """``rpc study SPEC --scheduler ADDRESS --json`` against a running cluster (the test's local
+    one, reached by its address like a remote one), then the same command again: all skipped."""
+    import json
+
+    spec_file = tmp_path / "tiny.toml"
+    spec_file.write_text(
+        '[study]\nmax_iter = 3\nroad_length = "100m"\nident_realisations = 2\nident_period_s = 2.0\n'
+        '[[controller]]\ntype = "pid"\n[[controller]]\ntype = "nlc"\npoles = [-400.0, -1000.0]\n'
+        '[[mismatch]]\n[[mismatch]]\nnlc_model = { bulk_modulus = 0.8 }\n')
+    out = tmp_path / "out"
+    address = client.scheduler.address
+    r = CliRunner().invoke(main, ["study", str(spec_file), "--scheduler", address, "-o", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    rows = {row["key"]: row for row in read_results(out / "results.h5").values()}
+    assert sorted(rows) == sorted(one_by_one)           # the same grid as the TOML-free spec
+    for key, row in rows.items():
+        _same(row, one_by_one[key])
+    assert (out / "report.md").exists() and (out / "study.png").exists()
+    assert isinstance(data, dict) and data
+    again = CliRunner().invoke(main, ["study", str(spec_file), "--scheduler", address, "-o", str(out)])
+    assert again.exit_code == 0 and "0 run, 5 from the table" in again.stdout
