@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 from plant.channels import RIG_CHANNELS, SPINDLE_CHANNELS, drive_channels
+from plant.parameters import default_rig_settings
 from rpc.signals import TimeHistory, resample_history
 
 from ._errors import IdentificationError
@@ -40,8 +41,8 @@ DEFAULT_FS = 1024.0
 DEFAULT_LEVEL_RMS = 2e-3          # m per drive, in band, when there is no target
 DEFAULT_RANDOM_DURATION = 60.0    # s
 DEFAULT_PERIOD = 4.0              # s, one multisine period (0.25 Hz resolution)
-STROKE_MARGIN = 0.8               # peak drive <= 80 % of the half stroke (100 mm of 125 mm)
-VELOCITY_LIMIT = 0.5              # m/s: half the rated-flow velocity Q_rated/A_b = 1.0 m/s
+STROKE_MARGIN = default_rig_settings().drive_limits.stroke_fraction   # data/rig.toml [drive_limits]
+VELOCITY_LIMIT = default_rig_settings().drive_limits.identification_velocity   # m/s, same place
 CURRENT_MARGIN = 0.95             # max |i| below 95 % of the rated 9 mA, or the drive is scaled
 SCALE_STEP = 0.7                  # factor applied per retry when a run hits a limit
 MAX_RETRIES = 4

@@ -23,7 +23,7 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = [
-    "ParameterError", "BusParameters", "ActuatorParameters", "RigSettings",
+    "ParameterError", "BusParameters", "ActuatorParameters", "RigSettings", "DriveLimits",
     "load_bus", "load_actuator", "load_rig_settings", "data_dir", "default_bus",
     "default_actuator", "default_rig_settings", "file_hash", "BusPacked", "ActuatorPacked",
     "pack_bus", "pack_actuator", "scaled_bus", "scaled_actuator", "ACTUATOR_MODEL_FACTORS",
@@ -52,6 +52,10 @@ def file_hash(path: str | os.PathLike) -> str:
 # --------------------------------------------------------------------------------------------
 def _positive(v: Any) -> str | None:
     return None if _is_number(v) and v > 0 else "must be a positive number"
+
+
+def _fraction(v: Any) -> str | None:
+    return None if _is_number(v) and 0 < v <= 1 else "must be a number in (0, 1]"
 
 
 def _nonnegative(v: Any) -> str | None:
@@ -375,7 +379,24 @@ _RIG_SPEC: Spec = {
     "nlc": {"poles": ("rad/s", _four(lambda x: None if _is_number(x) and x < 0 else "must be negative"))},
     "pid": {"kp": ("mA/cm", _four(_nonnegative)), "ki": ("mA/(cm*s)", _four(_nonnegative)),
             "kd": ("mA*s/cm", _four(_nonnegative)), "kdp": ("mA/MPa", _four(_nonnegative))},
+    "drive_limits": {"stroke_fraction": ("", _fraction), "command_velocity": ("m/s", _positive),
+                     "command_acceleration": ("m/s^2", _positive), "current_fraction": ("", _fraction),
+                     "identification_velocity": ("m/s", _positive)},
 }
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """Limits every drive is checked against before it is played (``[drive_limits]`` of
+    data/rig.toml): peak |x_d| <= ``stroke_fraction`` x half stroke; iterated drives' peak
+    command velocity (m/s) and acceleration (m/s^2); max valve current after a run as a fraction
+    of the rated current; identification excitations' peak command velocity (m/s)."""
+
+    stroke_fraction: float
+    command_velocity: float
+    command_acceleration: float
+    current_fraction: float
+    identification_velocity: float
 
 
 @dataclass(frozen=True)
@@ -392,6 +413,7 @@ class RigSettings:
     pid_ki: tuple[float, ...]
     pid_kd: tuple[float, ...]
     pid_kdp: tuple[float, ...]
+    drive_limits: DriveLimits
     source_file: str = ""
 
 
@@ -409,6 +431,7 @@ def load_rig_settings(path: str | os.PathLike | None = None) -> RigSettings:
         nlc_poles=tuple(float(x) for x in v["nlc"]["poles"]),
         pid_kp=tuple(x * MA_PER_CM for x in pid["kp"]), pid_ki=tuple(x * MA_PER_CM for x in pid["ki"]),
         pid_kd=tuple(x * MA_PER_CM for x in pid["kd"]), pid_kdp=tuple(x * MA_PER_MPA for x in pid["kdp"]),
+        drive_limits=DriveLimits(**{k: float(x) for k, x in v["drive_limits"].items()}),
         source_file=str(path))
 
 

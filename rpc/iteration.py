@@ -28,6 +28,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from plant.channels import CORNERS, SPINDLE_CHANNELS, drive_channels
+from plant.parameters import default_rig_settings
 
 from .signals import TimeHistory, resample_history
 
@@ -38,20 +39,12 @@ FS = 1024.0                       # Hz: the rate the iteration works at
 MIN_FS = 256.0                    # a target below this is refused (band up to 50 Hz needs margin)
 MIN_DURATION = 2.0                # s
 DAMAGE_EXPONENTS = (3, 5, 8)
+_L = default_rig_settings().drive_limits       # data/rig.toml [drive_limits], reasons there
 LIMITS = {
-    # peak |x_d| <= 80 % of the half stroke (100 mm of 125 mm), the margin identification uses
-    "stroke_fraction": 0.8,
-    # peak |dx_d/dt| of the command (first difference x fs): 1.5 x the rated-flow velocity
-    # Q_rated/A_b = 1.0 m/s.  It bounds the command, not the plate: with PID + dp the inverse boosts
-    # the rear commands 3-5x at 20-50 Hz to make up for the loop's attenuation (1.19 m/s on the
-    # default target) while the plates move far less and the valve stays at 3.1 mA of 9 mA
-    "velocity_mps": 1.5,
-    # peak |d2x_d/dt2| of the command (second difference x fs^2): the velocity limit at the band's
-    # top would be 2 pi 50 Hz x 1.5 m/s = 470 m/s^2; 400 m/s^2 leaves margin (PID + dp needs 264,
-    # NLC 58 on the default target)
-    "acceleration_mps2": 400.0,
-    # max |valve current| after the run, fraction of the rated 9 mA (the rig saturates it)
-    "current_fraction": 1.0,
+    "stroke_fraction": _L.stroke_fraction,          # peak |x_d| / half stroke
+    "velocity_mps": _L.command_velocity,            # peak |dx_d/dt| of the command
+    "acceleration_mps2": _L.command_acceleration,   # peak |d2x_d/dt2| of the command
+    "current_fraction": _L.current_fraction,        # max |valve current| / rated, after the run
 }
 CLASSIC_TIKHONOV = 1e-3           # lambda / sigma_max per line (classic)
 IMPROVED_TIKHONOV = 1e-2          # lambda / sigma_max per line (improved)

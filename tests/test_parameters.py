@@ -91,3 +91,18 @@ def test_uniform_table_reproduces_breakpoints():
     assert np.allclose(got[inside], np.interp(probe[inside], x, y), rtol=0, atol=1e-9)
     slope_hi = (y[-1] - y[-2]) / (x[-1] - x[-2])
     assert got[-1] == pytest.approx(y[-1] + slope_hi * 0.5)
+
+
+def test_drive_limits_live_in_rig_toml_and_are_what_identification_and_iteration_use(tmp_path):
+    from identification.rig_identification import STROKE_MARGIN, VELOCITY_LIMIT
+    from rpc.iteration import LIMITS
+
+    lim = load_rig_settings().drive_limits
+    assert (lim.stroke_fraction, lim.command_velocity, lim.command_acceleration) == (0.8, 1.5, 400.0)
+    assert LIMITS == {"stroke_fraction": lim.stroke_fraction, "velocity_mps": lim.command_velocity,
+                      "acceleration_mps2": lim.command_acceleration,
+                      "current_fraction": lim.current_fraction}
+    assert (STROKE_MARGIN, VELOCITY_LIMIT) == (lim.stroke_fraction, lim.identification_velocity)
+    f = _edit(tmp_path, "rig.toml", "stroke_fraction = { value = 0.8,", "stroke_fraction = { value = 1.2,")
+    with pytest.raises(ParameterError, match=r"stroke_fraction.*must be a number in \(0, 1\]"):
+        load_rig_settings(f)
