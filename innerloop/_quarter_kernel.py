@@ -20,7 +20,8 @@ invalidate_if_changed(__file__, plant._physics.__file__, plant._quarter.__file__
                       str(Path(__file__).with_name("_laws.py")))
 
 from plant._physics import (AUX_FT, AUX_ZSDD, AUX_ZUDD, N_ACT, N_AUX,  # noqa: E402
-                            STATUS_NAN, STATUS_OK, check_actuator, rig_measurements)
+                            STATUS_OK, check_rig_state, rig_measurements,
+                            update_actuator_derivatives)
 from plant._quarter import Q_ACT0, quarter_derivatives  # noqa: E402
 
 from ._laws import control_currents  # noqa: E402
@@ -71,21 +72,17 @@ def run_quarter(y, ref, kind, gains, cs, inv_m, bus, act, dt_ctrl, n_sub, out, i
         i_cmd[j] = cs[j, 0] + act.i_off
     h = dt_ctrl / n_sub
     for k in range(n):
-        for j in range(4):
-            status = check_actuator(j, Q_ACT0 + N_ACT * j, y, act, info)
-            if status != STATUS_OK:
-                info[2] = k
-                return status
+        status = check_rig_state(y, act, info, (k & 63) == 0, Q_ACT0)
+        if status != STATUS_OK:
+            info[2] = k
+            return status
         for sub in range(n_sub):
-            for stage in range(4):
-                # stage 0: the control sample (sub-step 0 only); 1-3: the RK3 stages.  One call
-                # site of the plant's equations keeps the compiled kernel small (as in run_rig).
-                if stage == 0 and sub != 0:
-                    continue
-                if stage <= 1:
+            # Ralston RK3 with one call site of the plant's equations, as in run_rig
+            for stage in range(3):
+                if stage == 0:
                     src = y
                     dst = k1
-                elif stage == 2:
+                elif stage == 1:
                     src = yt
                     dst = k2
                 else:
@@ -93,25 +90,18 @@ def run_quarter(y, ref, kind, gains, cs, inv_m, bus, act, dt_ctrl, n_sub, out, i
                     dst = k3
                 quarter_derivatives(src, i_cmd, inv_m, bus, act, dst, aux)
                 if stage == 0:
-                    rig_measurements(y, bus, act, aux)        # reads aux only: the same rates
-                    _control_and_record(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, out)
-                elif stage == 1:
+                    if sub == 0:    # the control sample: measure, control, record
+                        rig_measurements(y, bus, act, aux)        # reads aux only: the same rates
+                        _control_and_record(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, out)
+                        update_actuator_derivatives(y, i_cmd, aux, act, k1, Q_ACT0)   # new current
                     for s in range(m):
                         yt[s] = y[s] + 0.5 * h * k1[s]
-                elif stage == 2:
+                elif stage == 1:
                     for s in range(m):
                         yt[s] = y[s] + 0.75 * h * k2[s]
             for s in range(m):
                 y[s] += h * (2.0 * k1[s] + 3.0 * k2[s] + 4.0 * k3[s]) / 9.0
-    for j in range(4):
-        status = check_actuator(j, Q_ACT0 + N_ACT * j, y, act, info)
-        if status != STATUS_OK:
-            info[2] = n
-            return status
-    for s in range(m):
-        if not np.isfinite(y[s]):
-            info[0] = -1.0
-            info[1] = s
-            info[2] = n
-            return STATUS_NAN
-    return STATUS_OK
+    status = check_rig_state(y, act, info, True, Q_ACT0)
+    if status != STATUS_OK:
+        info[2] = n
+    return status

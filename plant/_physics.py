@@ -264,11 +264,12 @@ def _actuator(b, y, i_cmd_j, f_tyre, act, dy):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def update_actuator_derivatives(y, i_cmd, aux, act, dy):
+def update_actuator_derivatives(y, i_cmd, aux, act, dy, a0=ACT0):
     """Recompute the actuator part of ``dy`` for new currents ``i_cmd``; the bus part, the tyre
-    forces in ``aux`` and the mechanical actuator derivatives do not depend on the current."""
+    forces in ``aux`` and the mechanical actuator derivatives do not depend on the current.
+    ``a0``: index of actuator 0's first state (the rig's layout by default; plant._quarter's)."""
     for j in range(4):
-        _actuator(ACT0 + N_ACT * j, y, i_cmd[j], aux[AUX_FT, j], act, dy)
+        _actuator(a0 + N_ACT * j, y, i_cmd[j], aux[AUX_FT, j], act, dy)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -345,16 +346,17 @@ def check_actuator(j, b, y, act, info):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def check_rig_state(y, act, info, full):
+def check_rig_state(y, act, info, full, a0=ACT0):
     """Return a status code for the rig state; on failure ``info`` = (corner, value).
 
     Every call checks the stroke and the chamber pressures with comparisons that are false for
     NaN, so a NaN there is caught at once; a NaN elsewhere (bus states) reaches the plates within
     a step through the tyre forces.  With ``full`` all states are tested for NaN/Inf as well
-    (the kernel does so every 64 samples and at the end).
+    (the kernel does so every 64 samples and at the end).  ``a0``: index of actuator 0's first
+    state (the rig's layout by default; plant._quarter's for the quarter buses).
     """
     for j in range(4):
-        status = check_actuator(j, ACT0 + N_ACT * j, y, act, info)
+        status = check_actuator(j, a0 + N_ACT * j, y, act, info)
         if status != STATUS_OK:
             return status
     if full:
