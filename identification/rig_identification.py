@@ -20,6 +20,7 @@ import numpy as np
 
 from plant.channels import RIG_CHANNELS, SPINDLE_CHANNELS, drive_channels
 from plant.parameters import default_rig_settings
+from rpc._json import jsonable
 from rpc.signals import TimeHistory, resample_history
 
 from ._errors import IdentificationError
@@ -382,7 +383,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: str | Path | None =
         m = (frf.freq >= band[0]) & (frf.freq <= band[1])
         frf = frf.band(band[0], band[1]) if m.sum() >= 2 else frf
     meta = {"scale": float(scale), "df_hz": float(df), "rated_current_a": float(act.rated_current),
-            "seed": seed, "fs": fs, "estimation": _jsonable(frf_meta),
+            "seed": seed, "fs": fs, "estimation": jsonable(frf_meta, max_array=64),
             "excitation_design": _design_meta(ex)}
     run_time = time.perf_counter() - t_start
     return RigIdentification(frf=frf, controller=controller.strip().lower(),
@@ -399,27 +400,9 @@ def _design_meta(ex: Excitation) -> dict[str, Any]:
     out = {}
     for k in keys:
         if hasattr(d, k):
-            out[k] = _jsonable(getattr(d, k))
+            out[k] = jsonable(getattr(d, k), max_array=64)
     out["type"] = type(d).__name__
     return out
-
-
-def _jsonable(v: Any) -> Any:
-    """Plain JSON values (numbers, strings, lists, dicts); anything else as its str."""
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist()) if v.size <= 64 else f"array{v.shape}"
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating, float)):
-        f = float(v)
-        return f if math.isfinite(f) else None
-    if isinstance(v, (bool, int, str)) or v is None:
-        return v
-    return str(v)
 
 
 # -- writing ----------------------------------------------------------------------------------
@@ -437,7 +420,7 @@ def write_identification(result: RigIdentification, path: str | Path, *, force: 
               if k in arr}
     summary = result.summary(output=str(path))
     summary.pop("plots")
-    meta = _jsonable({**summary, "n_realisations": arr.get("n_realisations"), **result.meta})
+    meta = jsonable({**summary, "n_realisations": arr.get("n_realisations"), **result.meta}, max_array=64)
     out = write_frf(path, freq=arr["freq"], H=arr["H"], input_names=arr["input_names"],
                     output_names=arr["output_names"], input_units=arr["input_units"],
                     output_units=arr["output_units"], extras=extras, meta=meta, force=force)

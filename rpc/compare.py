@@ -12,7 +12,6 @@ wheels.  Tasks run in worker processes (one per (controller, speed)); the numba 
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import sys
@@ -25,6 +24,7 @@ import numpy as np
 
 from plant.channels import CORNERS
 
+from ._json import jsonable
 from .signals import TimeHistory
 
 __all__ = ["CompareError", "CompareResult", "run_compare", "run_metrics", "drive_vs_road",
@@ -358,15 +358,6 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
 
 def write_results(result: CompareResult, path: str | os.PathLike, report: str | None) -> Path:
     """``results.json`` (NaN/inf as null)."""
-    def clean(v):
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [clean(x) for x in v]
-        return v
-
     p = Path(path)
-    p.write_text(json.dumps(clean(result.to_json(report)), indent=2))
+    p.write_text(json.dumps(jsonable(result.to_json(report)), indent=2))
     return p

@@ -32,6 +32,8 @@ import numpy as np
 
 from plant.channels import CORNERS
 
+from ._json import jsonable
+
 __all__ = ["PaperResult", "run_paper", "tuning_study", "interaction_study", "road_study",
            "sensitivity_study", "paper_values", "improvement_pct", "psd_error", "rms_accelerations",
            "GRAVITY", "STEP_AMPLITUDE", "STEP_T", "PSD_SEGMENT_S", "PSD_FMAX_HZ"]
@@ -436,22 +438,9 @@ class PaperResult:
 
     def to_json(self, report: str | None = None) -> dict[str, Any]:
         """JSON summary; the names issue 4 fixes sit at the top level."""
-        def strip(d):
-            if isinstance(d, dict):
-                return {k: strip(v) for k, v in d.items() if not str(k).startswith("_")}
-            if isinstance(d, list):
-                return [strip(v) for v in d]
-            if isinstance(d, float) and not math.isfinite(d):
-                return None
-            if isinstance(d, (np.floating, np.integer)):
-                return strip(d.item())
-            if isinstance(d, np.bool_):
-                return bool(d)
-            return d
-
         road = self.road or {}
         inter = self.interaction or {"controllers": {}}
-        return strip({
+        return jsonable({
             "tracking_error_mm": road.get("tracking_error_mm", {}),
             "psd_error": road.get("psd_error", {}),
             "rms_accel_g": road.get("rms_accel_g", {}),
@@ -461,7 +450,7 @@ class PaperResult:
             "road": {k: v for k, v in road.items() if k not in ("tracking_error_mm", "psd_error", "rms_accel_g")},
             "sensitivity": self.sensitivity, "paper": self.paper, "settings": self.settings,
             "report": report, "wall_time_s": self.wall_time_s,
-        })
+        }, drop_private=True)
 
 
 def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 500.0,

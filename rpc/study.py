@@ -35,6 +35,8 @@ import numpy as np
 
 from plant.channels import CORNERS
 
+from ._json import jsonable
+
 __all__ = ["StudyError", "StudySpec", "StudyResult", "load_study", "parse_study", "run_point",
            "run_study", "read_results", "point_key", "RESULTS_FILE", "RESULTS_KIND"]
 
@@ -335,19 +337,6 @@ def build_rig(point: dict[str, Any]):
     return Rig(ctrl, bus=bus, actuator=act, nlc_model=model)
 
 
-def _finite(v: Any) -> Any:
-    """NaN/inf as None, recursively (JSON-ready)."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    if isinstance(v, np.generic):
-        return _finite(v.item())
-    return v
-
-
 def run_point(point: dict[str, Any]) -> dict[str, Any]:
     """Run one grid point: target, road tracking, identification, iteration; one result row.
 
@@ -419,7 +408,7 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
         row["status"] = "failed"
         row["message"] = f"{stage}: {' '.join(str(exc).split())}"
     row["run_time_s"] = time.perf_counter() - t0
-    return _finite(row)
+    return jsonable(row)
 
 
 # -- the results table ----------------------------------------------------------------------
@@ -479,7 +468,7 @@ class StudyResult:
         return not self.lost and len(self.rows) == len(self.spec.points)
 
     def to_json(self, report: str | None = None) -> dict[str, Any]:
-        return _finite({"study": self.spec.name, "source": self.spec.source, "settings": self.spec.settings,
+        return jsonable({"study": self.spec.name, "source": self.spec.source, "settings": self.spec.settings,
                         "points": len(self.spec.points), "executed": len(self.executed),
                         "skipped": len(self.skipped), "lost": self.lost, "complete": self.complete,
                         "results_file": self.results_file, "report": report,
