@@ -245,6 +245,74 @@ def _sensitivity_lines(res: PaperResult) -> list[str]:
     return L
 
 
+# -- the reading of each part, from its numbers ---------------------------------------------------
+def _tuning_text(res: PaperResult) -> str:
+    lim = res.tuning["limits"]
+    lowered = [a for a in ("front", "rear") if lim[f"full_{a}"]["pid_max_stable_kp_ma_per_cm"]
+               < 0.8 * lim[f"quarter_{a}"]["pid_max_stable_kp_ma_per_cm"]]
+    if lowered:
+        t = (f"As the paper found, the full bus lowers the PID's stable K_P ({', '.join(lowered)} "
+             "actuators): the quarter bus ignores the body's cross-coupling.")
+    else:
+        t = ("The paper found PID gains tuned on the quarter bus unstable on the full bus; here the full "
+             "bus does not lower the stable K_P by more than 20 % on either axle, so the limit is the "
+             "actuator's own loop (its hydraulic mode, docs/model.md), not the body's cross-coupling, "
+             "and the quarter bus is a fair tuning model.")
+    reasons = sorted({li["nlc_limit_reason"] for li in lim.values()})
+    return t + f"  What stops faster NLC poles: {' and '.join(reasons)} (per actuator in the table above)."
+
+
+def _interaction_text(res: PaperResult) -> str:
+    ctl = res.interaction["controllers"]
+    out = []
+    peaks = {k: c["rga_number_peak"] or 0.0 for k, c in ctl.items()}
+    if all(p < RGA_THRESHOLD for p in peaks.values()):
+        out.append(f"The RGA number never reaches {RGA_THRESHOLD:g} (peaks " + ", ".join(
+            f"{_LABELS[k]} {p:.1e}" for k, p in peaks.items()) + "), so `rga_number_decay_s` is 0.")
+    for k, c in ctl.items():
+        off = [j for j, st in c["per_step"].items() if not st["side_to_side"]]
+        if off:
+            kp = c.get("kp_ma_per_cm")
+            why = ""
+            if kp:
+                why = (f"; its rear loops have K_P {kp[3]:g} mA/cm against {kp[0]:g} mA/cm at the front, "
+                       "so a load change moves a rear plate more")
+            out.append(f"Under {_LABELS[k]} the most disturbed plate is not the side-to-side partner for "
+                       "steps on " + ", ".join(f"{j} (→ {c['per_step'][j]['most_disturbed']})" for j in off)
+                       + why + ".")
+        settle = c["disturbance_settle_s"]
+        out.append(f"{_LABELS[k]}: other plates at most {c['strongest_coupling']['peak_ratio']:.1e} of the "
+                   "stepped plate's motion; back within 80 µm of rest " + (f"after {settle:.2f} s" if np.isfinite(settle)
+                                                         else f"not within the {c['duration_s']:g} s record")
+                   + f" (step rise time {c['rise_time_s']:.2f} s).")
+        inverse = {j: st["moves_against_step"] for j, st in c["per_step"].items() if st["moves_against_step"]}
+        if inverse:
+            out.append(f"Inverse response under {_LABELS[k]} (first move against the step): " + "; ".join(
+                f"{j} step: {', '.join(v)}" for j, v in inverse.items()) + ".")
+    return "  ".join(out)
+
+
+def _sensitivity_text(res: PaperResult) -> str:
+    rows = {r["case"]: r for r in res.sensitivity}
+    lab = res.settings["speeds"][-1]
+    out = ["Our NLC has the paper's perfect model knowledge and is fed the reference's first three "
+           "derivatives from a quintic spline of the drive; the rows above take that away step by step."]
+    vel = rows.get("velocity feed-forward only")
+    paper = res.paper["tracking_error_mm"].get(lab, {}).get("nlc")
+    if vel and vel["tracking_error_mm"] and paper:
+        ratio = [p / e for p, e in zip(paper, vel["tracking_error_mm"])]
+        out.append(f"With velocity feed-forward only, the paper's NLC errors at {lab} are "
+                   f"{min(ratio):.1f}-{max(ratio):.1f} times ours, against "
+                   f"{min(p / e for p, e in zip(paper, rows['as shipped']['tracking_error_mm'])):.0f}-"
+                   f"{max(p / e for p, e in zip(paper, rows['as shipped']['tracking_error_mm'])):.0f} "
+                   "times as shipped: the reference derivatives explain most of the gap (a reading we cannot "
+                   "check against the paper's implementation).")
+    unstable = [r["case"] for r in res.sensitivity if r["tracking_error_mm"] is None]
+    if unstable:
+        out.append("Runs that left the rig's envelope: " + ", ".join(unstable) + ".")
+    return "  ".join(out)
+
+
 def write_report(res: PaperResult, out_dir: str | Path, *, command: str = "rpc paper") -> Path:
     """Draw the figures and write ``out_dir/report.md``; returns its path."""
     out = Path(out_dir)
@@ -266,12 +334,7 @@ def write_report(res: PaperResult, out_dir: str | Path, *, command: str = "rpc p
               "actuator, then the same gains on the full bus with only that actuator stepped.", ""]
         L += _tuning_lines(res)
         L += ["", "![rear step](fig5_step_rear.png)", "", "![front step](fig5_step_front.png)", "",
-              "The paper found PID gains tuned on the quarter bus unstable on the full bus.  On our rig the PID "
-              "stability limit is set by the actuator's hydraulic mode (about 180-200 Hz, docs/model.md), "
-              "far above the bus's body and wheel modes (1-12 Hz); the full bus does not lower it (the table "
-              "above), so the quarter bus is a fair tuning model here.  Our NLC is limited by the sampling "
-              "(5 kHz) rather than by the valve current: with a perfect model the current is mostly the "
-              "reference's feed-forward, which the poles barely change."]
+              _tuning_text(res)]
     if res.interaction:
         figs += _fig_interaction(res, out)
         L += ["", "## 2. Interaction between the loops (Fig 6-7)", "",
@@ -280,17 +343,7 @@ def write_report(res: PaperResult, out_dir: str | Path, *, command: str = "rpc p
               "(innerloop/interaction.py).", ""]
         L += _interaction_lines(res)
         L += ["", "![interaction](fig6_interaction.png)", "", "![RGA](fig7_rga.png)", "",
-              "Both loops are nearly decoupled: the RGA number never comes near "
-              f"{RGA_THRESHOLD:g}, so `rga_number_decay_s` is 0 for both, and the paper's large initial RGA "
-              "values (inverse response on the far side) do not appear.  Under PID + Δp a front step "
-              "disturbs the diagonally opposite rear plate most, not its side-to-side partner: the rear loops "
-              "are five times softer (K_P 3.5 vs 18 mA/cm), so any load change moves a rear plate more.  "
-              "The NLC feeds the tyre-force rate back and holds every other plate to about 1e-6 of the step.  "
-              "Under PID + Δp the disturbed plates ring at the body's roll and pitch modes (about 1.1-1.2 Hz) "
-              "for seconds (Fig 6): tiny in amplitude (below 1 % of the step), but not gone within the "
-              "step's rise time as the paper's RGA reading suggests; the RGA number, built on integrals, "
-              "hides this slow ringing.  The far-side plates move opposite to the stepped one at first "
-              "(FR under an RL step), as the paper's inverse response."]
+              _interaction_text(res)]
     if res.road:
         figs += _fig_road(res, out)
         rd = res.road["road"]
@@ -314,13 +367,7 @@ def write_report(res: PaperResult, out_dir: str | Path, *, command: str = "rpc p
               f"NLC road tracking (mm) at {res.settings['speeds'][-1]} as our rig's assumptions are taken away one "
               "at a time:", ""]
         L += _sensitivity_lines(res)
-        L += ["", "Our NLC has the paper's perfect model knowledge, samples at 5 kHz, and is fed the reference's "
-              "first three derivatives from a quintic spline of the drive.  The error grows by orders of "
-              "magnitude as the feed-forward derivatives are dropped; with velocity feed-forward only it is "
-              "within a factor of about 2-3 of the paper's NLC column, which suggests (we cannot check it) that "
-              "the paper's reference derivatives were far less accurate than ours.  At 1 kHz, or with the "
-              "valve's 120 Hz dynamics left out of its model, the NLC at the road-test poles goes unstable; the "
-              "PID + Δp does not."]
+        L += ["", _sensitivity_text(res)]
     L += ["", "## Settings", "", "```", *[f"{k}: {v}" for k, v in res.settings.items()], "```", ""]
     path = out / "report.md"
     path.write_text("\n".join(L))

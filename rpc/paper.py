@@ -174,6 +174,13 @@ def tuning_study(*, duration: float = 1.0, limit_steps: int = 8, progress: Progr
 
 
 # -- part 2: interaction ---------------------------------------------------------------------------
+def _first_move(x: np.ndarray) -> float:
+    """Sign (+1/-1) of a plate's first excursion beyond 10 % of its peak deviation (0: none);
+    the stepped reference goes up, so -1 is an inverse response."""
+    big = np.where(np.abs(x) >= 0.1 * np.max(np.abs(x)))[0]
+    return float(np.sign(x[big[0]])) if big.size and np.max(np.abs(x)) > 0 else 0.0
+
+
 SETTLE_FRACTION = 1e-3     # a disturbed plate has settled within 0.1 % of the step (80 um)
 
 
@@ -191,6 +198,7 @@ def interaction_study(*, duration: float = 2.0, progress: Progress | None = None
     """Part 2 (Fig 6-7) with the road-test gains (data/rig.toml)."""
     from innerloop import NLC, PID, Rig
     from innerloop.interaction import time_domain_rga
+    from plant.parameters import MA_PER_CM
 
     say = progress or (lambda m: None)
     out: dict[str, Any] = {"controllers": {}, "_traces": {}}
@@ -206,6 +214,8 @@ def interaction_study(*, duration: float = 2.0, progress: Progress | None = None
             worst = max(ratios, key=ratios.get)
             per_step[cj] = {"most_disturbed": worst, "peak_ratio": ratios[worst], "ratios": ratios,
                             "side_to_side": worst == SIDE_PARTNER[cj],
+                            "moves_against_step": [CORNERS[i] for i in range(4)
+                                                   if i != j and _first_move(res.positions[j, i]) < 0],
                             "settle_s": _settle_time(res.time, res.positions[j, CORNERS.index(worst)], start)}
         stepped, other, ratio = res.strongest_coupling()
         settle = max(_settle_time(res.time, res.positions[j, i], start)
@@ -233,6 +243,7 @@ def interaction_study(*, duration: float = 2.0, progress: Progress | None = None
             "disturbance_settle_s": settle,
             "disturbance_settles_within_rise_time": bool(settle <= res.rise_time),
             "controller": c.describe(),
+            "kp_ma_per_cm": [v / MA_PER_CM for v in c.kp] if isinstance(c, PID) else None,
         }
         out["_traces"][name] = res
     return out
@@ -307,17 +318,18 @@ def road_study(speeds: Sequence[str] = ("35mph", "55mph"), *, length_m: float = 
                                               road.fs) for k in ("nlc", "pid")}
         out["speeds"][lab] = {"speed_mps": v, "duration_s": w.duration,
                               "liftoff_s": {k: [float(x) for x in rows[k].liftoff_time] for k in ("nlc", "pid")}}
-        out["_traces"][lab] = {"road": road, "nlc": rows["nlc"], "pid": rows["pid"]}
+        out["_traces"][lab] = {"road": road, "nlc": rows["nlc"], "pid": rows["pid"], "inputs": w}
     out["road"] = {"length_m": length_m, "iri_m_per_km": iri,
                    "iri_in_per_mile": {k: x * 63.36 for k, x in (iri or {}).items()}}
     return out
 
 
 # -- why our NLC is better than the paper's --------------------------------------------------------
-def sensitivity_study(speed: str = "55mph", *, length_m: float = 500.0,
+def sensitivity_study(speed: str = "55mph", *, length_m: float = 500.0, wheel_inputs=None,
                       progress: Progress | None = None) -> list[dict[str, Any]]:
     """NLC road tracking (mm, FL FR RR RL) as the assumptions of our rig are taken away one by one:
-    the reference's feed-forward derivatives, the control rate, the valve's own dynamics."""
+    the reference's feed-forward derivatives, the control rate, the valve's own dynamics.
+    ``wheel_inputs``: the road's at the control rate if already made (:func:`road_study`)."""
     from innerloop import NLC, PID, Rig, RigLimitError
     from innerloop.references import reference_from_drive
     from plant.parameters import default_actuator, default_rig_settings
@@ -325,7 +337,7 @@ def sensitivity_study(speed: str = "55mph", *, length_m: float = 500.0,
 
     say = progress or (lambda m: None)
     say(f"sensitivity: NLC road tracking at {speed} under changed assumptions ...")
-    _, w = _road_inputs(parse_speed(speed), length_m)
+    w = wheel_inputs if wheel_inputs is not None else _road_inputs(parse_speed(speed), length_m)[1]
     st = default_rig_settings()
     rows: list[dict[str, Any]] = []
 
@@ -381,8 +393,8 @@ class PaperResult:
                    for lab, v in self.road["tracking_error_mm"].items()}
             worst = min(min(x) for x in imp.values())
             tp = self.paper["tracking_error_mm"]
-            theirs = min(improvement_pct(a, b) for lab in imp if lab in tp
-                         for a, b in zip(tp[lab]["pid"], tp[lab]["nlc"])) if any(lab in tp for lab in imp) else None
+            theirs = min((improvement_pct(a, b) for lab in imp if lab in tp
+                          for a, b in zip(tp[lab]["pid"], tp[lab]["nlc"])), default=None)
             out.append({"claim": f"NLC improves load-plate tracking by more than "
                                  f"{claims['tracking_improvement_pct']:g} % on every actuator at every speed",
                         "holds": bool(worst > claims["tracking_improvement_pct"]),
@@ -476,8 +488,13 @@ def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 5
         if "tuning" in parts else None
     inter = interaction_study(progress=progress) if "interaction" in parts else None
     road = road_study(speeds, length_m=length_m, progress=progress) if "road" in parts else None
-    sens = sensitivity_study(speeds[-1], length_m=length_m, progress=progress) \
-        if "sensitivity" in parts else None
+    if "sensitivity" in parts:
+        from .compare import speed_label
+
+        made = (road or {}).get("_traces", {}).get(speed_label(speeds[-1]), {}).get("inputs")
+        sens = sensitivity_study(speeds[-1], length_m=length_m, wheel_inputs=made, progress=progress)
+    else:
+        sens = None
     settings = {"speeds": list(speeds), "length_m": length_m, "parts": list(parts),
                 "step_duration_s": step_duration, "limit_bisection_steps": limit_steps,
                 "psd": {"welch_segment_s": PSD_SEGMENT_S, "window": "hann", "overlap": 0.5,

@@ -173,3 +173,27 @@ def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, args, text):
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("rpc: error")]
     assert len(lines) == 1 and text in lines[0]
     assert not (tmp_path / "p" / "report.md").exists()
+
+
+def test_report_reading_follows_the_numbers_not_a_fixed_text():
+    from rpc._paper_report import _interaction_text, _tuning_text
+    from rpc.paper import PaperResult
+
+    def lim(q, f):
+        return {"pid_max_stable_kp_ma_per_cm": q if f is None else f, "nlc_limit_reason": "saturation"}
+
+    tun = {"limits": {"quarter_front": lim(50, None), "full_front": lim(50, 20), "quarter_rear": lim(50, None),
+                      "full_rear": lim(50, 50)}}
+    res = PaperResult(tun, None, None, None, paper_values(), {"speeds": ["55mph"]})
+    assert _tuning_text(res).startswith("As the paper found") and "front" in _tuning_text(res)
+    tun["limits"]["full_front"] = lim(50, 49)
+    assert "does not lower" in _tuning_text(res)
+    step = {"side_to_side": True, "most_disturbed": "FR", "moves_against_step": []}
+    c = {"rga_number_peak": 0.5, "per_step": {"FL": dict(step, side_to_side=False, most_disturbed="RR"),
+                                              "FR": step, "RR": step, "RL": step},
+         "disturbance_settle_s": 0.05, "strongest_coupling": {"peak_ratio": 0.01}, "duration_s": 2.0,
+         "rise_time_s": 0.11, "kp_ma_per_cm": None}
+    res = PaperResult(None, {"controllers": {"pid": c}}, None, None, paper_values(), {"speeds": ["55mph"]})
+    text = _interaction_text(res)
+    assert "never reaches" not in text                       # the peak 0.5 is above 0.1
+    assert "FL (→ RR)" in text and "after 0.05 s" in text and "Inverse" not in text
