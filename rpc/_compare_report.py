@@ -22,11 +22,36 @@ def _n(v):
     return "not reached" if v is None else str(v)
 
 
+def _overlay(axes, tt, win, ref, got, fs, nper, labels, style, unit, floor, title, psd_labels=None):
+    """A time section (``win``) and the Welch PSDs of a reference (black) and a result (``style``)
+    on the two axes of one figure row."""
+    from scipy.signal import welch
+
+    ax = axes[0]
+    ax.plot(tt[win], ref[win], "k", lw=1, label=labels[0])
+    ax.plot(tt[win], got[win], style, lw=1, label=labels[1])
+    ax.set_title(title)
+    ax.set_xlabel("s")
+    ax.set_ylabel(unit)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    f, pr = welch(ref, fs=fs, nperseg=nper)
+    _, pg = welch(got, fs=fs, nperseg=nper)
+    pl = psd_labels or labels
+    ax.loglog(f[1:], pr[1:], "k", lw=1, label=pl[0])
+    ax.loglog(f[1:], pg[1:], style, lw=1, label=pl[1])
+    ax.set_xlim(0.3, 80)
+    ax.set_ylim(bottom=pr.max() * floor)
+    ax.set_xlabel("Hz")
+    ax.set_ylabel(f"({unit})²/Hz" if "/" in unit else f"{unit}²/Hz")
+    ax.legend(fontsize=7)
+    ax.set_title("PSD")
+
+
 def _figures(res: CompareResult, out: Path) -> dict[str, list[str]]:
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
-    from scipy.signal import welch
 
     figs: dict[str, list[str]] = {}
     for t in res.tasks:
@@ -61,33 +86,17 @@ def _figures(res: CompareResult, out: Path) -> dict[str, list[str]]:
             fig, axes = plt.subplots(nrow, 2, figsize=(11, 3.4 * nrow), squeeze=False)
             tt = np.arange(yt.size) / fs
             win = (tt >= tt[-1] / 2) & (tt < tt[-1] / 2 + 2.0)
-            ax = axes[0][0]
-            ax.plot(tt[win], yt[win], "k", lw=1, label="target")
-            ax.plot(tt[win], y[win], "r--", lw=1, label="achieved")
-            ax.set_title(f"{sig['channels'][ch]} ({run['method']}, final)"); ax.set_xlabel("s")
-            ax.set_ylabel("m/s²"); ax.legend(fontsize=7)
-            ax = axes[0][1]
             nper = min(yt.size, int(4 * fs))
-            f, pt = welch(yt, fs=fs, nperseg=nper); _, pa = welch(y, fs=fs, nperseg=nper)
-            ax.loglog(f[1:], pt[1:], "k", lw=1, label="target"); ax.loglog(f[1:], pa[1:], "r--", lw=1, label="achieved")
-            ax.set_xlim(0.3, 80); ax.set_ylim(bottom=pt.max() * 1e-6); ax.set_xlabel("Hz"); ax.set_ylabel("(m/s²)²/Hz"); ax.legend(fontsize=7)
-            ax.set_title("PSD")
+            _overlay(axes[0], tt, win, yt, y, fs, nper, ("target", "achieved"), "r--", "m/s²", 1e-6,
+                     f"{sig['channels'][ch]} ({run['method']}, final)")
             if sig["road"] is not None:
                 c = 2
                 from .compare import band_limit
                 band = tuple(res.settings["band_hz"])
                 d = band_limit(run["_signals"]["drive"][c].astype(float), fs, band) * 1e3
                 r = band_limit(sig["road"][c].astype(float), fs, band) * 1e3
-                ax = axes[1][0]
-                ax.plot(tt[win], r[win], "k", lw=1, label="road (wheel input)")
-                ax.plot(tt[win], d[win], "b--", lw=1, label="drive")
-                ax.set_title(f"drive vs road, {CORNERS[c]}, band-limited"); ax.set_xlabel("s")
-                ax.set_ylabel("mm"); ax.legend(fontsize=7)
-                ax = axes[1][1]
-                _, pr = welch(r, fs=fs, nperseg=nper); _, pd = welch(d, fs=fs, nperseg=nper)
-                ax.loglog(f[1:], pr[1:], "k", lw=1, label="road"); ax.loglog(f[1:], pd[1:], "b--", lw=1, label="drive")
-                ax.set_xlim(0.3, 80); ax.set_ylim(bottom=pr.max() * 1e-8); ax.set_xlabel("Hz"); ax.set_ylabel("mm²/Hz"); ax.legend(fontsize=7)
-                ax.set_title("PSD")
+                _overlay(axes[1], tt, win, r, d, fs, nper, ("road (wheel input)", "drive"), "b--", "mm", 1e-8,
+                         f"drive vs road, {CORNERS[c]}, band-limited", psd_labels=("road", "drive"))
             fig.suptitle(f"{t['controller'].upper()} {t['speed']}")
             p = out / f"overlay_{key}.png"
             fig.tight_layout(); fig.savefig(p, dpi=80); plt.close(fig)
