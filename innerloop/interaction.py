@@ -23,7 +23,7 @@ from .controllers import Controller
 from .references import step_reference
 from .rig import Rig
 
-__all__ = ["InteractionResult", "time_domain_rga", "rga_from_integrals"]
+__all__ = ["InteractionResult", "time_domain_rga", "rga_from_integrals", "settle_time"]
 
 
 @dataclass(frozen=True)
@@ -63,17 +63,25 @@ class InteractionResult:
                     best = (j, i, peak[j, i] / peak[j, j])
         return CORNERS[best[0]], CORNERS[best[1]], float(best[2])
 
+    @property
+    def step_start(self) -> float:
+        """Start of the tanh step, t0 - 2T (s)."""
+        return self.step_time - 2 * (self.rise_time / 2.2)
+
     def rga_decay_time(self, threshold: float = 0.1) -> float:
         """Seconds after the step's start (t0 - 2T) until the RGA number stays below ``threshold``."""
-        t_start = self.step_time - 2 * (self.rise_time / 2.2)
-        ok = np.isfinite(self.rga_number) & (self.rga_number < threshold)
-        bad = np.where(~ok & (self.time >= t_start))[0]
-        if bad.size == 0:
-            return 0.0
-        last = bad[-1]
-        if last + 1 >= self.time.size:
-            return float("inf")
-        return float(self.time[last + 1] - t_start)
+        return settle_time(self.time, self.rga_number, threshold, self.step_start)
+
+
+def settle_time(t: np.ndarray, x: np.ndarray, threshold: float, start: float) -> float:
+    """Seconds after ``start`` until |x| stays below ``threshold`` for the rest of the record
+    (NaN counts as above): 0 when it never is above after ``start``, inf when it still is at the
+    end.  ``t`` and ``x`` are (n,)."""
+    bad = np.where(~(np.abs(x) < threshold) & (t >= start))[0]
+    if bad.size == 0:
+        return 0.0
+    k = int(bad[-1]) + 1
+    return float(t[k] - start) if k < t.size else float("inf")
 
 
 def rga_from_integrals(dy: np.ndarray, du: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

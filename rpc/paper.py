@@ -184,20 +184,10 @@ def _first_move(x: np.ndarray) -> float:
 SETTLE_FRACTION = 1e-3     # a disturbed plate has settled within 0.1 % of the step (80 um)
 
 
-def _settle_time(t: np.ndarray, x: np.ndarray, start: float) -> float:
-    """Seconds after ``start`` until |x| (m) stays below SETTLE_FRACTION of the step amplitude
-    (inf: not within the record)."""
-    big = np.where(np.abs(x) >= SETTLE_FRACTION * STEP_AMPLITUDE)[0]
-    if big.size == 0:
-        return 0.0
-    k = int(big[-1]) + 1
-    return float(t[k] - start) if k < t.size else float("inf")
-
-
 def interaction_study(*, duration: float = 2.0, progress: Progress | None = None) -> dict[str, Any]:
     """Part 2 (Fig 6-7) with the road-test gains (data/rig.toml)."""
     from innerloop import NLC, PID, Rig
-    from innerloop.interaction import time_domain_rga
+    from innerloop.interaction import settle_time, time_domain_rga
     from plant.parameters import MA_PER_CM
 
     say = progress or (lambda m: None)
@@ -208,7 +198,8 @@ def interaction_study(*, duration: float = 2.0, progress: Progress | None = None
         res = time_domain_rga(c, amplitude=STEP_AMPLITUDE, T=STEP_T, t0=STEP_T0, duration=duration, rig=rig)
         peak = np.abs(res.positions).max(axis=2)           # (stepped j, plate i)
         per_step = {}
-        start = STEP_T0 - 2 * STEP_T
+        start = res.step_start
+        settled = SETTLE_FRACTION * STEP_AMPLITUDE
         for j, cj in enumerate(CORNERS):
             ratios = {CORNERS[i]: float(peak[j, i] / peak[j, j]) for i in range(4) if i != j}
             worst = max(ratios, key=ratios.get)
@@ -216,18 +207,15 @@ def interaction_study(*, duration: float = 2.0, progress: Progress | None = None
                             "side_to_side": worst == SIDE_PARTNER[cj],
                             "moves_against_step": [CORNERS[i] for i in range(4)
                                                    if i != j and _first_move(res.positions[j, i]) < 0],
-                            "settle_s": _settle_time(res.time, res.positions[j, CORNERS.index(worst)], start)}
+                            "settle_s": settle_time(res.time, res.positions[j, CORNERS.index(worst)], settled, start)}
         stepped, other, ratio = res.strongest_coupling()
-        settle = max(_settle_time(res.time, res.positions[j, i], start)
+        settle = max(settle_time(res.time, res.positions[j, i], settled, start)
                      for j in range(4) for i in range(4) if i != j)
         decay = res.rga_decay_time(RGA_THRESHOLD)
         fin = np.isfinite(res.rga_number)
         num = np.where(fin, res.rga_number, 0.0)
         k_peak = int(np.argmax(num))
-        start = STEP_T0 - 2 * STEP_T
-        above = np.where(num[k_peak:] >= 0.1 * num[k_peak])[0]
-        k_rel = k_peak + int(above[-1]) + 1 if above.size else k_peak
-        rel = float(res.time[k_rel] - start) if k_rel < num.size else float("inf")
+        rel = settle_time(res.time, num, 0.1 * num[k_peak], start)
         out["controllers"][name] = {
             "strongest_coupling": {"stepped": stepped, "disturbed": other, "peak_ratio": ratio,
                                    "side_to_side": other == SIDE_PARTNER[stepped]},
