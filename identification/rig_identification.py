@@ -81,7 +81,7 @@ class ExcitationPlan:
 
 
 def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
-                    target: str | Path | None = None, fs: float = DEFAULT_FS) -> ExcitationPlan:
+                    target: str | Path | TimeHistory | None = None, fs: float = DEFAULT_FS) -> ExcitationPlan:
     """Spectrum and level of the identification drive.
 
     Without a target: pink (PSD ~ 1/f, like a road's displacement at a steady speed, which falls
@@ -90,6 +90,7 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
     load plates must move roughly as the road does).  Its per-channel PSD (Welch, 4 s Hann
     segments, 0.25 Hz lines) in the band, smoothed over 1/3-octave bands, sets the spectrum, and
     its rms in the band (brick-wall band of the record's FFT, free of leakage) sets the level.  A numeric ``level`` overrides the rms of either.
+    ``target`` is a target file, or its wheel inputs themselves (a 4-channel TimeHistory, m).
     """
     f_lo, f_hi = band
     if target is None:
@@ -101,11 +102,15 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
 
         from rpc.io import read_signals
 
-        groups = read_signals(target)
-        if "wheel_inputs" not in groups:
-            raise IdentificationError(f"{target}: no 'wheel_inputs' group (groups: {', '.join(groups)}); "
-                                      "an rpc road target is needed to shape the excitation")
-        wi = groups["wheel_inputs"]
+        if isinstance(target, TimeHistory):
+            wi, name = target, "wheel inputs"
+            target = name
+        else:
+            groups = read_signals(target)
+            if "wheel_inputs" not in groups:
+                raise IdentificationError(f"{target}: no 'wheel_inputs' group (groups: {', '.join(groups)}); "
+                                          "an rpc road target is needed to shape the excitation")
+            wi, name = groups["wheel_inputs"], f"target {Path(target).name}"
         if wi.n_channels != 4:
             raise IdentificationError(f"{target}: /wheel_inputs has {wi.n_channels} channels, need 4")
         if wi.fs != fs:
@@ -132,7 +137,7 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
         if not np.all(rms > 0):
             raise IdentificationError(f"{target}: /wheel_inputs has no power in {f_lo:g}-{f_hi:g} Hz")
         spectrum = np.column_stack([grid, amp])
-        source = (f"target {Path(target).name}: wheel_inputs PSD shape (1/3-octave smoothed) and "
+        source = (f"{name}: wheel_inputs PSD shape (1/3-octave smoothed) and "
                   f"in-band rms")
     if level != "auto":
         lv = float(level)
@@ -270,7 +275,7 @@ class RigIdentification:
         }
 
 
-def identify_rig(controller: "str | Rig" = "nlc", *, target: str | Path | None = None,
+def identify_rig(controller: "str | Rig" = "nlc", *, target: str | Path | TimeHistory | None = None,
                  excitation: str = "multisine", band: tuple[float, float] = DEFAULT_BAND,
                  level: str | float = "auto", duration: float | None = None, seed: int = 0,
                  responses: Sequence[str] = SPINDLE_CHANNELS, estimator: str = "H1",
@@ -283,8 +288,9 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: str | Path | None =
     controller : "nlc", "pid" or an :class:`innerloop.Rig`
         A name: the shipped rig with that inner loop and the paper's road-test gains.  A ``Rig``:
         that rig as built (its controller and gains, bus, actuator and NLC model).
-    target : path, optional
-        Road-response target; its ``wheel_inputs`` shape the excitation (:func:`plan_excitation`).
+    target : path or TimeHistory, optional
+        Road-response target (or its wheel inputs); its ``wheel_inputs`` shape the excitation
+        (:func:`plan_excitation`).
     excitation : "multisine" (BLA, noise and distortion) or "random" (Welch, ``estimator``)
     band : (f_lo, f_hi) Hz
     level : "auto" or rms in m per drive

@@ -24,7 +24,6 @@ import itertools
 import json
 import math
 import os
-import tempfile
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -349,11 +348,10 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
     from innerloop import RigLimitError
     from plant.equilibrium import EquilibriumError
     from plant.on_road import RoadSimulationError
-    from plant.parameters import default_bus, scaled_bus
 
     from .compare import run_metrics
     from .iteration import IterationError, iterate
-    from .targets import make_road_target, write_road_target
+    from .targets import make_road_target
 
     t0 = time.perf_counter()
     st = point["settings"]
@@ -369,21 +367,18 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
     try:
         rig = build_rig(point)
         stage = "road target"
-        bus = scaled_bus(default_bus(), mass=point["vehicle"]["mass"], damping=point["vehicle"]["damping"])
-        rd = point["road"]
+        rd = point["road"]      # the target is the road response of the rig's own vehicle variant
         target = make_road_target(speed_mps=point["speed_mps"], iri_m_per_km=rd["iri_m_per_km"],
-                                  seed=rd["seed"], length_m=rd["length_m"], bus=bus)
+                                  seed=rd["seed"], length_m=rd["length_m"], bus=rig.bus)
         stage = "road tracking"
         road_run = rig.simulate(target.wheel_inputs)
         te = road_run.tracking_error() * 1e3
         row["tracking_error_mm"] = {c: float(x) for c, x in zip(CORNERS, te)}
         row["tracking_error_max_mm"] = float(te.max())
-        with tempfile.TemporaryDirectory(prefix="rpc-study-") as tmp:
-            tpath = write_road_target(Path(tmp) / "target.h5", target)
-            stage = "identification"
-            ident = identify_rig(rig, target=tpath, excitation="multisine", band=tuple(st["band_hz"]),
-                                 duration=st["ident_period_s"], n_realisations=st["ident_realisations"],
-                                 seed=st["ident_seed"])
+        stage = "identification"
+        ident = identify_rig(rig, target=target.wheel_inputs, excitation="multisine", band=tuple(st["band_hz"]),
+                             duration=st["ident_period_s"], n_realisations=st["ident_realisations"],
+                             seed=st["ident_seed"])
         dist = ident.distortion_db()
         row["distortion_db"] = dist
         vals = [v for v in dist.values() if v is not None]
