@@ -25,7 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 from ._errors import IdentificationError
 from ._excitation import MultisineDesign

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike
 
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 from ._errors import IdentificationError
 from ._frf import FrequencyResponse

@@ -16,7 +16,7 @@ from typing import Any, Literal, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 from ._errors import IdentificationError
 

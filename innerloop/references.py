@@ -8,62 +8,12 @@ sampled at the control rate.  The result has shape (4, 4, n): actuator, derivati
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from numba import njit
-from scipy.interpolate import make_interp_spline
 
-__all__ = ["reference_from_drive", "tanh_step", "step_reference", "reference_time_major", "sample_quintic",
+from plant.drive import drive_peaks, quintic_taylor, sample_quintic
+
+__all__ = ["reference_from_drive", "tanh_step", "step_reference", "reference_time_major", "sample_quintic", "quintic_taylor",
            "drive_peaks"]
-
-
-@njit(cache=True)
-def _eval_taylor(breaks, coef, fs_ctrl, n_ctrl, out):
-    """Evaluate piecewise quintics and three derivatives at t_k = k/fs_ctrl.
-
-    ``coef[i, c, m]`` = f_c^(m)(breaks[i]) / m! on interval i; writes ``out[k, c, order]``.
-    """
-    n_int = coef.shape[0]
-    i = 0
-    for k in range(n_ctrl):
-        t = k / fs_ctrl
-        while i < n_int - 1 and t >= breaks[i + 1]:
-            i += 1
-        dx = t - breaks[i]
-        for c in range(coef.shape[1]):
-            a0, a1, a2, a3, a4, a5 = (coef[i, c, 0], coef[i, c, 1], coef[i, c, 2], coef[i, c, 3],
-                                      coef[i, c, 4], coef[i, c, 5])
-            out[k, c, 0] = a0 + dx * (a1 + dx * (a2 + dx * (a3 + dx * (a4 + dx * a5))))
-            out[k, c, 1] = a1 + dx * (2 * a2 + dx * (3 * a3 + dx * (4 * a4 + dx * 5 * a5)))
-            out[k, c, 2] = 2 * a2 + dx * (6 * a3 + dx * (12 * a4 + dx * 20 * a5))
-            out[k, c, 3] = 6 * a3 + dx * (24 * a4 + dx * 60 * a5)
-
-
-def quintic_taylor(data: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
-    """Quintic interpolating spline of ``data`` (n_ch, n) sampled at ``fs``, as Taylor pieces.
-
-    Returns ``(breaks, coef)``: knot positions (s) and ``coef[i, c, m] = f_c^(m)(breaks[i])/m!``.
-    """
-    n = data.shape[1]
-    spline = make_interp_spline(np.arange(n) / fs, data, k=5, axis=1)
-    breaks = np.unique(spline.t[5:-5])                   # interior knots incl. the end points
-    left = breaks[:-1]
-    coef = np.empty((left.size, data.shape[0], 6))
-    for m in range(6):
-        coef[:, :, m] = (spline(left, nu=m) / math.factorial(m)).T
-    return breaks, coef
-
-
-def sample_quintic(data: np.ndarray, fs: float, rate: float, n_out: int) -> np.ndarray:
-    """Values and first three derivatives of the quintic spline of ``data`` at t = k/rate.
-
-    Returns (n_out, n_ch, 4), time-major.
-    """
-    breaks, coef = quintic_taylor(data, fs)
-    out = np.empty((n_out, data.shape[0], 4))
-    _eval_taylor(breaks, coef, float(rate), n_out, out)
-    return out
 
 
 def reference_time_major(drive: np.ndarray, fs: float, fs_ctrl: float) -> np.ndarray:
@@ -133,18 +83,3 @@ def step_reference(n_ctrl: int, fs_ctrl: float, corner: int | None, amplitude: f
         if corner is None or j == corner:
             ref[j] = step
     return ref
-
-
-def drive_peaks(drive: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Peak |x|, |x'| and |x''| of each drive channel (m, m/s, m/s^2), shape (n_ch,) each.
-
-    Velocity and acceleration are the first and second differences times ``fs`` and ``fs^2``
-    (the quintic spline the rig plays is within a few % of them below 50 Hz).  The one place the
-    drive checks of identification and iteration take their figures from.
-    """
-    x = np.asarray(drive, float)
-    pos = np.max(np.abs(x), axis=1)
-    vel = np.max(np.abs(np.diff(x, axis=1)), axis=1) * fs
-    acc = (np.max(np.abs(np.diff(x, 2, axis=1)), axis=1) * fs * fs if x.shape[1] > 2
-           else np.zeros(x.shape[0]))
-    return pos, vel, acc

@@ -23,12 +23,13 @@ from plant.channels import CORNERS, RIG_CHANNELS, RIG_UNITS, drive_channels
 from plant.equilibrium import RigEquilibrium, rig_equilibrium
 from plant.parameters import (ActuatorParameters, BusParameters, RigSettings, default_actuator,
                               default_bus, default_rig_settings, pack_actuator, pack_bus)
-from rpc.signals import TimeHistory, resample_history
+from plant.signals import TimeHistory, resample_history
 
 from ._kernel import run_rig
 from ._laws import N_CTRL_STATE, nlc_terms
 from .controllers import NLC, PID, Controller, OpenLoop
 from .references import reference_time_major
+from plant.errors import ToolkitError
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state"]
 
@@ -40,7 +41,7 @@ _STATUS_TEXT = {
 }
 
 
-class RigLimitError(RuntimeError):
+class RigLimitError(ToolkitError, RuntimeError):
     """A run left the physical envelope of the rig.  ``partial`` holds the samples before it."""
 
     def __init__(self, message: str, partial: "RigResult | None" = None,

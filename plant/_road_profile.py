@@ -10,13 +10,14 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt, welch
 
 from ._road_iri import IRIResult, iri as _iri
+from .errors import ToolkitError
 
 __all__ = ["RoadError", "ProfileFormatError", "RoadProfile", "Track"]
 
 Track = Literal["left", "right"]
 
 
-class RoadError(ValueError):
+class RoadError(ToolkitError, ValueError):
     """A road profile or a road-related argument is invalid."""
 
 

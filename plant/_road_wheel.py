@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from rpc.signals import TimeHistory
+from .signals import TimeHistory
 
 from ._road_profile import RoadError, RoadProfile
 

@@ -16,11 +16,12 @@ from scipy import optimize
 
 from ._physics import ACT0, AUX_DEFL, AUX_FT, N_ACT, N_AUX, N_STATES, bus_derivatives, rig_derivatives
 from .parameters import ActuatorPacked, BusPacked
+from .errors import ToolkitError
 
 __all__ = ["BusEquilibrium", "RigEquilibrium", "bus_equilibrium", "rig_equilibrium", "EquilibriumError"]
 
 
-class EquilibriumError(RuntimeError):
+class EquilibriumError(ToolkitError, RuntimeError):
     """The static equilibrium could not be found (the parameters cannot carry the load)."""
 
 

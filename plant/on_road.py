@@ -11,17 +11,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rpc.signals import TimeHistory
+from .signals import TimeHistory
 
 from . import _physics as ph
 from .channels import ROAD_CHANNELS, ROAD_UNITS
 from .equilibrium import bus_equilibrium
 from .parameters import BusParameters, default_bus, default_rig_settings, pack_bus
+from .errors import ToolkitError
 
 __all__ = ["RoadResult", "simulate_road", "RoadSimulationError"]
 
 
-class RoadSimulationError(RuntimeError):
+class RoadSimulationError(ToolkitError, RuntimeError):
     """The on-the-road run became unphysical (NaN)."""
 
 
@@ -77,7 +78,7 @@ def simulate_road(wheel_inputs: TimeHistory | np.ndarray, *, fs: float | None = 
     h = 1.0 / fs_sim
     t_end = (data.shape[1] - 1) / fs_in
     n = int(np.floor(t_end * fs_sim + 1e-9))
-    from innerloop.references import sample_quintic   # the drive interpolation, shared
+    from .drive import sample_quintic   # the drive interpolation, shared with the rig
 
     s = sample_quintic(data, fs_in, 2.0 * fs_sim, 2 * n + 1)     # half-step grid, time-major
     w = np.ascontiguousarray(s[:, :, 0]).ravel()

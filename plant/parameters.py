@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+from .errors import ToolkitError
 
 __all__ = [
     "ParameterError", "BusParameters", "ActuatorParameters", "RigSettings", "DriveLimits",
@@ -30,7 +31,7 @@ __all__ = [
 ]
 
 
-class ParameterError(ValueError):
+class ParameterError(ToolkitError, ValueError):
     """A parameter file is malformed or holds an impossible value."""
 
 

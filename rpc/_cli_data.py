@@ -21,7 +21,7 @@ import click
 from .io import errors as _errors
 from .io import formats, hdf5, rpc3
 from .io import read_csv
-from .signals import SignalError, TimeHistory
+from plant.signals import SignalError, TimeHistory
 
 __all__ = ["validate_cmd", "convert_cmd", "EXIT_INVALID", "EXIT_EXISTS"]
 

@@ -1,6 +1,6 @@
 """``rpc identify``: MIMO FRF of the simulated rig with one inner loop (issue 5).
 
-A thin command over :mod:`identification.rig_identification`.  Exit codes: 0 success, 1 bad input
+A thin command over :mod:`rpc.identify`.  Exit codes: 0 success, 1 bad input
 or a failed identification (one line on stderr, no output file), 2 usage error (click),
 3 the output exists and ``--force`` was not given.
 """
@@ -50,7 +50,7 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
                  estimator, responses, seed, no_plots, output, force, as_json) -> None:
     """Identify the rig's MIMO FRF from the four drives to the responses; write it to OUTPUT."""
     from identification import IdentificationError
-    from identification.rig_identification import identify_rig, parse_band, write_identification
+    from .identify import identify_rig, parse_band, write_identification
     from plant.channels import SPINDLE_CHANNELS
     from rpc.io.errors import FileFormatError, OutputExistsError
 

@@ -72,7 +72,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                 as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from identification import IdentificationError
-    from identification.rig_identification import parse_band
+    from .identify import parse_band
 
     from .io.errors import FileFormatError
     from .iteration import IterationError, iterate, prepare_target

@@ -56,7 +56,7 @@ def bench_drive(duration: float, speed_mps: float = 55 * 0.44704, seed: int | No
     n = int(round(duration * wi.fs)) + 1
     if wi.n_samples < n:
         raise ValueError(f"bench drive is {wi.duration:.1f} s, shorter than {duration} s")
-    from rpc.signals import TimeHistory
+    from plant.signals import TimeHistory
 
     return TimeHistory(wi.data[:, :n], wi.fs, wi.names, wi.units, meta=wi.meta)
 

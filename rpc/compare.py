@@ -25,7 +25,8 @@ import numpy as np
 from plant.channels import CORNERS
 
 from ._json import jsonable
-from .signals import TimeHistory
+from plant.signals import TimeHistory
+from plant.errors import ToolkitError
 
 __all__ = ["CompareError", "CompareResult", "run_compare", "run_metrics", "drive_vs_road",
            "speed_label", "speed_target", "TOLERANCES", "DEFAULT_MAX_ITER", "DEFAULT_FLOOR_TOL"]
@@ -39,7 +40,7 @@ STALL_RATIO = 0.9              # a last contraction above this: the error has st
 Progress = Callable[[str], None]
 
 
-class CompareError(ValueError):
+class CompareError(ToolkitError, ValueError):
     """Bad options for the comparison."""
 
 
@@ -154,7 +155,7 @@ def drive_vs_road(drive: np.ndarray, road: np.ndarray, fs: float,
 # -- one task: identify once, both methods --------------------------------------------------------
 def _task(job: dict[str, Any]) -> dict[str, Any]:
     """Identify the rig (controller, target) and run every method on that FRF (worker process)."""
-    from identification.rig_identification import identify_rig, write_identification
+    from .identify import identify_rig, write_identification
 
     from ._cli_iterate import _has_wheel_inputs, _read_target
     from .iteration import iterate, prepare_target

@@ -30,7 +30,8 @@ import numpy as np
 from plant.channels import CORNERS, SPINDLE_CHANNELS, drive_channels
 from plant.parameters import default_rig_settings
 
-from .signals import TimeHistory, resample_history
+from plant.signals import TimeHistory, resample_history
+from plant.errors import ToolkitError
 
 __all__ = ["IterationResult", "IterationError", "iterate", "check_drive", "metrics",
            "prepare_target", "LIMITS", "FS", "DAMAGE_EXPONENTS"]
@@ -57,7 +58,7 @@ Progress = Callable[[str], None]
 Simulate = Callable[[TimeHistory], TimeHistory]
 
 
-class IterationError(ValueError):
+class IterationError(ToolkitError, ValueError):
     """Bad input to the iteration (target, channels, FRF, options, state file)."""
 
 
@@ -134,7 +135,7 @@ def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
                 limits: Mapping[str, float] | None = None) -> dict[str, Any]:
     """Peak position, velocity and acceleration of a drive (4, n) against ``limits``
     (default :data:`LIMITS`)."""
-    from innerloop.references import drive_peaks
+    from plant.drive import drive_peaks
 
     L = dict(LIMITS, **(limits or {}))
     pos, vel, acc = drive_peaks(drive, fs)
@@ -421,7 +422,7 @@ def iterate(target: TimeHistory, *, controller: Any = "nlc", frf: Any = None, me
     else:
         parts = _frf_parts(frf) if frf is not None else None
         if parts is None:
-            from identification.rig_identification import identify_rig
+            from .identify import identify_rig
 
             say(f"identifying the rig ({controller}) ...")
             ident = identify_rig(rig if rig is not None else controller, target=identify_target, excitation="multisine",

@@ -6,7 +6,7 @@ dynamics, parameter errors in the NLC's model).  Every grid point is an independ
 (:func:`run_point`): make the road target with that vehicle, play the road's wheel inputs on the
 rig to measure the inner loop's tracking error (Euclidean load-plate error per actuator, as
 :meth:`innerloop.RigResult.tracking_error` and the paper's Table 1), identify the rig
-(:func:`identification.rig_identification.identify_rig`, multisine BLA: its nonlinear distortion
+(:func:`rpc.identify.identify_rig`, multisine BLA: its nonlinear distortion
 level), iterate the drives (:func:`rpc.iteration.iterate`) and compute the outer loop's figures
 (:func:`rpc.compare.run_metrics`: iterations to 5 % and 2 %, contraction, error floor).
 
@@ -35,6 +35,7 @@ import numpy as np
 from plant.channels import CORNERS
 
 from ._json import jsonable
+from plant.errors import ToolkitError
 
 __all__ = ["StudyError", "StudySpec", "StudyResult", "load_study", "parse_study", "run_point",
            "run_study", "read_results", "point_key", "RESULTS_FILE", "RESULTS_KIND"]
@@ -47,7 +48,7 @@ MAX_POINTS = 2000
 Progress = Callable[[str], None]
 
 
-class StudyError(ValueError):
+class StudyError(ToolkitError, ValueError):
     """A study file or option is malformed or holds an impossible value."""
 
 
@@ -344,7 +345,7 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
     point with ``status = "failed"`` and the reason in ``message`` (it is not retried).
     """
     from identification import IdentificationError
-    from identification.rig_identification import identify_rig
+    from .identify import identify_rig
     from innerloop import RigLimitError
     from plant.equilibrium import EquilibriumError
     from plant.on_road import RoadSimulationError
@@ -478,7 +479,7 @@ def warm_kernels() -> None:
     from plant.on_road import simulate_road
     from plant.parameters import default_actuator
 
-    from .signals import TimeHistory
+    from plant.signals import TimeHistory
 
     z = TimeHistory(np.zeros((4, 64)), 1024.0, drive_channels(), ("m",) * 4)
     Rig(NLC.paper_road()).simulate(z)

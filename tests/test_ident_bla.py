@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from identification import IdentificationError, estimate_bla, multisine
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 from lti_truth import FS, exact_frf, modal_system, simulate  # noqa: E402
 N = 1024  # samples per period: line spacing 0.098 Hz, period 10.24 s

@@ -10,7 +10,7 @@ import pytest
 import scipy.signal
 
 from identification import IdentificationError, cross_spectra, default_nperseg, estimate_frf, random_noise
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 from lti_truth import FS, exact_frf, modal_system, simulate  # noqa: E402
 BAND = (0.5, 30.0)  # excitation band, Hz

@@ -16,7 +16,7 @@ from click.testing import CliRunner
 
 from identification import IdentificationError
 from identification._rig_linear import linearise_rig
-from identification.rig_identification import (check_drive_limits, format_linearity_table,
+from rpc.identify import (check_drive_limits, format_linearity_table,
                                                identify_rig, linearity_table, parse_band,
                                                plan_excitation, write_identification)
 from plant.channels import SPINDLE_CHANNELS
@@ -125,7 +125,7 @@ def test_limits_scale_the_drive_down():
 
 
 def test_check_drive_limits_figures():
-    from rpc.signals import TimeHistory
+    from plant.signals import TimeHistory
 
     t = np.arange(2048) / 1024
     x = np.vstack([0.2 * np.sin(2 * np.pi * 0.5 * t)] * 4)       # 200 mm: beyond the stroke
@@ -136,7 +136,7 @@ def test_check_drive_limits_figures():
 def test_plan_from_target(tmp_path):
     """With a target the level is the wheel inputs' in-band rms and the shape their PSD."""
     from rpc.io import write_signals
-    from rpc.signals import TimeHistory
+    from plant.signals import TimeHistory
 
     rng = np.random.default_rng(0)
     fs = 1024

@@ -18,7 +18,7 @@ from click.testing import CliRunner
 
 from rpc._cli_data import EXIT_EXISTS, EXIT_INVALID, convert_cmd, validate_cmd
 from rpc.io import hdf5, read_csv, read_rpc3, read_rpc3_header, write_csv, write_frf, write_run, write_signals
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 
 @pytest.fixture

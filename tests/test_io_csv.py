@@ -10,7 +10,7 @@ import pytest
 
 from rpc.io.csv import TIME_TOLERANCE, read_csv, write_csv
 from rpc.io.errors import CSVError, OutputExistsError, SignalDataError
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ from rpc.io.errors import (
     SignalDataError,
     UnsupportedFormatError,
 )
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 
 @pytest.fixture

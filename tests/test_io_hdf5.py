@@ -30,7 +30,7 @@ from rpc.io.hdf5 import (
     write_run,
     write_signals,
 )
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 
 def make_th(rng: np.random.Generator, n_ch: int = 3, n: int = 500, fs: float = 512.0,

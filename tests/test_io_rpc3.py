@@ -21,7 +21,7 @@ import pytest
 
 from rpc.io.errors import FileFormatError, OutputExistsError, RPC3Error, SignalDataError
 from rpc.io.rpc3 import INT16_MAX_COUNTS, read_rpc3, read_rpc3_header, write_rpc3
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 REAL = "rpc3/pyRPC3_test1.rsp"
 

@@ -13,7 +13,7 @@ from scipy import signal
 from identification._frf import FrequencyResponse
 from plant.channels import SPINDLE_CHANNELS, drive_channels
 from rpc.iteration import IterationError, iterate
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 FS = 1024.0
 OMEGA = 2 * np.pi * np.array([1.5, 1.7, 2.0, 2.3])        # "wheel" poles of the stand-in (rad/s)
@@ -179,7 +179,7 @@ def test_bad_targets_refused(make, text):
 def test_target_at_other_rate_is_resampled():
     rig = LinearRig()
     t = _target(rig)
-    from rpc.signals import resample_history
+    from plant.signals import resample_history
     t2 = resample_history(t, 2048.0)
     res = iterate(t2, frf=rig.frf(), simulate=rig, tol_pct=1.0, max_iter=3)
     assert res.converged and res.drive.fs == FS
@@ -242,9 +242,9 @@ def short_road_target():
 
 
 def test_nlc_converged_drive_matches_target(short_road_target):
-    from identification.rig_identification import identify_rig
+    from rpc.identify import identify_rig
     from innerloop import Rig, controller_from_name
-    from rpc.signals import resample_history
+    from plant.signals import resample_history
 
     tg = short_road_target.responses
     frf = identify_rig("nlc", band=(0.5, 50.0), seed=0, n_realisations=2).frf

@@ -94,7 +94,7 @@ def test_uniform_table_reproduces_breakpoints():
 
 
 def test_drive_limits_live_in_rig_toml_and_are_what_identification_and_iteration_use(tmp_path):
-    from identification.rig_identification import STROKE_MARGIN, VELOCITY_LIMIT
+    from rpc.identify import STROKE_MARGIN, VELOCITY_LIMIT
     from rpc.iteration import LIMITS
 
     lim = load_rig_settings().drive_limits

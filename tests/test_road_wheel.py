@@ -13,7 +13,7 @@ from plant.road import (
     wheel_input_velocities,
     wheel_inputs,
 )
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 
 
 @pytest.fixture(scope="module")

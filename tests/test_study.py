@@ -17,7 +17,7 @@ from plant.channels import drive_channels
 from plant.parameters import ParameterError, default_actuator, default_bus, scaled_actuator, scaled_bus
 from rpc.cli import main
 from rpc.io import validate
-from rpc.signals import TimeHistory
+from plant.signals import TimeHistory
 from rpc.study import StudyError, parse_study, read_results, run_point, run_study, warm_kernels
 
 # tiny points: 100 m road (4 s at 55 mph), 2 multisine realisations of 2 s, 3 iterations

@@ -17,7 +17,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..signals import SignalError, TimeHistory
+from plant.signals import SignalError, TimeHistory
 from .errors import PathLike, SignalDataError
 
 __all__ = ["check_signal", "stack_channels", "make_timehistory"]

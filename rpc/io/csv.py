@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ..signals import TimeHistory
+from plant.signals import TimeHistory
 from ._atomic import atomic_output
 from ._checks import check_signal, make_timehistory
 from .errors import CSVError, PathLike

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 from typing import Union
+from plant.errors import ToolkitError
 
 __all__ = [
     "FileFormatError",
@@ -44,7 +45,7 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-class FileFormatError(ValueError):
+class FileFormatError(ToolkitError, ValueError):
     """A file's content is malformed, inconsistent or unsupported.
 
     Parameters
@@ -95,7 +96,7 @@ class SignalDataError(FileFormatError):
     missing units, duplicate names."""
 
 
-class OutputExistsError(FileExistsError):
+class OutputExistsError(ToolkitError, FileExistsError):
     """A writer refused to replace an existing file because ``force`` was False."""
 
     def __init__(self, path: PathLike) -> None:

@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Any, Literal
 
-from ..signals import TimeHistory
+from plant.signals import TimeHistory
 from .csv import read_csv, write_csv
 from .errors import PathLike, UnsupportedFormatError
 from .hdf5 import read_timehistory, write_signals

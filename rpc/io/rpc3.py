@@ -36,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .. import __version__
-from ..signals import TimeHistory
+from plant.signals import TimeHistory
 from ._atomic import atomic_output
 from ._checks import check_signal, make_timehistory
 from .errors import PathLike, RPC3Error

@@ -20,14 +20,11 @@ import numpy as np
 
 from plant.channels import RIG_CHANNELS, SPINDLE_CHANNELS, drive_channels
 from plant.parameters import default_rig_settings
-from rpc._json import jsonable
-from rpc.signals import TimeHistory, resample_history
+from plant.signals import TimeHistory, resample_history
+from identification import (Excitation, FrequencyResponse, IdentificationError, estimate_bla,
+                            estimate_frf, multisine, random_noise)
 
-from ._errors import IdentificationError
-from ._estimators import estimate_frf
-from ._bla import estimate_bla
-from ._excitation import Excitation, multisine, random_noise
-from ._frf import FrequencyResponse
+from ._json import jsonable
 
 if TYPE_CHECKING:
     from innerloop import Rig
@@ -100,7 +97,7 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
     else:
         from scipy import signal as sps
 
-        from rpc.io import read_signals
+        from .io import read_signals
 
         if isinstance(target, TimeHistory):
             wi, name = target, "wheel inputs"
@@ -179,7 +176,7 @@ def check_drive_limits(drive: TimeHistory, half_stroke: float) -> dict[str, Any]
     within a few % of it below 50 Hz).  Returns the figures and ``scale`` (<= 1), the factor that
     brings both within ``STROKE_MARGIN * half_stroke`` and ``VELOCITY_LIMIT``.
     """
-    from innerloop.references import drive_peaks
+    from plant.drive import drive_peaks
 
     x = drive.data
     peak, vel, _ = drive_peaks(x, drive.fs)
@@ -419,7 +416,7 @@ def write_identification(result: RigIdentification, path: str | Path, *, force: 
     Plots: ``<stem>_frf.png`` (magnitude/phase grid), ``<stem>_coherence.png`` and, for a BLA,
     ``<stem>_distortion.png``.  Returns (path, plot paths).
     """
-    from rpc.io import write_frf
+    from .io import write_frf
 
     arr = result.frf.to_arrays()
     extras = {k: arr[k] for k in ("coherence", "multiple_coherence", "noise_var", "distortion_var")
@@ -441,7 +438,7 @@ def _plots(result: RigIdentification, path: Path) -> list[str]:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from ._plots import plot_coherence, plot_distortion, plot_frf
+    from identification import plot_coherence, plot_distortion, plot_frf
 
     stem = path.with_suffix("")
     title = f"rig FRF, {result.controller_description}, {result.excitation}"

@@ -1,0 +1,169 @@
+"""Named, unit-carrying multichannel time histories.
+
+Every signal in the toolkit travels as a :class:`TimeHistory`: a
+``(n_channels, n_samples)`` array (time last, see ``docs/conventions.md``),
+its sample rate ``fs`` in Hz, one name and one unit per channel, and a
+free-form metadata mapping.  Simulators return them, file readers and
+writers take and give them, identification and iteration consume them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .errors import ToolkitError
+
+__all__ = ["TimeHistory", "SignalError", "resample_history"]
+
+
+class SignalError(ToolkitError, ValueError):
+    """A time history is malformed (shape, sample rate, names, values)."""
+
+
+@dataclass(frozen=True)
+class TimeHistory:
+    """A multichannel, uniformly sampled time history.
+
+    Parameters
+    ----------
+    data : ndarray, shape (n_channels, n_samples)
+        Samples in the units of ``units`` (SI unless a unit says otherwise).
+    fs : float
+        Sample rate in Hz (> 0).
+    names : sequence of str, length n_channels
+        Unique channel names, e.g. ``"spindle_FL_acc"``.
+    units : sequence of str, length n_channels
+        Unit of each channel, e.g. ``"m/s^2"``.
+    t0 : float, optional
+        Time of the first sample in s (default 0).
+    meta : mapping, optional
+        Free-form metadata (road, speed, parameter file and hash, ...).
+    """
+
+    data: np.ndarray
+    fs: float
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    t0: float = 0.0
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        data = np.asarray(self.data, dtype=float)
+        if data.ndim == 1:
+            data = data[np.newaxis, :]
+        if data.ndim != 2:
+            raise SignalError(f"data must be (n_channels, n_samples), got shape {data.shape}")
+        names = tuple(str(n) for n in self.names)
+        units = tuple(str(u) for u in self.units)
+        fs = float(self.fs)
+        if not np.isfinite(fs) or fs <= 0:
+            raise SignalError(f"fs={self.fs!r} must be a positive, finite sample rate in Hz")
+        if len(names) != data.shape[0]:
+            raise SignalError(f"{len(names)} channel names for {data.shape[0]} channels")
+        if len(units) != data.shape[0]:
+            raise SignalError(f"{len(units)} channel units for {data.shape[0]} channels")
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise SignalError(f"duplicate channel names: {dup}")
+        object.__setattr__(self, "data", data)
+        object.__setattr__(self, "fs", fs)
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "units", units)
+        object.__setattr__(self, "t0", float(self.t0))
+        object.__setattr__(self, "meta", dict(self.meta))
+
+    # -- shape -----------------------------------------------------------
+    @property
+    def n_channels(self) -> int:
+        return self.data.shape[0]
+
+    @property
+    def n_samples(self) -> int:
+        return self.data.shape[1]
+
+    @property
+    def duration(self) -> float:
+        """Record length in s (n_samples / fs)."""
+        return self.n_samples / self.fs
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times in s, shape (n_samples,)."""
+        return self.t0 + np.arange(self.n_samples) / self.fs
+
+    # -- channel access --------------------------------------------------
+    def index(self, name: str) -> int:
+        """Position of channel ``name``; raises KeyError naming the known channels."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown channel {name!r}; known: {', '.join(self.names)}") from None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """Samples of one channel by name, shape (n_samples,)."""
+        return self.data[self.index(name)]
+
+    def unit(self, name: str) -> str:
+        return self.units[self.index(name)]
+
+    def select(self, names: Iterable[str]) -> "TimeHistory":
+        """A new TimeHistory holding only ``names``, in that order."""
+        names = list(names)
+        idx = [self.index(n) for n in names]
+        return TimeHistory(self.data[idx], self.fs, tuple(names),
+                           tuple(self.units[i] for i in idx), self.t0, self.meta)
+
+    def with_meta(self, **meta: Any) -> "TimeHistory":
+        """A copy with ``meta`` merged into the metadata."""
+        merged = dict(self.meta)
+        merged.update(meta)
+        return TimeHistory(self.data, self.fs, self.names, self.units, self.t0, merged)
+
+    def check_finite(self, what: str = "signal") -> None:
+        """Raise SignalError naming the first channel holding NaN or Inf."""
+        bad = ~np.isfinite(self.data)
+        if bad.any():
+            ch, k = np.argwhere(bad)[0]
+            raise SignalError(f"{what}: channel {self.names[ch]!r} has a non-finite value "
+                              f"at sample {k} (t = {self.t0 + k / self.fs:.4f} s)")
+
+    @staticmethod
+    def stack(histories: Sequence["TimeHistory"]) -> "TimeHistory":
+        """Channels of several histories with equal fs and length, side by side."""
+        if not histories:
+            raise SignalError("nothing to stack")
+        fs = histories[0].fs
+        n = histories[0].n_samples
+        for h in histories:
+            if h.fs != fs or h.n_samples != n:
+                raise SignalError("stacked histories need equal fs and length")
+        meta: dict[str, Any] = {}
+        for h in histories:
+            meta.update(h.meta)
+        return TimeHistory(np.vstack([h.data for h in histories]), fs,
+                           sum((h.names for h in histories), ()),
+                           sum((h.units for h in histories), ()), histories[0].t0, meta)
+
+
+def resample_history(th: TimeHistory, fs: float) -> TimeHistory:
+    """``th`` resampled to ``fs`` Hz by a zero-phase polyphase FIR (scipy ``resample_poly``).
+
+    The anti-alias filter is scipy's Kaiser-windowed sinc (beta 8: stop-band below -80 dB) with its
+    cut-off at the lower Nyquist frequency; e.g. 5000 Hz -> 1024 Hz (factor 128/625).  The ratio must
+    be rational with a denominator up to 1000.
+    """
+    from fractions import Fraction
+
+    from scipy import signal
+
+    frac = Fraction(fs / th.fs).limit_denominator(1000)
+    if frac <= 0 or abs(float(frac) - fs / th.fs) > 1e-9:
+        raise SignalError(f"cannot resample {th.fs:g} Hz to {fs:g} Hz with a rational factor")
+    data = signal.resample_poly(th.data, frac.numerator, frac.denominator, axis=1,
+                                window=("kaiser", 8.0), padtype="line")
+    meta = dict(th.meta)
+    meta["resampled_from_hz"] = th.fs
+    return TimeHistory(data, fs, th.names, th.units, th.t0, meta)

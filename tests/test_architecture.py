@@ -1,0 +1,142 @@
+"""The packages stack one way: plant <- innerloop <- identification <- rpc.
+
+Every import statement in the four packages is read from the source (module level and inside
+functions alike): none may reach a package above its own, and no two modules may import each
+other in a circle (module-level imports; a lazy import inside a function still counts for the
+direction rule).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = ("plant", "innerloop", "identification", "rpc")
+RANK = {name: k for k, name in enumerate(LAYERS)}
+
+
+def _module_name(path: Path, root: Path = ROOT) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports(path: Path, root: Path = ROOT) -> list[tuple[str, int, bool]]:
+    """(imported module, line, at module level) for every import statement of ``path``."""
+    mod = _module_name(path, root)
+    package = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
+    tree = ast.parse(path.read_text(), filename=str(path))
+    top_level = {id(node) for node in tree.body}
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[:len(package) - (node.level - 1)]
+                stem = ".".join(base + ([node.module] if node.module else []))
+                # "from . import x": x may be a module of the package
+                names = [f"{stem}.{a.name}" for a in node.names] if not node.module else [stem]
+            else:
+                names = [node.module or ""]
+        else:
+            continue
+        for name in names:
+            if name.split(".")[0] in RANK:
+                out.append((name, node.lineno, id(node) in top_level))
+    return out
+
+
+def _sources() -> list[Path]:
+    return sorted(p for layer in LAYERS for p in (ROOT / layer).rglob("*.py"))
+
+
+def test_the_four_packages_exist() -> None:
+    for layer in LAYERS:
+        assert (ROOT / layer / "__init__.py").is_file(), layer
+    assert len(_sources()) > 40
+
+
+def _upward(paths: list[Path], root: Path = ROOT) -> list[str]:
+    upward = []
+    for path in paths:
+        here = RANK[path.relative_to(root).parts[0]]
+        for name, line, _ in _imports(path, root):
+            if RANK[name.split(".")[0]] > here:
+                upward.append(f"{path.relative_to(root)}:{line} imports {name}")
+    return upward
+
+
+def test_no_import_runs_back_up() -> None:
+    upward = _upward(_sources())
+    assert upward == [], "imports that run from a lower package up:\n" + "\n".join(upward)
+
+
+def _resolve(name: str, modules: set[str]) -> str | None:
+    """The module an imported name lives in (``a.b.c`` may be the attribute ``c`` of ``a.b``)."""
+    while name:
+        if name in modules:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def test_no_circular_imports() -> None:
+    modules = {_module_name(p): p for p in _sources()}
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for mod, path in modules.items():
+        for name, _, _top in _imports(path):
+            target = _resolve(name, set(modules))
+            if target is not None and target != mod:
+                # a package's __init__ importing its own submodules is how a package is built,
+                # not a circle; the submodules must not import the package back
+                if mod and target.startswith(mod + ".") and path.name == "__init__.py":
+                    continue
+                graph[mod].add(target)
+    cycles: list[list[str]] = []
+    state: dict[str, int] = {}
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                cycles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, stack)
+        stack.pop()
+        state[node] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+    assert cycles == [], "import circles:\n" + "\n".join(" -> ".join(c) for c in cycles)
+
+
+@pytest.mark.parametrize("layer", LAYERS)
+def test_each_package_imports_without_the_ones_above(layer: str) -> None:
+    """Importing a package loads none of the packages above it."""
+    import subprocess
+    import sys
+
+    above = [p for p in LAYERS if RANK[p] > RANK[layer]]
+    code = (f"import sys, {layer}\n"
+            f"bad = [m for m in sys.modules if m.split('.')[0] in {above!r}]\n"
+            "assert not bad, bad\n")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_checker_sees_an_upward_import(tmp_path: Path) -> None:
+    """The checker itself: a lazy upward import inside a function, and a relative one, are found."""
+    (tmp_path / "plant").mkdir()
+    (tmp_path / "identification").mkdir()
+    lazy = tmp_path / "plant" / "x.py"
+    lazy.write_text("def f():\n    from rpc.io import read_frf\n    return read_frf\n")
+    rel = tmp_path / "identification" / "y.py"
+    rel.write_text("from ..rpc import io\nimport innerloop\n")
+    found = _upward([lazy, rel], tmp_path)
+    assert found == ["plant/x.py:2 imports rpc.io", "identification/y.py:1 imports rpc"]
