@@ -36,11 +36,18 @@ class ParameterError(ToolkitError, ValueError):
 
 
 def data_dir() -> Path:
-    """Folder holding the shipped parameter files (``$RPC_DATA_DIR`` overrides it)."""
+    """Folder holding the shipped parameter files (``$RPC_DATA_DIR`` overrides it).
+
+    Installed from a wheel or ``pip install .``, the repository's ``data/`` folder travels inside
+    the package as ``plant/data`` (pyproject.toml maps the package ``plant.data`` to ``data/``);
+    in a source checkout or an editable install it is ``data/`` beside the packages.
+    """
     env = os.environ.get("RPC_DATA_DIR")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "data"
+    here = Path(__file__).resolve().parent
+    installed = here / "data"
+    return installed if (installed / "rig.toml").is_file() else here.parent / "data"
 
 
 def file_hash(path: str | os.PathLike) -> str:

@@ -117,6 +117,50 @@ def _figures(res: CompareResult, out: Path) -> dict[str, list[str]]:
     return figs
 
 
+def _first_difference(a: list[float], b: list[float]) -> int | None:
+    """First iteration (1-based) at which two error sequences differ (relative 1e-9), else None."""
+    for k, (x, y) in enumerate(zip(a, b), 1):
+        if abs(x - y) > 1e-9 * max(abs(x), abs(y), 1e-300):
+            return k
+    return None
+
+
+def _why_not_half(rs: list[dict], gain: float) -> list[str]:
+    """One bullet per (controller, speed): where the two laws start, how their first step
+    contracts, where they part, and what halving classic's counts would take."""
+    by = {(r["controller"], r["speed"], r["method"]): r for r in rs}
+    lines = []
+    for (c, sp, m), cl in by.items():
+        im = by.get((c, sp, "improved"))
+        if m != "classic" or im is None or not cl["worst_error_pct"] or not im["worst_error_pct"]:
+            continue
+        ec, ei = cl["worst_error_pct"], im["worst_error_pct"]
+        text = (f"* {c.upper()} {sp}: u0 = H⁺ yt with the identified FRF gives a worst error of "
+                f"{ec[0]:.2f} % (classic) and {ei[0]:.2f} % (improved)")
+        if len(ec) > 1 and len(ei) > 1:
+            text += (f"; the first step (gain β = {gain:g} for both laws) contracts it by "
+                     f"{ec[1] / ec[0]:.2f} (classic) and {ei[1] / ei[0]:.2f} (improved), "
+                     f"against 1 − β = {1 - gain:.2f}")
+        part = _first_difference(ec, ei)
+        text += (f"; the laws part at iteration {part}." if part is not None and part > 1 else
+                 "; the laws differ from iteration 1." if part == 1 else "; the laws never part.")
+        for tol in TOLERANCES:
+            n = cl[f"iterations_to_{tol:g}pct"]
+            if n is None:
+                continue
+            half = n // 2
+            if half < 1:
+                continue
+            if half == 1:
+                need = f"u0 itself within {tol:g} %"
+            else:
+                need = (f"iteration {half} within {tol:g} %, i.e. a contraction of "
+                        f"{(tol / ec[0]) ** (1 / (half - 1)):.2f} per iteration from u0")
+            text += f" Halving classic's {n} iterations to {tol:g} % would need {need}."
+        lines.append(text)
+    return lines
+
+
 def write_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc compare") -> Path:
     """Draw the figures and write ``out_dir/report.md``; returns its path."""
     out = Path(out_dir)
@@ -152,18 +196,8 @@ def write_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc
         L.append(f"* {h['controller'].upper()} {h['speed']}, {h['tol_pct']:g} %: classic {_n(h['classic'])}, "
                  f"improved {_n(h['improved'])} → {'holds' if h['holds'] else 'does not hold'}")
     if not g["improved_half_holds"] and g["improved_half_of_classic"]:
-        L += ["", "Why not (see the per-iteration errors below): iteration 1 plays u0 = H⁺ yt with the "
-              "identified FRF for both laws, so both start from the same error, set by the "
-              "identified FRF's error (BLA distortion, and the multisine's operating point is not the "
-              "road's). Iteration 2 is, for both laws, a step of gain β = 0.5 with the identified FRF "
-              "(the improved law has no (Δu, Δy) pair to update the FRF with until two drives have "
-              "been played, and its step grows only from the third iteration; its per-line gain can "
-              "only lower the step): both contract by about 1 − β ≈ 0.45-0.5. The laws part only "
-              "from iteration 3 on. Halving classic's 4 iterations to 5 % would need iteration 2 "
-              "within 5 %, i.e. a first step contracting ~0.2 instead of ~0.45; halving its 5-6 to "
-              "2 % would need iteration 3 within 2 %. Both laws share those first two iterations, so "
-              "the goal cannot hold with this start; a larger first gain (β near 1) or a better "
-              "identified FRF (identification at the road's operating point) would be needed."]
+        L += ["", "Why not (computed from the per-iteration errors below):", ""]
+        L += _why_not_half(rs, s["gain"])
     L += ["", "## Worst-channel error per iteration", "", "| controller | speed | method | worst error % per iteration |",
           "|---|---|---|---|"]
     for r in rs:

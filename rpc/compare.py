@@ -25,17 +25,17 @@ import numpy as np
 from plant.channels import CORNERS
 
 from ._json import jsonable
+from .pipeline import TOLERANCES, band_limit, drive_vs_road, iterations_to, run_metrics
 from plant.signals import TimeHistory
 from plant.errors import ToolkitError
 
-__all__ = ["CompareError", "CompareResult", "run_compare", "run_metrics", "drive_vs_road",
-           "speed_label", "speed_target", "TOLERANCES", "DEFAULT_MAX_ITER", "DEFAULT_FLOOR_TOL"]
+__all__ = ["CompareError", "CompareResult", "run_compare", "speed_label", "speed_target",
+           "DEFAULT_MAX_ITER", "DEFAULT_FLOOR_TOL",
+           # the figures of merit live in rpc.pipeline; re-exported here
+           "run_metrics", "iterations_to", "band_limit", "drive_vs_road", "TOLERANCES"]
 
-TOLERANCES = (5.0, 2.0)        # % rms error the counts are reported for
 DEFAULT_MAX_ITER = 10
 DEFAULT_FLOOR_TOL = 0.5        # % : the runs go on below 2 % to find the floor, stop at this
-FLOOR_MARGIN = 1.1             # "at the floor": within 10 % of the lowest error reached
-STALL_RATIO = 0.9              # a last contraction above this: the error has stalled
 
 Progress = Callable[[str], None]
 
@@ -81,84 +81,12 @@ def _target_label(path: str) -> str:
         return "target"
 
 
-# -- figures of merit (pure functions of a run's numbers) --------------------------------------
-def iterations_to(worst: Sequence[float], tol: float) -> int | None:
-    """First iteration (1-based; u0 is 1) whose worst-channel error is <= ``tol``; None if none."""
-    for k, e in enumerate(worst, 1):
-        if e <= tol:
-            return k
-    return None
-
-
-def run_metrics(history: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Counts, contraction and floor from an :class:`~rpc.iteration.IterationResult` history.
-
-    ``contraction_per_iteration[k-1]`` = worst error of iteration k+1 / that of iteration k.
-    The floor is the lowest worst-channel error; the floor is "reached" at the first iteration
-    within ``FLOOR_MARGIN`` of it, and ``contraction`` is the geometric mean of the ratios up to
-    that iteration: (e_reach / e_1)^(1 / (reach - 1)).  ``stalled``: the last ratio is above
-    ``STALL_RATIO`` (the error no longer falls); otherwise the run stopped (tolerance or max-iter)
-    while still falling and the floor is an upper bound.
-    """
-    worst = [float(h["max_error_pct"]) for h in history]
-    ratios = [worst[k + 1] / worst[k] for k in range(len(worst) - 1) if worst[k] > 0]
-    out: dict[str, Any] = {
-        "iterations_played": len(worst),
-        "worst_error_pct": worst,
-        "error_pct": [dict(h["error_pct"]) for h in history],
-        "accepted": [bool(h.get("accepted", True)) for h in history],
-        "contraction_per_iteration": ratios,
-    }
-    for tol in TOLERANCES:
-        out[f"iterations_to_{tol:g}pct"] = iterations_to(worst, tol)
-    if not worst:
-        out.update(floor_pct=None, floor_iteration=None, floor_reached_at=None, contraction=None,
-                   stalled=None)
-        return out
-    floor = min(worst)
-    reach = next(k for k, e in enumerate(worst, 1) if e <= FLOOR_MARGIN * floor)
-    out["floor_pct"] = floor
-    out["floor_iteration"] = worst.index(floor) + 1
-    out["floor_reached_at"] = reach
-    out["contraction"] = (worst[reach - 1] / worst[0]) ** (1.0 / (reach - 1)) if reach > 1 else None
-    out["stalled"] = bool(ratios and ratios[-1] > STALL_RATIO)
-    return out
-
-
-def band_limit(x: np.ndarray, fs: float, band: tuple[float, float]) -> np.ndarray:
-    """Brick-wall band limit on the record's FFT (as the iteration does)."""
-    n = x.shape[-1]
-    X = np.fft.rfft(x, axis=-1)
-    f = np.fft.rfftfreq(n, 1 / fs)
-    X[..., (f < band[0]) | (f > band[1])] = 0
-    return np.fft.irfft(X, n=n, axis=-1)
-
-
-def drive_vs_road(drive: np.ndarray, road: np.ndarray, fs: float,
-                  band: tuple[float, float], trim_s: float = 0.0) -> dict[str, Any]:
-    """rms of (drive - wheel input) band-limited to ``band``, per corner: mm and % of the road's
-    band rms; ``trim_s`` leaves out that much at each end after band-limiting (the drive is one
-    period of an FFT, the road is not periodic: the ends differ most)."""
-    n = min(drive.shape[1], road.shape[1])
-    d = band_limit(drive[:, :n], fs, band)
-    r = band_limit(road[:, :n], fs, band)
-    m = int(round(trim_s * fs))
-    if m > 0 and n > 4 * m:
-        d, r = d[:, m:n - m], r[:, m:n - m]
-    diff = np.sqrt(np.mean((d - r) ** 2, axis=1))
-    rr = np.sqrt(np.mean(r ** 2, axis=1))
-    return {"rms_diff_mm": {c: float(v * 1e3) for c, v in zip(CORNERS, diff)},
-            "road_rms_mm": {c: float(v * 1e3) for c, v in zip(CORNERS, rr)},
-            "rms_diff_pct": {c: float(100 * a / max(b, 1e-300)) for c, a, b in zip(CORNERS, diff, rr)}}
-
-
-# -- one task: identify once, both methods --------------------------------------------------------
+# -- one task: identify once, every method -----------------------------------------------------
 def _task(job: dict[str, Any]) -> dict[str, Any]:
     """Identify the rig (controller, target) and run every method on that FRF (worker process)."""
-    from .identify import identify_rig, write_identification
-
-    from ._cli_iterate import _has_wheel_inputs, _read_target
-    from .iteration import iterate, prepare_target
+    from .iteration import prepare_target
+    from .pipeline import run_point
+    from .targets import read_target
 
     ctrl, lab, tpath, out = job["controller"], job["speed"], job["target"], Path(job["out"])
     tag = f"[{ctrl} {lab}]"
@@ -168,62 +96,37 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
             print(f"rpc compare: {tag} {m}", file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
-    target = _read_target(tpath)
-    shaped = tpath if tpath.lower().endswith((".h5", ".hdf5")) and _has_wheel_inputs(tpath) else None
-    say("identifying the rig ...")
-    ident = identify_rig(ctrl, target=shaped, excitation="multisine", band=job["band"], seed=0)
-    t_ident = time.perf_counter() - t0
-    frf_path, _ = write_identification(ident, out / f"frf_{ctrl}_{lab}.h5", force=True, plots=False)
-    yt = prepare_target(target)
-    fs = yt.fs
-    road = None
-    if shaped is not None:
-        from .io import read_signals
-
-        w = read_signals(tpath)["wheel_inputs"]
-        if w.fs == fs:
-            road = w.data
-    yt_band = band_limit(yt.data, fs, job["band"])
+    target = read_target(tpath)
+    point = run_point(target, ctrl, methods=job["methods"], gain=job["gain"], tol_pct=job["floor_tol"],
+                      max_iter=job["max_iter"], band=job["band"], frf_file=out / f"frf_{ctrl}_{lab}.h5",
+                      run_file=lambda method: out / f"run_{ctrl}_{method}_{lab}.h5", progress=say)
+    yt = prepare_target(target.responses)
+    fs, band = yt.fs, point.band
     runs = []
-    for method in job["methods"]:
-        t1 = time.perf_counter()
-        run_path = out / f"run_{ctrl}_{method}_{lab}.h5"
-        res = iterate(target, controller=ctrl, frf=ident.frf, method=method, gain=job["gain"],
-                      tol_pct=job["floor_tol"], max_iter=job["max_iter"], band=job["band"],
-                      state_path=run_path, progress=lambda m, me=method: say(f"{me} {m}"))
-        rec: dict[str, Any] = {"controller": ctrl, "speed": lab, "method": method,
+    for run in point.runs:
+        res = run.result
+        rec: dict[str, Any] = {"controller": ctrl, "speed": lab, "method": run.method,
                                "converged_to_floor_tol": res.converged, "limits_ok": res.limits_ok,
-                               "message": res.message, "run_file": str(run_path),
-                               "frf_file": str(frf_path), "target": tpath,
-                               "run_time_s": time.perf_counter() - t1,
-                               **run_metrics(res.history)}
-        final = None
-        if res.history:
-            # the result is the best drive played (the last one, or for the improved law the best
-            # accepted one): its errors are the entry whose drive was returned
-            best = min(range(len(res.history)), key=lambda i: res.history[i]["mean_error_pct"]) \
-                if method == "improved" and not res.history[-1]["accepted"] else len(res.history) - 1
-            final = res.history[best]
-        rec["final_error_pct"] = None if final is None else float(final["max_error_pct"])
-        rec["final_error_pct_per_channel"] = None if final is None else dict(final["error_pct"])
-        rec["drive_vs_road"] = rec["drive_vs_road_above_2hz"] = rec["drive_vs_road_inner"] = None
+                               "message": res.message, "run_file": str(run.run_file),
+                               "frf_file": str(point.frf_file), "target": tpath,
+                               "run_time_s": run.run_time_s,
+                               **{k: v for k, v in run.figures.items() if k != "max_current_ma"},
+                               "drive_vs_road": run.drive_vs_road,
+                               "drive_vs_road_above_2hz": run.drive_vs_road_above_2hz,
+                               "drive_vs_road_inner": run.drive_vs_road_inner}
         signals: dict[str, Any] = {}
         if res.drive is not None:
-            if road is not None:
-                rec["drive_vs_road"] = drive_vs_road(res.drive.data, road, fs, job["band"])
-                rec["drive_vs_road_above_2hz"] = drive_vs_road(res.drive.data, road, fs,
-                                                               (max(2.0, job["band"][0]), job["band"][1]))
-                rec["drive_vs_road_inner"] = drive_vs_road(res.drive.data, road, fs, job["band"], trim_s=1.0)
             signals = {"drive": res.drive.data.astype(np.float32),
-                       "response_band": band_limit(res.responses.data, fs, job["band"]).astype(np.float32)}
+                       "response_band": band_limit(res.responses.data, fs, band).astype(np.float32)}
         rec["_signals"] = signals
         runs.append(rec)
-    sig = {"target_band": yt_band.astype(np.float32), "channels": list(yt.names), "fs": fs,
-           "road": None if road is None else road.astype(np.float32)}
+    sig = {"target_band": band_limit(yt.data, fs, band).astype(np.float32), "channels": list(yt.names),
+           "fs": fs, "road": None if point.road is None else point.road.astype(np.float32)}
+    ident = point.identification
     return {"controller": ctrl, "speed": lab, "distortion_db": ident.distortion_db(),
-            "multiple_coherence_min": ident.multiple_coherence_min(), "identify_time_s": t_ident,
-            "frf_file": str(frf_path), "runs": runs, "signals": sig,
-            "task_time_s": time.perf_counter() - t0}
+            "multiple_coherence_min": ident.multiple_coherence_min(),
+            "identify_time_s": point.identify_time_s, "frf_file": str(point.frf_file), "runs": runs,
+            "signals": sig, "task_time_s": time.perf_counter() - t0}
 
 
 def _warm_kernels() -> None:

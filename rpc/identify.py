@@ -29,6 +29,8 @@ from ._json import jsonable
 if TYPE_CHECKING:
     from innerloop import Rig
 
+    from .targets import Target
+
 __all__ = ["RigIdentification", "ExcitationPlan", "identify_rig", "plan_excitation",
            "check_drive_limits", "rest_check", "write_identification", "linearity_table",
            "format_linearity_table", "parse_band", "DEFAULT_BAND", "DEFAULT_LEVEL_RMS",
@@ -78,7 +80,8 @@ class ExcitationPlan:
 
 
 def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
-                    target: str | Path | TimeHistory | None = None, fs: float = DEFAULT_FS) -> ExcitationPlan:
+                    target: "str | Path | TimeHistory | Target | None" = None,
+                    fs: float = DEFAULT_FS) -> ExcitationPlan:
     """Spectrum and level of the identification drive.
 
     Without a target: pink (PSD ~ 1/f, like a road's displacement at a steady speed, which falls
@@ -87,7 +90,8 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
     load plates must move roughly as the road does).  Its per-channel PSD (Welch, 4 s Hann
     segments, 0.25 Hz lines) in the band, smoothed over 1/3-octave bands, sets the spectrum, and
     its rms in the band (brick-wall band of the record's FFT, free of leakage) sets the level.  A numeric ``level`` overrides the rms of either.
-    ``target`` is a target file, or its wheel inputs themselves (a 4-channel TimeHistory, m).
+    ``target`` is a target file, a :class:`~rpc.targets.Target` read from one, or its wheel
+    inputs themselves (a 4-channel TimeHistory, m).
     """
     f_lo, f_hi = band
     if target is None:
@@ -97,17 +101,19 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
     else:
         from scipy import signal as sps
 
-        from .io import read_signals
+        from .targets import Target, read_target
 
         if isinstance(target, TimeHistory):
             wi, name = target, "wheel inputs"
             target = name
         else:
-            groups = read_signals(target)
-            if "wheel_inputs" not in groups:
-                raise IdentificationError(f"{target}: no 'wheel_inputs' group (groups: {', '.join(groups)}); "
-                                          "an rpc road target is needed to shape the excitation")
-            wi, name = groups["wheel_inputs"], f"target {Path(target).name}"
+            if not isinstance(target, Target):
+                target = read_target(target)
+            if target.wheel_inputs is None:
+                raise IdentificationError(f"{target.path}: no 'wheel_inputs' group; an rpc road target "
+                                          "is needed to shape the excitation")
+            wi, name = target.wheel_inputs, f"target {target.name}"
+            target = target.path if target.path is not None else name
         if wi.n_channels != 4:
             raise IdentificationError(f"{target}: /wheel_inputs has {wi.n_channels} channels, need 4")
         if wi.fs != fs:
@@ -272,7 +278,7 @@ class RigIdentification:
         }
 
 
-def identify_rig(controller: "str | Rig" = "nlc", *, target: str | Path | TimeHistory | None = None,
+def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeHistory | Target | None" = None,
                  excitation: str = "multisine", band: tuple[float, float] = DEFAULT_BAND,
                  level: str | float = "auto", duration: float | None = None, seed: int = 0,
                  responses: Sequence[str] = SPINDLE_CHANNELS, estimator: str = "H1",
@@ -285,7 +291,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: str | Path | TimeHi
     controller : "nlc", "pid" or an :class:`innerloop.Rig`
         A name: the shipped rig with that inner loop and the paper's road-test gains.  A ``Rig``:
         that rig as built (its controller and gains, bus, actuator and NLC model).
-    target : path or TimeHistory, optional
+    target : path, Target or TimeHistory, optional
         Road-response target (or its wheel inputs); its ``wheel_inputs`` shape the excitation
         (:func:`plan_excitation`).
     excitation : "multisine" (BLA, noise and distortion) or "random" (Welch, ``estimator``)

@@ -6,9 +6,10 @@ dynamics, parameter errors in the NLC's model).  Every grid point is an independ
 (:func:`run_point`): make the road target with that vehicle, play the road's wheel inputs on the
 rig to measure the inner loop's tracking error (Euclidean load-plate error per actuator, as
 :meth:`innerloop.RigResult.tracking_error` and the paper's Table 1), identify the rig
-(:func:`rpc.identify.identify_rig`, multisine BLA: its nonlinear distortion
-level), iterate the drives (:func:`rpc.iteration.iterate`) and compute the outer loop's figures
-(:func:`rpc.compare.run_metrics`: iterations to 5 % and 2 %, contraction, error floor).
+and iterate it (:func:`rpc.pipeline.run_point`, the pipeline ``rpc compare`` runs too: multisine
+BLA, its nonlinear distortion level, then the drive iteration) and take the outer loop's figures
+from the same place (:func:`rpc.pipeline.outer_loop_figures`: iterations to 5 % and 2 %,
+contraction, error floor, the returned drive's error).
 
 :func:`run_study` runs the points on a Dask cluster (``dask.distributed``; a local cluster on
 this machine's cores by default, or an existing scheduler) and streams each finished point into
@@ -344,14 +345,11 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
     process.  A point whose rig leaves its envelope or whose identification fails is a finished
     point with ``status = "failed"`` and the reason in ``message`` (it is not retried).
     """
-    from identification import IdentificationError
-    from .identify import identify_rig
     from innerloop import RigLimitError
     from plant.equilibrium import EquilibriumError
     from plant.on_road import RoadSimulationError
 
-    from .compare import run_metrics
-    from .iteration import IterationError, iterate
+    from .pipeline import PointError, run_point as run_pipeline
     from .targets import make_road_target
 
     t0 = time.perf_counter()
@@ -376,31 +374,30 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
         te = road_run.tracking_error() * 1e3
         row["tracking_error_mm"] = {c: float(x) for c, x in zip(CORNERS, te)}
         row["tracking_error_max_mm"] = float(te.max())
-        stage = "identification"
-        ident = identify_rig(rig, target=target.wheel_inputs, excitation="multisine", band=tuple(st["band_hz"]),
-                             duration=st["ident_period_s"], n_realisations=st["ident_realisations"],
-                             seed=st["ident_seed"])
-        dist = ident.distortion_db()
+        stage = "identification and iteration"
+        pt = run_pipeline(target, rig, methods=(st["method"],), gain=st["gain"], tol_pct=st["floor_tol_pct"],
+                          max_iter=st["max_iter"], band=tuple(st["band_hz"]),
+                          identification={"duration": st["ident_period_s"],
+                                          "n_realisations": st["ident_realisations"],
+                                          "seed": st["ident_seed"]})
+        dist = pt.identification.distortion_db()
         row["distortion_db"] = dist
         vals = [v for v in dist.values() if v is not None]
         row["distortion_db_max"] = max(vals) if vals else None
-        stage = "iteration"
-        res = iterate(target.responses, controller=rig, frf=ident.frf, method=st["method"], gain=st["gain"],
-                      tol_pct=st["floor_tol_pct"], max_iter=st["max_iter"], band=tuple(st["band_hz"]))
-        m = run_metrics(res.history)
+        run = pt.runs[0]
+        res, m = run.result, run.figures
         for k in ("iterations_to_5pct", "iterations_to_2pct", "contraction", "floor_pct", "floor_iteration",
-                  "stalled", "worst_error_pct", "contraction_per_iteration", "iterations_played"):
+                  "stalled", "worst_error_pct", "contraction_per_iteration", "iterations_played",
+                  "final_error_pct", "max_current_ma"):
             row[k] = m.get(k)
-        row["final_error_pct"] = m["worst_error_pct"][-1] if m["worst_error_pct"] else None
         row["limits_ok"] = res.limits_ok
         row["message"] = res.message
-        cur = [h.get("max_current_a") for h in res.history if h.get("max_current_a") is not None]
-        if cur:
-            row["max_current_ma"] = 1e3 * float(np.max(cur))
         if not res.limits_ok:
             row["status"] = "stopped"
-    except (RigLimitError, IdentificationError, EquilibriumError, IterationError,
-            RoadSimulationError) as exc:
+    except PointError as exc:
+        row["status"] = "failed"
+        row["message"] = str(exc)
+    except (RigLimitError, EquilibriumError, RoadSimulationError) as exc:
         row["status"] = "failed"
         row["message"] = f"{stage}: {' '.join(str(exc).split())}"
     row["run_time_s"] = time.perf_counter() - t0

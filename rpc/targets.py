@@ -16,7 +16,7 @@ its hash), the per-track IRI, the speed, the bus parameter file and its SHA-256.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,8 @@ from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadProfile, paper_road, read_p
 
 from plant.signals import TimeHistory, resample_history
 
-__all__ = ["RoadTarget", "TARGET_CHANNELS", "make_road_target", "write_road_target",
-           "default_target_path", "default_target"]
+__all__ = ["Target", "RoadTarget", "TARGET_CHANNELS", "read_target", "make_road_target",
+           "write_road_target", "default_target_path", "default_target"]
 
 TARGET_CHANNELS = (tuple(f"spindle_{c}_acc" for c in CORNERS) + tuple(f"body_{c}_acc" for c in CORNERS)
                    + ("body_bounce_acc", "body_pitch_acc", "body_roll_acc"))
@@ -37,22 +37,78 @@ DEFAULT_SPEED_MPS = 55 * 0.44704
 
 
 @dataclass(frozen=True)
-class RoadTarget:
-    """Responses on the road, the wheel inputs that produced them, and their description."""
+class Target:
+    """What the outer loop iterates towards, read once: responses, wheel inputs, description.
+
+    Parameters
+    ----------
+    responses : TimeHistory, shape (n_channels, n_samples)
+        The responses to reproduce on the rig (a road target: spindle and body accelerations).
+    wheel_inputs : TimeHistory (4, n_samples) or None
+        The road heights under the tyres (m) that produced them, when the file has them: they
+        shape the identification drive and measure how close a drive comes to the road.
+    meta : dict
+        The file's metadata (road, IRI, speed, vehicle file and hash for an ``rpc road`` target).
+    path : Path or None
+        The file it was read from (None for a target made in memory).
+    """
 
     responses: TimeHistory
-    wheel_inputs: TimeHistory
-    meta: dict[str, Any]
+    wheel_inputs: TimeHistory | None
+    meta: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None
 
     @property
     def iri_m_per_km(self) -> dict[str, float]:
         return dict(self.meta["iri_m_per_km"])
 
+    @property
+    def speed_mps(self) -> float | None:
+        """The road speed (m/s) from the metadata, None when the file does not say."""
+        v = self.meta.get("speed_mps")
+        return float(v) if isinstance(v, (int, float)) else None
+
+    @property
+    def name(self) -> str:
+        """How reports name it: the file name, else ``"target"``."""
+        return self.path.name if self.path is not None else "target"
+
+
+#: The name :func:`make_road_target` has always returned under.
+RoadTarget = Target
+
+
+def read_target(path: str | os.PathLike) -> Target:
+    """Read a target file once: its responses, its wheel inputs if any, its metadata.
+
+    An HDF5 file's ``responses`` group (an ``rpc road`` target), or its only signal group, are
+    the responses and ``wheel_inputs`` the road under the tyres; any other supported file (RPC
+    III, CSV, HDF5 with one time history) is responses only.  Raises
+    :class:`rpc.io.FileFormatError` (a :class:`~plant.errors.ToolkitError`) for a file that
+    cannot be read, with the file named.
+    """
+    from .io import read_timehistory_any
+    from .io.hdf5 import read_signal_file
+
+    p = Path(path)
+    if p.suffix.lower() in (".h5", ".hdf5"):
+        try:
+            groups, meta = read_signal_file(p)
+        except ValueError:
+            groups, meta = {}, {}
+        if groups:
+            responses = groups.get("responses")
+            if responses is None and len(groups) == 1:
+                responses = next(iter(groups.values()))
+            if responses is not None:
+                return Target(responses, groups.get("wheel_inputs"), meta, p)
+    return Target(read_timehistory_any(p), None, {}, p)
+
 
 def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfile | None = None,
                      profile_file: str | os.PathLike | None = None, iri_m_per_km: float | None = None,
                      length_m: float = 500.0, seed: int | None = None, fs: float = 1024.0,
-                     bus: BusParameters | None = None) -> RoadTarget:
+                     bus: BusParameters | None = None) -> Target:
     """Drive the bus over a road and return the target responses.
 
     Parameters
@@ -106,10 +162,10 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
         "liftoff_time_s": [float(x) for x in road.liftoff_time],
         "anti_alias": "scipy resample_poly, Kaiser window beta 8, from the simulation rate",
     }
-    return RoadTarget(responses, inputs, meta)
+    return Target(responses, inputs, meta)
 
 
-def write_road_target(path: str | os.PathLike, target: RoadTarget, *, force: bool = False) -> Path:
+def write_road_target(path: str | os.PathLike, target: Target, *, force: bool = False) -> Path:
     """Write ``target`` to an HDF5 file (atomically; refuses to overwrite unless ``force``)."""
     from .io import write_signals
 

@@ -44,6 +44,7 @@ from .hdf5 import (
     file_info,
     read_frf,
     read_run,
+    read_signal_file,
     read_signals,
     read_timehistory,
     validate,
@@ -60,6 +61,7 @@ __all__ = [
     # HDF5
     "FORMAT_VERSION", "FRFData", "RunData", "write_signals", "read_signals", "read_timehistory",
     "write_frf", "read_frf", "write_run", "read_run", "validate", "check", "file_info",
+    "read_signal_file",
     # RPC III
     "read_rpc3", "read_rpc3_header", "write_rpc3",
     # CSV

@@ -64,6 +64,7 @@ __all__ = [
     "write_signals",
     "read_signals",
     "read_timehistory",
+    "read_signal_file",
     "write_frf",
     "read_frf",
     "write_run",
@@ -716,11 +717,18 @@ def read_signals(path: PathLike) -> dict[str, TimeHistory]:
     SchemaError
         The file breaks the schema (first problem named) or holds an FRF.
     """
+    return read_signal_file(path)[0]
+
+
+def read_signal_file(path: PathLike) -> tuple[dict[str, TimeHistory], dict[str, Any]]:
+    """As :func:`read_signals`, with the file-level metadata (root ``meta_json``, ``{}`` when
+    none): one validated read of a target file gives its signals and its description."""
     f, content = _open_checked(path, ("time_history", "iteration_run"))
     with f:
         parent = f if content == "time_history" else f["signals"]
         prefix = "/" if content == "time_history" else "/signals/"
-        return {name: _read_signal_group(path, g, prefix + name) for name, g in parent.items()}
+        signals = {name: _read_signal_group(path, g, prefix + name) for name, g in parent.items()}
+        return signals, _root_meta(f)
 
 
 def read_timehistory(path: PathLike, group: str | None = None) -> TimeHistory:

@@ -1,0 +1,246 @@
+"""One point of a campaign: target -> identification -> iteration -> figures of merit.
+
+:func:`run_point` is the pipeline that ``rpc compare``, ``rpc study`` and any later campaign
+call: it identifies the rig once on a target (multisine BLA, the excitation shaped by the
+target's wheel inputs when it has them), iterates the drives with each requested law on that
+FRF, and computes every figure of merit in one place (:func:`outer_loop_figures`), so that each
+metric has one definition:
+
+- ``iterations_to_5pct`` / ``iterations_to_2pct``: first iteration (u0 is 1) whose worst-channel
+  rms error is at or below the tolerance;
+- ``contraction``, ``contraction_per_iteration``, ``floor_pct``, ``floor_iteration``,
+  ``floor_reached_at``, ``stalled`` (:func:`run_metrics`);
+- ``final_error_pct`` (and ``final_error_pct_per_channel``): the error of the drive the run
+  returned, i.e. the last accepted drive (the improved law returns its best accepted drive after
+  a back-off, never a rejected one);
+- ``max_current_ma``: the largest valve current of any drive played;
+- ``drive_vs_road``: how close the returned drive comes to the road under the wheels
+  (:func:`drive_vs_road`), when the target carries its wheel inputs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from plant.channels import CORNERS
+from plant.errors import ToolkitError
+
+if TYPE_CHECKING:
+    from innerloop import Rig
+
+    from .identify import RigIdentification
+    from .iteration import IterationResult
+    from .targets import Target
+
+__all__ = ["PointError", "PointRun", "PointResult", "run_point", "outer_loop_figures",
+           "returned_entry", "run_metrics", "iterations_to", "band_limit", "drive_vs_road",
+           "TOLERANCES", "FLOOR_MARGIN", "STALL_RATIO"]
+
+TOLERANCES = (5.0, 2.0)        # % rms error the counts are reported for
+FLOOR_MARGIN = 1.1             # "at the floor": within 10 % of the lowest error reached
+STALL_RATIO = 0.9              # a last contraction above this: the error has stalled
+
+Progress = Callable[[str], None]
+
+
+class PointError(ToolkitError, RuntimeError):
+    """A stage of a point (identification, iteration) failed; the message names the stage."""
+
+    def __init__(self, stage: str, cause: BaseException):
+        self.stage = stage
+        self.cause = cause
+        super().__init__(f"{stage}: {' '.join(str(cause).split())}")
+
+
+# -- figures of merit (pure functions of a run's numbers) --------------------------------------
+def iterations_to(worst: Sequence[float], tol: float) -> int | None:
+    """First iteration (1-based; u0 is 1) whose worst-channel error is <= ``tol``; None if none."""
+    for k, e in enumerate(worst, 1):
+        if e <= tol:
+            return k
+    return None
+
+
+def run_metrics(history: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Counts, contraction and floor from an :class:`~rpc.iteration.IterationResult` history.
+
+    ``contraction_per_iteration[k-1]`` = worst error of iteration k+1 / that of iteration k.
+    The floor is the lowest worst-channel error; the floor is "reached" at the first iteration
+    within ``FLOOR_MARGIN`` of it, and ``contraction`` is the geometric mean of the ratios up to
+    that iteration: (e_reach / e_1)^(1 / (reach - 1)).  ``stalled``: the last ratio is above
+    ``STALL_RATIO`` (the error no longer falls); otherwise the run stopped (tolerance or max-iter)
+    while still falling and the floor is an upper bound.
+    """
+    worst = [float(h["max_error_pct"]) for h in history]
+    ratios = [worst[k + 1] / worst[k] for k in range(len(worst) - 1) if worst[k] > 0]
+    out: dict[str, Any] = {
+        "iterations_played": len(worst),
+        "worst_error_pct": worst,
+        "error_pct": [dict(h["error_pct"]) for h in history],
+        "accepted": [bool(h.get("accepted", True)) for h in history],
+        "contraction_per_iteration": ratios,
+    }
+    for tol in TOLERANCES:
+        out[f"iterations_to_{tol:g}pct"] = iterations_to(worst, tol)
+    if not worst:
+        out.update(floor_pct=None, floor_iteration=None, floor_reached_at=None, contraction=None,
+                   stalled=None)
+        return out
+    floor = min(worst)
+    reach = next(k for k, e in enumerate(worst, 1) if e <= FLOOR_MARGIN * floor)
+    out["floor_pct"] = floor
+    out["floor_iteration"] = worst.index(floor) + 1
+    out["floor_reached_at"] = reach
+    out["contraction"] = (worst[reach - 1] / worst[0]) ** (1.0 / (reach - 1)) if reach > 1 else None
+    out["stalled"] = bool(ratios and ratios[-1] > STALL_RATIO)
+    return out
+
+
+def band_limit(x: np.ndarray, fs: float, band: tuple[float, float]) -> np.ndarray:
+    """Brick-wall band limit on the record's FFT (as the iteration does)."""
+    n = x.shape[-1]
+    X = np.fft.rfft(x, axis=-1)
+    f = np.fft.rfftfreq(n, 1 / fs)
+    X[..., (f < band[0]) | (f > band[1])] = 0
+    return np.fft.irfft(X, n=n, axis=-1)
+
+
+def drive_vs_road(drive: np.ndarray, road: np.ndarray, fs: float,
+                  band: tuple[float, float], trim_s: float = 0.0) -> dict[str, Any]:
+    """rms of (drive - wheel input) band-limited to ``band``, per corner: mm and % of the road's
+    band rms; ``trim_s`` leaves out that much at each end after band-limiting (the drive is one
+    period of an FFT, the road is not periodic: the ends differ most)."""
+    n = min(drive.shape[1], road.shape[1])
+    d = band_limit(drive[:, :n], fs, band)
+    r = band_limit(road[:, :n], fs, band)
+    m = int(round(trim_s * fs))
+    if m > 0 and n > 4 * m:
+        d, r = d[:, m:n - m], r[:, m:n - m]
+    diff = np.sqrt(np.mean((d - r) ** 2, axis=1))
+    rr = np.sqrt(np.mean(r ** 2, axis=1))
+    return {"rms_diff_mm": {c: float(v * 1e3) for c, v in zip(CORNERS, diff)},
+            "road_rms_mm": {c: float(v * 1e3) for c, v in zip(CORNERS, rr)},
+            "rms_diff_pct": {c: float(100 * a / max(b, 1e-300)) for c, a, b in zip(CORNERS, diff, rr)}}
+
+
+def returned_entry(history: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    """The history entry of the drive a run returned: the last accepted one (None if none)."""
+    for h in reversed(history):
+        if h.get("accepted", True):
+            return h
+    return None
+
+
+def outer_loop_figures(result: "IterationResult") -> dict[str, Any]:
+    """Every figure of merit of one iteration run (see the module doc), JSON-ready."""
+    out = run_metrics(result.history)
+    final = returned_entry(result.history)
+    out["final_error_pct"] = None if final is None else float(final["max_error_pct"])
+    out["final_error_pct_per_channel"] = None if final is None else dict(final["error_pct"])
+    cur = [h.get("max_current_a") for h in result.history if h.get("max_current_a") is not None]
+    out["max_current_ma"] = 1e3 * float(np.max(cur)) if cur else None
+    return out
+
+
+# -- the pipeline --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PointRun:
+    """One law's iteration at a point: the run, its figures, where it was saved."""
+
+    method: str
+    result: "IterationResult"
+    figures: dict[str, Any]
+    drive_vs_road: dict[str, Any] | None
+    drive_vs_road_above_2hz: dict[str, Any] | None
+    drive_vs_road_inner: dict[str, Any] | None
+    run_file: Path | None
+    run_time_s: float
+
+
+@dataclass(frozen=True)
+class PointResult:
+    """A point: its identification and one :class:`PointRun` per law."""
+
+    identification: "RigIdentification"
+    frf_file: Path | None
+    identify_time_s: float
+    runs: list[PointRun]
+    band: tuple[float, float]
+    road: np.ndarray | None = field(default=None, repr=False)   # (4, n) wheel inputs at the target's rate
+
+
+def run_point(target: "Target", rig: "Rig | str", *, methods: Sequence[str] = ("classic",),
+              gain: float = 0.5, tol_pct: float = 2.0, max_iter: int = 10,
+              band: tuple[float, float] = (0.5, 50.0),
+              identification: Mapping[str, Any] | None = None,
+              frf_file: str | Path | None = None,
+              run_file: Callable[[str], str | Path] | None = None,
+              progress: Progress | None = None) -> PointResult:
+    """Identify the rig on ``target`` once and iterate it with every law in ``methods``.
+
+    Parameters
+    ----------
+    target : Target
+        Responses to reproduce; its wheel inputs (when present) shape the identification drive
+        and measure the drive against the road.
+    rig : "nlc", "pid" or an :class:`innerloop.Rig`
+        The rig, as :func:`rpc.identify.identify_rig` and :func:`rpc.iteration.iterate` take it.
+    methods : laws to iterate with ("classic", "improved"), each on the same FRF.
+    gain, tol_pct, max_iter, band : the iteration's settings (see :func:`rpc.iteration.iterate`).
+    identification : extra keywords of :func:`rpc.identify.identify_rig` (``duration``,
+        ``n_realisations``, ``seed``; default seed 0).
+    frf_file : where to write the FRF (HDF5, no plots), or None.
+    run_file : method -> run file path (the iteration's state, written after each iteration), or
+        None for no files.
+
+    Raises
+    ------
+    PointError
+        The identification or an iteration raised a toolkit error (the stage is named).
+    """
+    from .identify import identify_rig, write_identification
+    from .iteration import iterate, prepare_target
+
+    say = progress or (lambda m: None)
+    band = (float(band[0]), float(band[1]))
+    t0 = time.perf_counter()
+    shaped = target if target.wheel_inputs is not None else None
+    say("identifying the rig ...")
+    try:
+        ident = identify_rig(rig, target=shaped, excitation="multisine", band=band,
+                             **{"seed": 0, **dict(identification or {})})
+    except ToolkitError as exc:
+        raise PointError("identification", exc) from exc
+    t_ident = time.perf_counter() - t0
+    frf_path = None
+    if frf_file is not None:
+        frf_path, _ = write_identification(ident, frf_file, force=True, plots=False)
+    fs = prepare_target(target.responses).fs
+    road = None
+    if target.wheel_inputs is not None and target.wheel_inputs.fs == fs:
+        road = target.wheel_inputs.data
+    runs = []
+    for method in methods:
+        t1 = time.perf_counter()
+        path = Path(run_file(method)) if run_file is not None else None
+        try:
+            res = iterate(target.responses, controller=rig, frf=ident.frf, method=method, gain=gain,
+                          tol_pct=tol_pct, max_iter=max_iter, band=band, state_path=path,
+                          progress=lambda m, me=method: say(f"{me} {m}"))
+        except ToolkitError as exc:
+            raise PointError("iteration", exc) from exc
+        dvr = dvr2 = dvri = None
+        if res.drive is not None and road is not None:
+            dvr = drive_vs_road(res.drive.data, road, fs, band)
+            dvr2 = drive_vs_road(res.drive.data, road, fs, (max(2.0, band[0]), band[1]))
+            dvri = drive_vs_road(res.drive.data, road, fs, band, trim_s=1.0)
+        runs.append(PointRun(method=method, result=res, figures=outer_loop_figures(res),
+                             drive_vs_road=dvr, drive_vs_road_above_2hz=dvr2, drive_vs_road_inner=dvri,
+                             run_file=path, run_time_s=time.perf_counter() - t1))
+    return PointResult(identification=ident, frf_file=frf_path, identify_time_s=t_ident, runs=runs,
+                       band=band, road=road)
