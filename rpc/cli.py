@@ -12,7 +12,7 @@ import sys
 import click
 
 from . import __version__
-from ._cli_common import fail as _fail
+from ._cli_common import ToolkitGroup, fail as _fail
 from ._cli_data import convert_cmd, validate_cmd
 from plant.road import parse_iri, parse_length, parse_speed
 
@@ -26,7 +26,7 @@ from ._cli_study import study_cmd
 __all__ = ["main"]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=ToolkitGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="rpc")
 def main() -> None:
     """Iterative drive-file generation for a simulated four-post road simulator."""

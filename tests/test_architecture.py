@@ -140,3 +140,33 @@ def test_checker_sees_an_upward_import(tmp_path: Path) -> None:
     rel.write_text("from ..rpc import io\nimport innerloop\n")
     found = _upward([lazy, rel], tmp_path)
     assert found == ["plant/x.py:2 imports rpc.io", "identification/y.py:1 imports rpc"]
+
+
+def test_rpc_offers_a_curated_face_that_loads_lazily() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, rpc.io\n"
+            "assert 'innerloop' not in sys.modules\n"
+            "import rpc\n"
+            "from rpc import iterate, Target, read_target, identify_rig, run_point, ToolkitError\n"
+            "from rpc.iteration import iterate as it2\n"
+            "assert iterate is it2\n"
+            "for name in rpc.__all__:\n"
+            "    getattr(rpc, name)\n")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_every_toolkit_error_derives_from_the_base() -> None:
+    import importlib
+
+    from plant.errors import ToolkitError
+
+    found = []
+    for path in _sources():
+        mod = importlib.import_module(_module_name(path))
+        for name, obj in vars(mod).items():
+            if (isinstance(obj, type) and issubclass(obj, Exception) and obj.__module__ == mod.__name__):
+                found.append(obj)
+                assert issubclass(obj, ToolkitError), f"{mod.__name__}.{name}"
+    assert len(found) >= 10

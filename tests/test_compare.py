@@ -40,6 +40,7 @@ def compared(short_target, tmp_path_factory):
     return out, json.loads(r.stdout)
 
 
+@pytest.mark.slow
 def test_json_shape(compared):
     out, js = compared
     assert set(js) >= {"results", "report"}
@@ -63,6 +64,7 @@ def test_json_shape(compared):
     assert json.loads((out / "results.json").read_text())["results"] == res
 
 
+@pytest.mark.slow
 def test_report_references_existing_pngs(compared):
     out, _ = compared
     text = (out / "report.md").read_text()
@@ -73,6 +75,7 @@ def test_report_references_existing_pngs(compared):
     assert "Iterations to 5 % and 2 %" in text and "Final drive against the road" in text
 
 
+@pytest.mark.slow
 def test_nlc_drive_approaches_the_road(compared):
     _, js = compared
     for r in js["results"]:
@@ -84,6 +87,7 @@ def test_nlc_drive_approaches_the_road(compared):
             assert min(pct["RR"], pct["RL"]) > NLC_DRIVE_VS_ROAD_PCT
 
 
+@pytest.mark.slow
 def test_refuses_to_overwrite(compared, short_target):
     out, _ = compared
     r = CliRunner().invoke(main, ["compare", "--target", str(short_target), "-o", str(out)])

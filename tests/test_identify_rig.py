@@ -171,6 +171,7 @@ def test_parse_band():
             parse_band(bad)
 
 
+@pytest.mark.slow
 def test_write_file_plots_and_control(tmp_path):
     res = identify_rig("pid", excitation="multisine", duration=2.0, n_realisations=2, level=5e-4,
                        responses=SPINDLE_CHANNELS + ("body_FL_acc",))
@@ -222,6 +223,7 @@ def test_random_excitation_coherent_across_the_band():
     assert res.meta["df_hz"] <= res.band[0] / 4
 
 
+@pytest.mark.slow
 def test_cli_both_controllers_side_by_side(tmp_path):
     out = tmp_path / "frf.h5"
     res = CliRunner().invoke(main, ["identify", "--controller", "both", "--duration", "2",

@@ -139,6 +139,7 @@ def test_paper_values_are_the_paper_tables():
     assert min(improvement_pct(q[s]["pid"], q[s]["nlc"]) for s in speeds) > 50
 
 
+@pytest.mark.slow
 def test_cli_writes_report_and_json_with_the_names_scripts_rely_on(tmp_path):
     out = tmp_path / "paper"
     r = CliRunner().invoke(main, ["paper", "--parts", "road,interaction", "--speed", "35mph,55mph",

@@ -118,6 +118,7 @@ def test_variants_validated_and_nlc_model_defaults_to_perfect_knowledge():
 
 
 # -- cluster against one by one --------------------------------------------------------------
+@pytest.mark.slow
 def test_two_worker_study_matches_points_one_by_one(spec, one_by_one, client, tmp_path):
     res = run_study(spec, tmp_path, client=client)
     assert res.complete and len(res.executed) == 5 and not res.skipped
@@ -141,6 +142,7 @@ def test_two_worker_study_matches_points_one_by_one(spec, one_by_one, client, tm
     assert rep.read_text().count("| NLC") == 4
 
 
+@pytest.mark.slow
 def test_interrupted_study_resumes_and_skips_finished_points(spec, one_by_one, client, tmp_path):
     def stop(row):
         raise KeyboardInterrupt
@@ -158,6 +160,7 @@ def test_interrupted_study_resumes_and_skips_finished_points(spec, one_by_one, c
     assert again.executed == [] and len(again.skipped) == 5
 
 
+@pytest.mark.slow
 def test_killed_worker_loses_no_point(spec, one_by_one, client, tmp_path):
     """Kill a worker process that is running a point (SIGKILL) once the first point is written:
     the nanny restarts it, the scheduler reruns its task, the study completes, no row twice."""
@@ -199,6 +202,7 @@ def test_cli_refuses_bad_study_with_one_line(tmp_path):
     assert r.exit_code == 1 and "no such study file" in r.output
 
 
+@pytest.mark.slow
 def test_cli_runs_on_an_existing_scheduler_and_resumes(client, one_by_one, tmp_path):
     """``rpc study SPEC --scheduler ADDRESS --json`` against a running cluster (the test's local
     one, reached by its address like a remote one), then the same command again: all skipped."""
