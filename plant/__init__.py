@@ -5,6 +5,8 @@
 - on_road: the bus driven directly by four road profiles ("on the road" mode).
 - linear: linearisation and modal analysis.
 - channels: names and units of the output channels.
+- road: road profiles (ISO 8608 generation, IRI, wheel inputs); profile files are in ``rpc.io``.
+- units: text parsers for quantities with units ("55mph", "500m", "170in/mi", "0.5-50Hz", "2%").
 The closed-loop rig (plant + inner loops) is :class:`innerloop.Rig`.
 """
 

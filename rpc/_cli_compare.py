@@ -45,7 +45,7 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
 
     from identification import IdentificationError
 
-    from ._cli_iterate import _parse_tol
+    from plant.units import parse_percent
     from .compare import CompareError, run_compare, write_results
     from .io.errors import FileFormatError
     from .iteration import IterationError
@@ -56,7 +56,7 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     try:
-        ftol = _parse_tol(floor_tol)
+        ftol = parse_percent(floor_tol)
     except ValueError:
         _fail(f"--floor-tol {floor_tol!r}: expected a percentage, e.g. 0.5%")
     report = os.path.join(out_dir, "report.md")

@@ -50,8 +50,9 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
                  estimator, responses, seed, no_plots, output, force, as_json) -> None:
     """Identify the rig's MIMO FRF from the four drives to the responses; write it to OUTPUT."""
     from identification import IdentificationError
-    from .identify import identify_rig, parse_band, write_identification
+    from .identify import identify_rig, write_identification
     from plant.channels import SPINDLE_CHANNELS
+    from plant.units import parse_band
     from rpc.io.errors import FileFormatError, OutputExistsError
 
     if not output.lower().endswith((".h5", ".hdf5")):

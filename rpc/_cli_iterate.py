@@ -20,14 +20,6 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 EXIT_NOT_CONVERGED = 4
 
 
-def _parse_tol(text: str) -> float:
-    t = text.strip().rstrip("%").strip()
-    v = float(t)
-    if not (v > 0):
-        raise ValueError("must be > 0")
-    return v
-
-
 def _read_target(path: str):
     """Responses of a target file: the ``responses`` group of an HDF5 target, else the file's
     only time history (HDF5, RPC III, CSV)."""
@@ -72,7 +64,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                 as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from identification import IdentificationError
-    from .identify import parse_band
+    from plant.units import parse_band, parse_percent
 
     from .io.errors import FileFormatError
     from .iteration import IterationError, iterate, prepare_target
@@ -85,7 +77,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     if resume and not os.path.exists(output):
         _fail(f"{output}: nothing to resume (no such file)")
     try:
-        tol_pct = _parse_tol(tol)
+        tol_pct = parse_percent(tol)
     except ValueError:
         _fail(f"--tol {tol!r}: expected a percentage, e.g. 2%")
     try:

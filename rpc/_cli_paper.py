@@ -34,7 +34,7 @@ def paper_cmd(speeds, length, parts, out_dir, force, as_json) -> None:
     (Fig 6-7), road tracking (Tables 1-3, Fig 8-9); write DIR/report.md and DIR/results.json."""
     import shlex
 
-    from plant.road import parse_length
+    from plant.units import parse_length
 
     from .paper import run_paper
 

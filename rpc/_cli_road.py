@@ -1,6 +1,6 @@
 """``rpc iri``: International Roughness Index of a profile file.
 
-A thin command: it parses options, calls :func:`plant.road.read_profile` and
+A thin command: it parses options, calls :func:`rpc.io.read_profile` and
 :meth:`plant.road.RoadProfile.iri`, and prints.  Exit codes: 0 success,
 1 unreadable or invalid profile (one line on stderr), 2 usage error (click).
 """
@@ -12,7 +12,10 @@ import sys
 
 import click
 
-from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadError, parse_length, read_profile
+from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadError
+from plant.units import parse_length
+
+from .io.profile import read_profile
 
 __all__ = ["iri_cmd"]
 

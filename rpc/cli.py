@@ -14,7 +14,7 @@ import click
 from . import __version__
 from ._cli_common import fail as _fail
 from ._cli_data import convert_cmd, validate_cmd
-from plant.road import parse_iri, parse_length, parse_speed
+from plant.units import parse_iri, parse_length, parse_speed
 
 from ._cli_road import iri_cmd
 from ._cli_identify import identify_cmd

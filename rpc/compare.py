@@ -298,7 +298,7 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
     Without it each speed's default-road target is used (:func:`speed_target`, cached in the
     toolkit's cache folder).  ``jobs`` worker processes (1: in this process).
     """
-    from plant.road import parse_speed
+    from plant.units import parse_speed
 
     say = progress or (lambda m: None)
     t0 = time.perf_counter()

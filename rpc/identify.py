@@ -21,6 +21,7 @@ import numpy as np
 from plant.channels import RIG_CHANNELS, SPINDLE_CHANNELS, drive_channels
 from plant.parameters import default_rig_settings
 from plant.signals import TimeHistory, resample_history
+from plant.units import parse_band
 from identification import (Excitation, FrequencyResponse, IdentificationError, estimate_bla,
                             estimate_frf, multisine, random_noise)
 
@@ -46,21 +47,6 @@ SCALE_STEP = 0.7                  # factor applied per retry when a run hits a l
 MAX_RETRIES = 4
 
 Progress = Callable[[str], None]
-
-
-def parse_band(text: str) -> tuple[float, float]:
-    """``"0.5-50Hz"`` / ``"0.5-50"`` -> (0.5, 50.0); raises ValueError with a clear message."""
-    s = text.strip().lower().removesuffix("hz").strip()
-    parts = s.split("-")
-    if len(parts) != 2:
-        raise ValueError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz")
-    try:
-        lo, hi = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise ValueError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-        raise ValueError(f"band {text!r}: need 0 < low < high")
-    return lo, hi
 
 
 # -- excitation planning ----------------------------------------------------------------------

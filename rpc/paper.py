@@ -279,7 +279,7 @@ def road_study(speeds: Sequence[str] = ("35mph", "55mph"), *, length_m: float = 
     """Part 3 (Tables 1-3, Fig 8-9): the default road at each speed, rig and road."""
     from innerloop import NLC, PID, Rig
     from plant.on_road import simulate_road
-    from plant.road import parse_speed
+    from plant.units import parse_speed
 
     from .compare import speed_label
 
@@ -321,7 +321,7 @@ def sensitivity_study(speed: str = "55mph", *, length_m: float = 500.0, wheel_in
     from innerloop import NLC, PID, Rig, RigLimitError
     from innerloop.references import reference_from_drive
     from plant.parameters import default_actuator, default_rig_settings
-    from plant.road import parse_speed
+    from plant.units import parse_speed
 
     say = progress or (lambda m: None)
     say(f"sensitivity: NLC road tracking at {speed} under changed assumptions ...")
@@ -458,7 +458,7 @@ def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 5
               step_duration: float = 1.0, limit_steps: int = 8, progress: Progress | None = None
               ) -> PaperResult:
     """Run the chosen parts (see the module doc); shorter roads and runs for quick checks."""
-    from plant.road import parse_speed
+    from plant.units import parse_speed
 
     t0 = time.perf_counter()
     unknown = set(parts) - {"tuning", "interaction", "road", "sensitivity"}

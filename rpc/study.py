@@ -133,7 +133,7 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
     """Check a study given as a dict (the TOML's content) and expand its grid; see docs/study.md."""
     from plant.parameters import ACTUATOR_MODEL_FACTORS, ParameterError, default_actuator, default_bus, \
         scaled_actuator, scaled_bus
-    from plant.road import parse_iri, parse_length, parse_speed
+    from plant.units import parse_iri, parse_length, parse_speed
 
     src = source
     unknown = sorted(set(raw) - _TOP_KEYS)

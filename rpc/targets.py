@@ -23,9 +23,11 @@ from typing import Any
 from plant.channels import CORNERS
 from plant.on_road import simulate_road
 from plant.parameters import BusParameters, default_bus, file_hash
-from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadProfile, paper_road, read_profile, wheel_inputs
+from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadProfile, paper_road, wheel_inputs
 
 from plant.signals import TimeHistory, resample_history
+
+from .io.profile import read_profile
 
 __all__ = ["RoadTarget", "TARGET_CHANNELS", "make_road_target", "write_road_target",
            "default_target_path", "default_target"]

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from plant.road import generate_profile
 from rpc._cli_road import iri_cmd
+from rpc.io import write_profile
 
 
 @pytest.fixture
@@ -61,7 +62,7 @@ def test_no_segment_gives_whole_length_only(sorel_path):
 
 def test_two_track_erd(tmp_path):
     g = generate_profile(length_m=120.0, seed=7)
-    path = g.write(tmp_path / "two.erd")
+    path = write_profile(g, tmp_path / "two.erd")
     res = CliRunner().invoke(iri_cmd, [str(path), "--segment", "40m", "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)

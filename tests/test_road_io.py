@@ -5,14 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant.road import (
-    ProfileFormatError,
-    RoadError,
-    RoadProfile,
-    generate_profile,
-    read_profile,
-    write_profile,
-)
+from plant.road import RoadError, RoadProfile, generate_profile
+from rpc.io import ProfileFormatError, read_profile, write_profile
 
 
 def _write(tmp_path, name, text):
@@ -45,7 +39,7 @@ def test_text_round_trip_two_tracks(tmp_path):
 def test_erd_round_trip(tmp_path):
     g = generate_profile(length_m=50.0, seed=2)
     shifted = RoadProfile.from_arrays(g.left, g.right, dx=g.dx, start_m=120.5, meta={"name": "t"})
-    path = shifted.write(tmp_path / "road.erd")
+    path = write_profile(shifted, tmp_path / "road.erd")
     first = path.read_text().splitlines()
     assert first[0] == "ERDFILEV2.00"
     assert "END" in first
@@ -62,10 +56,39 @@ def test_erd_round_trip(tmp_path):
 def test_write_refuses_overwrite(tmp_path):
     g = generate_profile(length_m=20.0, seed=2)
     path = write_profile(g, tmp_path / "r.txt")
-    with pytest.raises(FileExistsError, match=r"r\.txt exists; pass overwrite=True"):
+    with pytest.raises(FileExistsError, match=r"r\.txt: file exists; refusing to overwrite \(use force=True"):
         write_profile(g, path)
-    write_profile(g, path, overwrite=True)
+    write_profile(g, path, force=True)
     assert [q.name for q in tmp_path.iterdir()] == ["r.txt"]   # no temp file left behind
+
+
+def test_profile_errors_are_file_format_errors():
+    """One format-error type: a profile refusal is a FileFormatError (and still a RoadError)."""
+    from plant.errors import ToolkitError
+    from rpc.io.errors import FileFormatError
+
+    assert issubclass(ProfileFormatError, FileFormatError)
+    assert issubclass(ProfileFormatError, RoadError)
+    assert issubclass(ProfileFormatError, ToolkitError)
+    err = ProfileFormatError("road.txt", "line 3: non-numeric value 'x'")
+    assert str(err) == "road.txt: line 3: non-numeric value 'x'"
+    assert err.path == "road.txt"
+
+
+@pytest.mark.parametrize("name", ["keep.txt", "keep.erd"])
+def test_write_refuses_existing_file_and_leaves_it_untouched(tmp_path, name):
+    from rpc.io import OutputExistsError
+
+    path = tmp_path / name
+    path.write_bytes(b"precious\n")
+    g = generate_profile(length_m=20.0, seed=3)
+    with pytest.raises(OutputExistsError) as info:
+        write_profile(g, path)
+    assert "\n" not in str(info.value) and name in str(info.value)
+    assert path.read_bytes() == b"precious\n"
+    assert [q.name for q in tmp_path.iterdir()] == [name]     # no temp file left behind
+    write_profile(g, path, force=True)
+    assert read_profile(path).n_samples == g.n_samples
 
 
 def test_read_ltpp_style_erd_in_mm(tmp_path):

@@ -7,13 +7,13 @@ import csv
 import numpy as np
 import pytest
 
-from plant._road_iri import _stroke_slope, _stroke_slope_loop
 from plant.road import (
     IN_PER_MILE_PER_M_PER_KM,
     golden_car_gain,
     iri,
-    read_profile,
 )
+from plant.road._iri import _stroke_slope, _stroke_slope_loop
+from rpc.io import read_profile
 
 # The task's acceptance tolerance; our implementation actually agrees to < 5e-5 relative.
 REL_TOL = 0.005

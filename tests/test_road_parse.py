@@ -1,10 +1,19 @@
-"""Speed, length and IRI text parsing."""
+"""Text parsing of quantities with units (plant.units): speed, length, IRI, band, percentage."""
 
 from __future__ import annotations
 
 import pytest
 
-from plant.road import parse_iri, parse_length, parse_speed
+import plant.road
+import rpc.identify
+from plant.units import (
+    IN_PER_MILE_PER_M_PER_KM,
+    parse_band,
+    parse_iri,
+    parse_length,
+    parse_percent,
+    parse_speed,
+)
 
 
 @pytest.mark.parametrize("text, expected", [
@@ -45,3 +54,23 @@ def test_parse_iri(text, expected):
 def test_parse_errors(func, text, match):
     with pytest.raises(ValueError, match=match):
         func(text)
+
+
+def test_one_parser_re_exported():
+    """plant.road and rpc.identify hand out the plant.units functions themselves, not copies."""
+    assert plant.road.parse_speed is parse_speed
+    assert plant.road.parse_length is parse_length
+    assert plant.road.parse_iri is parse_iri
+    assert plant.road.IN_PER_MILE_PER_M_PER_KM == IN_PER_MILE_PER_M_PER_KM == 63.36
+    assert rpc.identify.parse_band is parse_band
+
+
+@pytest.mark.parametrize("text, expected", [("2%", 2.0), ("2", 2.0), (" 0.5 % ", 0.5), ("1e-1%", 0.1)])
+def test_parse_percent(text, expected):
+    assert parse_percent(text) == expected
+
+
+@pytest.mark.parametrize("text", ["0%", "-1%", "nan", "two%", "%", ""])
+def test_parse_percent_refuses(text):
+    with pytest.raises(ValueError):
+        parse_percent(text)

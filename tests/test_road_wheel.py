@@ -9,11 +9,11 @@ from plant.road import (
     RoadError,
     RoadProfile,
     paper_road,
-    read_profile,
     wheel_input_velocities,
     wheel_inputs,
 )
 from plant.signals import TimeHistory
+from rpc.io import read_profile
 
 
 @pytest.fixture(scope="module")

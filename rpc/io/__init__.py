@@ -1,4 +1,4 @@
-"""File formats: HDF5 schema v1, MTS RPC III, CSV (see ``docs/file-formats.md``).
+"""File formats: HDF5 schema v1, MTS RPC III, CSV, road profiles (see ``docs/file-formats.md``).
 
 Public API::
 
@@ -14,6 +14,9 @@ Public API::
     read_rpc3_header(path) -> dict[str, str]
     # CSV (rpc.io.csv)
     read_csv(path, *, default_unit=None);  write_csv(path, th, *, force=False)
+    # road profiles: column text, ERD v2 text (rpc.io.profile)
+    read_profile(path, *, format="auto", channels=None) -> plant.road.RoadProfile
+    write_profile(profile, path, *, format="auto", force=False, title=None)
     # any format, by extension (rpc.io.formats)
     read_timehistory_any(path, *, group=None, default_unit=None)
     write_timehistory_any(path, th, *, force=False, group=None, **rpc3_options)
@@ -51,12 +54,13 @@ from .hdf5 import (
     write_run,
     write_signals,
 )
+from .profile import MIN_PROFILE_SAMPLES, ProfileFormatError, read_profile, write_profile
 from .rpc3 import read_rpc3, read_rpc3_header, write_rpc3
 
 __all__ = [
     # errors
     "FileFormatError", "UnsupportedFormatError", "SchemaError", "RPC3Error", "CSVError",
-    "SignalDataError", "OutputExistsError",
+    "SignalDataError", "ProfileFormatError", "OutputExistsError",
     # HDF5
     "FORMAT_VERSION", "FRFData", "RunData", "write_signals", "read_signals", "read_timehistory",
     "write_frf", "read_frf", "write_run", "read_run", "validate", "check", "file_info",
@@ -64,6 +68,8 @@ __all__ = [
     "read_rpc3", "read_rpc3_header", "write_rpc3",
     # CSV
     "read_csv", "write_csv",
+    # road profiles
+    "read_profile", "write_profile", "MIN_PROFILE_SAMPLES",
     # dispatch and checks
     "FORMAT_BY_EXTENSION", "format_of", "read_timehistory_any", "write_timehistory_any",
     "check_signal", "stack_channels",

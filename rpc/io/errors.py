@@ -16,6 +16,8 @@ overwrite)::
         ├── SchemaError              HDF5 file breaks schema v1
         ├── RPC3Error                RPC III file malformed
         ├── CSVError                 CSV file malformed
+        ├── ProfileFormatError       road profile file malformed (rpc.io.profile;
+        │                            also a plant.road.RoadError)
         └── SignalDataError          signal values unusable (empty, NaN/Inf, ...)
     FileExistsError
     └── OutputExistsError            writer refused to overwrite (force=False)

@@ -1,9 +1,11 @@
-"""Unit-carrying string parsers for speeds, lengths and roughness (IRI).
+"""Unit-carrying string parsers: speeds, lengths, roughness (IRI), frequency bands, percentages.
 
 The command line and the campaign files state quantities as text with a unit
-("55mph", "500m", "170in/mi").  These helpers turn such text into SI values
-(m/s, m) or into IRI in m/km, and refuse anything else with a message that
-shows the bad value and the accepted units.
+("55mph", "500m", "170in/mi", "0.5-50Hz", "2%").  These helpers turn such text
+into SI values (m/s, m), into IRI in m/km, into a band in Hz or into a
+percentage, and refuse anything else with a ``ValueError``.  This is the one
+place that parses such text; ``plant.road`` re-exports the road parsers and
+``rpc.identify`` re-exports :func:`parse_band`.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ __all__ = [
     "parse_speed",
     "parse_length",
     "parse_iri",
+    "parse_band",
+    "parse_percent",
 ]
 
 #: 1 m/km of IRI expressed in in/mile: 1e-3 m/m x 63 360 in/mile.
@@ -144,3 +148,35 @@ def parse_iri(text: str) -> float:
     2.6831
     """
     return _parse(text, _IRI_UNITS, "IRI")
+
+
+def parse_band(text: str) -> tuple[float, float]:
+    """``"0.5-50Hz"`` / ``"0.5-50"`` -> (0.5, 50.0); raises ValueError with a clear message."""
+    s = text.strip().lower().removesuffix("hz").strip()
+    parts = s.split("-")
+    if len(parts) != 2:
+        raise ValueError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz")
+    try:
+        lo, hi = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ValueError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise ValueError(f"band {text!r}: need 0 < low < high")
+    return lo, hi
+
+
+def parse_percent(text: str) -> float:
+    """A positive percentage such as a tolerance: ``"2%"`` or ``"2"`` -> 2.0.
+
+    Raises
+    ------
+    ValueError
+        If the text (without a trailing ``%``) is not a number, or the number is not > 0
+        (the caller words the message for its option, e.g. ``--tol '-1%': expected a
+        percentage``).
+    """
+    t = text.strip().rstrip("%").strip()
+    v = float(t)
+    if not (v > 0):
+        raise ValueError("must be > 0")
+    return v

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.signal import lfilter
 
-from ._road_units import IN_PER_MILE_PER_M_PER_KM
+from ..units import IN_PER_MILE_PER_M_PER_KM
 
 __all__ = [
     "GOLDEN_CAR",

@@ -29,9 +29,9 @@ from typing import Literal
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .signals import TimeHistory
+from ..signals import TimeHistory
 
-from ._road_profile import RoadError, RoadProfile
+from ._profile import RoadError, RoadProfile
 
 __all__ = ["WHEEL_CHANNELS", "wheel_inputs", "wheel_input_velocities"]
 

@@ -23,23 +23,29 @@ ERD (UMTRI / RoadRuf / ProVAL "ERDFILEV2.00"), text data only
                 caller names the track channels.  Binary ERD data (a separate
                 ``.bin`` file) is refused.
 
-Every refusal is a :class:`ProfileFormatError` whose message is one line that
-names the file and the problem.
+Every refusal is a :class:`ProfileFormatError` (a
+:class:`~rpc.io.errors.FileFormatError`, and a :class:`plant.road.RoadError`)
+whose message is one line that names the file and the problem.  The writer goes
+through the same atomic, no-clobber output as every other format
+(:func:`rpc.io._atomic.atomic_output`): an existing file is replaced only with
+``force=True`` (CLI: ``--force``), else :class:`~rpc.io.errors.OutputExistsError`.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import tempfile
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from ._road_profile import ProfileFormatError, RoadProfile
+from plant.road import RoadError, RoadProfile
 
-__all__ = ["read_profile", "write_profile", "MIN_PROFILE_SAMPLES"]
+from ._atomic import atomic_output, refuse_existing
+from .errors import FileFormatError
+
+__all__ = ["read_profile", "write_profile", "MIN_PROFILE_SAMPLES", "ProfileFormatError"]
 
 #: Fewest samples a profile file must hold.
 MIN_PROFILE_SAMPLES: int = 3
@@ -50,8 +56,17 @@ _ERD_MAGIC = "ERDFILEV2.00"
 _LEN_UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "in": 0.0254, "ft": 0.3048, "km": 1e3}
 
 
+class ProfileFormatError(FileFormatError, RoadError):
+    """A profile file cannot be read (malformed, non-uniform, too short, NaN, ...).
+
+    A :class:`~rpc.io.errors.FileFormatError` like every other file-format refusal (so also a
+    ``ValueError``), and a :class:`plant.road.RoadError`, so ``except RoadError`` around
+    road code that reads a file keeps catching it.
+    """
+
+
 def _fail(path: Path, problem: str) -> ProfileFormatError:
-    return ProfileFormatError(f"{path}: {problem}")
+    return ProfileFormatError(path, problem)
 
 
 def _check_numbers(path: Path, data: np.ndarray, lines: list[int]) -> None:
@@ -276,23 +291,15 @@ def read_profile(path: str | os.PathLike[str], *,
     raise ValueError(f"format={format!r} must be 'auto', 'txt' or 'erd'")
 
 
-def _atomic_write(path: Path, text: str, overwrite: bool) -> Path:
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --force) to replace it")
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+def _write_text(path: Path, text: str, force: bool) -> Path:
+    with atomic_output(path, force=force) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 
 def write_profile(profile: RoadProfile, path: str | os.PathLike[str], *,
-                  format: Literal["auto", "txt", "erd"] = "auto", overwrite: bool = False,
+                  format: Literal["auto", "txt", "erd"] = "auto", force: bool = False,
                   title: str | None = None) -> Path:
     """Write a profile as column text or ERD v2 text, atomically.
 
@@ -302,8 +309,9 @@ def write_profile(profile: RoadProfile, path: str | os.PathLike[str], *,
     path : str or path-like
         Target file; ``.erd`` selects ERD when ``format="auto"``.
     format : {"auto", "txt", "erd"}
-    overwrite : bool
-        Replace an existing file (default False: refuse).
+    force : bool
+        Replace an existing file (default False: refuse with
+        :class:`~rpc.io.errors.OutputExistsError`, the file left untouched).
     title : str, optional
         ERD ``TITLE`` line (default: the profile's ``meta["name"]`` or "road profile").
 
@@ -311,6 +319,11 @@ def write_profile(profile: RoadProfile, path: str | os.PathLike[str], *,
     -------
     Path
         The written file.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``force`` is False (a ``FileExistsError``).
 
     Notes
     -----
@@ -324,6 +337,9 @@ def write_profile(profile: RoadProfile, path: str | os.PathLike[str], *,
     p = Path(path)
     if format == "auto":
         format = "erd" if p.suffix.lower() == ".erd" else "txt"
+    if format not in ("txt", "erd"):
+        raise ValueError(f"format={format!r} must be 'auto', 'txt' or 'erd'")
+    refuse_existing(p, force)      # before any work; atomic_output checks again at the end
     single = profile.n_tracks == 1
     cols = [profile.left] if single else [profile.left, profile.right]
     if format == "txt":
@@ -331,21 +347,20 @@ def write_profile(profile: RoadProfile, path: str | os.PathLike[str], *,
                 "# distance_m left_m right_m\n")
         body = "\n".join(" ".join(f"{v:.9g}" for v in row)
                          for row in zip(profile.distance, *cols))
-        return _atomic_write(p, head + body + "\n", overwrite)
-    if format == "erd":
-        nch = len(cols)
-        ttl = title if title is not None else str(profile.meta.get("name", "road profile"))
-        names = ["Left", "Right"][:nch] if not single else ["Profile"]
-        lines = [
-            _ERD_MAGIC,
-            f"{nch:6d},{profile.n_samples:7d},     -1,      1,      5,{profile.dx:13.7g},     -1,",
-            f"TITLE   {ttl}",
-            "SHORTNAM" + "".join(f"{n:<8s}" for n in names),
-            "UNITSNAM" + "".join(f"{'m':<8s}" for _ in names),
-            "XUNITS  m",
-            f"XSTART  {profile.start_m:.9g}",
-            "END",
-        ]
-        body = "\n".join(" ".join(f"{v:.9g}" for v in row) for row in zip(*cols))
-        return _atomic_write(p, "\n".join(lines) + "\n" + body + "\n", overwrite)
-    raise ValueError(f"format={format!r} must be 'auto', 'txt' or 'erd'")
+        return _write_text(p, head + body + "\n", force)
+    # ERD
+    nch = len(cols)
+    ttl = title if title is not None else str(profile.meta.get("name", "road profile"))
+    names = ["Left", "Right"][:nch] if not single else ["Profile"]
+    lines = [
+        _ERD_MAGIC,
+        f"{nch:6d},{profile.n_samples:7d},     -1,      1,      5,{profile.dx:13.7g},     -1,",
+        f"TITLE   {ttl}",
+        "SHORTNAM" + "".join(f"{n:<8s}" for n in names),
+        "UNITSNAM" + "".join(f"{'m':<8s}" for _ in names),
+        "XUNITS  m",
+        f"XSTART  {profile.start_m:.9g}",
+        "END",
+    ]
+    body = "\n".join(" ".join(f"{v:.9g}" for v in row) for row in zip(*cols))
+    return _write_text(p, "\n".join(lines) + "\n" + body + "\n", force)

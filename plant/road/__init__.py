@@ -1,8 +1,11 @@
-"""Road profiles: ISO 8608 generation, IRI (ASTM E1926), file import, wheel inputs.
+"""Road profiles: ISO 8608 generation, IRI (ASTM E1926), wheel inputs.
 
-This module is the public face of the road code; the implementation sits in
-private modules (``plant._road_*``).  Methods, formulas and choices are written
-down in ``docs/roads.md``.
+This package is the public face of the road code; the implementation sits in
+private modules (``plant.road._gen``, ``_iri``, ``_profile``, ``_wheel``); the
+text parsers live in :mod:`plant.units` and are re-exported here.  Reading and
+writing profile files (column text, ERD) is a file format and lives beside the
+others: :func:`rpc.io.read_profile`, :func:`rpc.io.write_profile`.  Methods,
+formulas and choices are written down in ``docs/roads.md``.
 
 Units: distance and elevation in m, spatial frequency in cycles/m, PSD in m^3,
 IRI in m/km (1 m/km = 63.36 in/mile), speed in m/s, sample rate in Hz.
@@ -18,7 +21,9 @@ Typical use::
 
 from __future__ import annotations
 
-from ._road_gen import (
+from ..units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
+
+from ._gen import (
     ISO8608_CLASSES,
     ISO8608_N0,
     PAPER_ROAD_SEED,
@@ -29,18 +34,15 @@ from ._road_gen import (
     scale_to_iri,
     track_coherence,
 )
-from ._road_io import MIN_PROFILE_SAMPLES, read_profile, write_profile
-from ._road_iri import GOLDEN_CAR, IRI_SPEED_MPS, IRIResult, golden_car_gain, iri
-from ._road_profile import ProfileFormatError, RoadError, RoadProfile
-from ._road_units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
-from ._road_wheel import WHEEL_CHANNELS, wheel_input_velocities, wheel_inputs
+from ._iri import GOLDEN_CAR, IRI_SPEED_MPS, IRIResult, golden_car_gain, iri
+from ._profile import RoadError, RoadProfile
+from ._wheel import WHEEL_CHANNELS, wheel_input_velocities, wheel_inputs
 
 __all__ = [
     # containers and errors
     "RoadProfile",
     "IRIResult",
     "RoadError",
-    "ProfileFormatError",
     # ISO 8608 generation
     "ISO8608_CLASSES",
     "ISO8608_N0",
@@ -57,15 +59,11 @@ __all__ = [
     "GOLDEN_CAR",
     "IRI_SPEED_MPS",
     "IN_PER_MILE_PER_M_PER_KM",
-    # files
-    "read_profile",
-    "write_profile",
-    "MIN_PROFILE_SAMPLES",
     # wheel inputs
     "wheel_inputs",
     "wheel_input_velocities",
     "WHEEL_CHANNELS",
-    # text parsing
+    # text parsing (defined in plant.units)
     "parse_speed",
     "parse_length",
     "parse_iri",

@@ -3,26 +3,21 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal, Mapping
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt, welch
 
-from ._road_iri import IRIResult, iri as _iri
-from .errors import ToolkitError
+from ._iri import IRIResult, iri as _iri
+from ..errors import ToolkitError
 
-__all__ = ["RoadError", "ProfileFormatError", "RoadProfile", "Track"]
+__all__ = ["RoadError", "RoadProfile", "Track"]
 
 Track = Literal["left", "right"]
 
 
 class RoadError(ToolkitError, ValueError):
     """A road profile or a road-related argument is invalid."""
-
-
-class ProfileFormatError(RoadError):
-    """A profile file cannot be read (malformed, non-uniform, too short, NaN, ...)."""
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -216,12 +211,6 @@ class RoadProfile:
             md["detrend"] += (f"; zero-phase Butterworth high-pass, order {int(order)} x 2 passes, "
                               f"cut-off wavelength {lam:g} m")
         return RoadProfile(self.dx, self.distance, out[0], out[1], md)
-
-    def write(self, path: str | Path, *, format: Literal["auto", "txt", "erd"] = "auto",
-              overwrite: bool = False) -> Path:
-        """Write to a two/three-column text or ERD file; see :func:`plant.road.write_profile`."""
-        from ._road_io import write_profile
-        return write_profile(self, path, format=format, overwrite=overwrite)
 
     def __repr__(self) -> str:
         return (f"RoadProfile(n_samples={self.n_samples}, dx={self.dx:g} m, "

@@ -20,8 +20,8 @@ from typing import Literal, Mapping
 
 import numpy as np
 
-from ._road_profile import RoadError, RoadProfile
-from ._road_units import IN_PER_MILE_PER_M_PER_KM
+from ._profile import RoadError, RoadProfile
+from ..units import IN_PER_MILE_PER_M_PER_KM
 
 __all__ = [
     "ISO8608_N0",
