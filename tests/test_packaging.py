@@ -25,6 +25,15 @@ def test_version_is_written_once() -> None:
     assert rpc.__version__.count(".") == 2
 
 
+def test_every_package_is_listed() -> None:
+    """pyproject.toml lists the packages by hand: a new subpackage must be added there."""
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(ROOT).parts)
+             for top in ("plant", "innerloop", "identification", "rpc")
+             for p in (ROOT / top).rglob("__init__.py")}
+    assert listed == found | {"plant.data"}
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
