@@ -15,6 +15,7 @@ import re
 
 __all__ = [
     "IN_PER_MILE_PER_M_PER_KM",
+    "QuantityError",
     "parse_speed",
     "parse_length",
     "parse_iri",

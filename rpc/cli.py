@@ -14,7 +14,7 @@ import click
 from . import __version__
 from ._cli_common import ToolkitGroup, fail as _fail
 from ._cli_data import convert_cmd, validate_cmd
-from plant.units import parse_iri, parse_length, parse_speed
+from plant.units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
 
 from ._cli_road import iri_cmd
 from ._cli_identify import identify_cmd
@@ -124,8 +124,8 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
         return
     iri_t = target.iri_m_per_km
     click.echo(f"wrote {path}: {r.n_channels} response channels, {r.duration:.2f} s at {r.fs:g} Hz")
-    click.echo(f"  road IRI left {iri_t['left']:.3f} m/km ({iri_t['left'] * 63.36:.1f} in/mi), "
-               f"right {iri_t['right']:.3f} m/km ({iri_t['right'] * 63.36:.1f} in/mi); speed "
+    click.echo(f"  road IRI left {iri_t['left']:.3f} m/km ({iri_t['left'] * IN_PER_MILE_PER_M_PER_KM:.1f} in/mi), "
+               f"right {iri_t['right']:.3f} m/km ({iri_t['right'] * IN_PER_MILE_PER_M_PER_KM:.1f} in/mi); speed "
                f"{speed * 3.6:.1f} km/h")
 
 

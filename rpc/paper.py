@@ -31,6 +31,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from plant.channels import CORNERS
+from plant.units import IN_PER_MILE_PER_M_PER_KM
 
 from ._json import jsonable
 
@@ -308,7 +309,7 @@ def road_study(speeds: Sequence[str] = ("35mph", "55mph"), *, length_m: float = 
                               "liftoff_s": {k: [float(x) for x in rows[k].liftoff_time] for k in ("nlc", "pid")}}
         out["_traces"][lab] = {"road": road, "nlc": rows["nlc"], "pid": rows["pid"], "inputs": w}
     out["road"] = {"length_m": length_m, "iri_m_per_km": iri,
-                   "iri_in_per_mile": {k: x * 63.36 for k, x in (iri or {}).items()}}
+                   "iri_in_per_mile": {k: x * IN_PER_MILE_PER_M_PER_KM for k, x in (iri or {}).items()}}
     return out
 
 

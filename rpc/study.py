@@ -34,6 +34,7 @@ from typing import Any, Callable
 import numpy as np
 
 from plant.channels import CORNERS
+from plant.units import IN_PER_MILE_PER_M_PER_KM
 
 from ._json import jsonable
 from plant.errors import ToolkitError
@@ -302,7 +303,7 @@ def point_label(p: dict[str, Any]) -> str:
     if v["damping"] != 1:
         parts.append(f"damping x{v['damping']:g}")
     r = p["road"]
-    parts.append(f"IRI {r['iri_m_per_km'] * 63.36:.0f}in/mi" + (f" seed {r['seed']}" if r["seed"] is not None else ""))
+    parts.append(f"IRI {r['iri_m_per_km'] * IN_PER_MILE_PER_M_PER_KM:.0f}in/mi" + (f" seed {r['seed']}" if r["seed"] is not None else ""))
     parts.append(p["speed_label"])
     m = p["mismatch"]
     if m["spool_dynamics"]:
