@@ -15,6 +15,7 @@ import numpy as np
 from plant.parameters import MA_PER_CM, MA_PER_MPA, RigSettings, default_rig_settings
 
 from ._laws import KIND_NLC, KIND_OPEN_LOOP, KIND_PID
+from plant.parameters import ParameterError
 
 __all__ = ["NLC", "PID", "OpenLoop", "Controller", "controller_from_name", "nlc_gains_from_poles"]
 
@@ -24,9 +25,9 @@ def _four(values: float | Sequence[float], what: str) -> tuple[float, float, flo
         values = [float(values)] * 4  # type: ignore[list-item]
     vals = tuple(float(v) for v in values)  # type: ignore[union-attr]
     if len(vals) != 4:
-        raise ValueError(f"{what} needs one value per actuator (FL, FR, RR, RL), got {len(vals)}")
+        raise ParameterError(f"{what} needs one value per actuator (FL, FR, RR, RL), got {len(vals)}")
     if not all(np.isfinite(vals)):
-        raise ValueError(f"{what}={vals} must be finite")
+        raise ParameterError(f"{what}={vals} must be finite")
     return vals  # type: ignore[return-value]
 
 
@@ -60,7 +61,7 @@ class NLC:
     def __post_init__(self) -> None:
         poles = _four(self.poles, "NLC poles")
         if any(p >= 0 for p in poles):
-            raise ValueError(f"NLC poles={poles} must all be negative (rad/s)")
+            raise ParameterError(f"NLC poles={poles} must all be negative (rad/s)")
         object.__setattr__(self, "poles", poles)
 
     @classmethod
@@ -104,7 +105,7 @@ class PID:
         for f in ("kp", "kdp", "ki", "kd"):
             vals = _four(getattr(self, f), f"PID {f}")
             if any(v < 0 for v in vals):
-                raise ValueError(f"PID {f}={vals} must be >= 0")
+                raise ParameterError(f"PID {f}={vals} must be >= 0")
             object.__setattr__(self, f, vals)
 
     @classmethod
@@ -158,4 +159,4 @@ def controller_from_name(name: str, settings: RigSettings | None = None) -> Cont
         return NLC.paper_road(settings)
     if key in ("pid", "pid+dp", "piddp"):
         return PID.paper_road(settings)
-    raise ValueError(f"unknown controller {name!r}; choose 'nlc' or 'pid'")
+    raise ParameterError(f"unknown controller {name!r}; choose 'nlc' or 'pid'")

@@ -28,6 +28,7 @@ from plant.parameters import (ActuatorParameters, BusParameters, RigSettings, de
 from ._quarter_kernel import N_QUARTER_CHANNELS, QUARTER_CHANNELS, run_quarter
 from .controllers import Controller
 from .rig import RigLimitError, controller_rest_residual, initial_controller_state
+from plant.signals import SignalError
 
 __all__ = ["QuarterRig", "QuarterResult"]
 
@@ -127,7 +128,7 @@ class QuarterRig:
         """
         reference = np.asarray(reference, float)
         if reference.ndim != 3 or reference.shape[:2] != (4, 4):
-            raise ValueError(f"reference must have shape (4, 4, n), got {reference.shape}")
+            raise SignalError(f"reference must have shape (4, 4, n), got {reference.shape}")
         y0, cur = self.equilibrium()
         y = y0.copy()
         acts = [y[Q_ACT0 + ph.N_ACT * j: Q_ACT0 + ph.N_ACT * (j + 1)] for j in range(4)]

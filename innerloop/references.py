@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from plant.drive import drive_peaks, quintic_taylor, sample_quintic
+from plant.signals import SignalError
 
 __all__ = ["reference_from_drive", "tanh_step", "step_reference", "reference_time_major", "sample_quintic", "quintic_taylor",
            "drive_peaks"]
@@ -25,12 +26,12 @@ def reference_time_major(drive: np.ndarray, fs: float, fs_ctrl: float) -> np.nda
     """
     drive = np.asarray(drive, float)
     if drive.ndim != 2 or drive.shape[0] != 4:
-        raise ValueError(f"drive must have shape (4, n_samples), got {drive.shape}")
+        raise SignalError(f"drive must have shape (4, n_samples), got {drive.shape}")
     n = drive.shape[1]
     if n < 6:
-        raise ValueError(f"drive has {n} samples; at least 6 are needed for the quintic spline")
+        raise SignalError(f"drive has {n} samples; at least 6 are needed for the quintic spline")
     if not np.all(np.isfinite(drive)):
-        raise ValueError("drive holds NaN or Inf samples")
+        raise SignalError("drive holds NaN or Inf samples")
     n_ctrl = int(np.floor((n - 1) / fs * fs_ctrl + 1e-9)) + 1
     return sample_quintic(drive, fs, fs_ctrl, n_ctrl)
 

@@ -21,9 +21,9 @@ import numpy as np
 from plant import _physics as ph
 from plant.channels import CORNERS, RIG_CHANNELS, RIG_UNITS, drive_channels
 from plant.equilibrium import RigEquilibrium, rig_equilibrium
-from plant.parameters import (ActuatorParameters, BusParameters, RigSettings, default_actuator,
+from plant.parameters import (ActuatorParameters, ParameterError, BusParameters, RigSettings, default_actuator,
                               default_bus, default_rig_settings, pack_actuator, pack_bus)
-from plant.signals import TimeHistory, resample_history
+from plant.signals import SignalError, TimeHistory, resample_history
 
 from ._kernel import run_rig
 from ._laws import N_CTRL_STATE, nlc_terms
@@ -163,11 +163,11 @@ class Rig:
         self.nlc_model = nlc_model
         if nlc_model is not None and (nlc_model.rated_current != self.actuator.rated_current
                                       or nlc_model.current_offset != self.actuator.current_offset):
-            raise ValueError("nlc_model must have the plant actuator's rated_current and current_offset")
+            raise ParameterError("nlc_model must have the plant actuator's rated_current and current_offset")
         self.settings = settings or default_rig_settings()
         self.substeps = int(substeps or self.settings.substeps)
         if self.substeps < 1:
-            raise ValueError(f"substeps={self.substeps} must be >= 1")
+            raise ParameterError(f"substeps={self.substeps} must be >= 1")
         self.fs = float(self.settings.control_rate)
         self._bus = pack_bus(self.bus)
         self._act = pack_actuator(self.actuator)
@@ -212,20 +212,20 @@ class Rig:
         """
         if reference is None:
             if drive is None:
-                raise ValueError("give a drive or a reference")
+                raise SignalError("give a drive or a reference")
             if isinstance(drive, TimeHistory):
                 if drive.n_channels != 4:
-                    raise ValueError(f"a drive needs 4 channels (FL, FR, RR, RL), got {drive.n_channels}")
+                    raise SignalError(f"a drive needs 4 channels (FL, FR, RR, RL), got {drive.n_channels}")
                 data, fs_d = drive.data, drive.fs
             else:
                 if fs is None:
-                    raise ValueError("an array drive needs fs")
+                    raise SignalError("an array drive needs fs")
                 data, fs_d = np.asarray(drive, float), float(fs)
             ref_t = reference_time_major(data, fs_d, self.fs)
         else:
             reference = np.asarray(reference, float)
             if reference.ndim != 3 or reference.shape[:2] != (4, 4):
-                raise ValueError(f"reference must have shape (4, 4, n), got {reference.shape}")
+                raise SignalError(f"reference must have shape (4, 4, n), got {reference.shape}")
             ref_t = np.ascontiguousarray(reference.transpose(2, 0, 1))
         return self._run(ref_t)
 

@@ -9,8 +9,13 @@ simulation that cannot go on), so ``except ValueError`` keeps working.
 
 from __future__ import annotations
 
-__all__ = ["ToolkitError"]
+__all__ = ["ToolkitError", "InputError"]
 
 
 class ToolkitError(Exception):
     """Base class of every error the rpc toolkit raises on purpose."""
+
+
+class InputError(ToolkitError, ValueError):
+    """An impossible value given to the toolkit (an option, a length, a speed) where no more
+    specific error type applies; the message shows the value."""

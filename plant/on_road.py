@@ -18,6 +18,7 @@ from .channels import ROAD_CHANNELS, ROAD_UNITS
 from .equilibrium import bus_equilibrium
 from .parameters import BusParameters, default_bus, default_rig_settings, pack_bus
 from .errors import ToolkitError
+from .signals import SignalError
 
 __all__ = ["RoadResult", "simulate_road", "RoadSimulationError"]
 
@@ -65,14 +66,14 @@ def simulate_road(wheel_inputs: TimeHistory | np.ndarray, *, fs: float | None = 
         meta = dict(wheel_inputs.meta)
     else:
         if fs is None:
-            raise ValueError("an array of wheel inputs needs fs")
+            raise SignalError("an array of wheel inputs needs fs")
         data, fs_in, meta = np.asarray(wheel_inputs, float), float(fs), {}
     if data.ndim != 2 or data.shape[0] != 4:
-        raise ValueError(f"wheel inputs must have shape (4, n_samples), got {data.shape}")
+        raise SignalError(f"wheel inputs must have shape (4, n_samples), got {data.shape}")
     if data.shape[1] < 6:
-        raise ValueError(f"wheel inputs have {data.shape[1]} samples; at least 6 are needed")
+        raise SignalError(f"wheel inputs have {data.shape[1]} samples; at least 6 are needed")
     if not np.all(np.isfinite(data)):
-        raise ValueError("wheel inputs hold NaN or Inf samples")
+        raise SignalError("wheel inputs hold NaN or Inf samples")
     bus = bus or default_bus()
     fs_sim = float(fs_sim or default_rig_settings().control_rate)
     h = 1.0 / fs_sim

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 import re
 
+from .errors import ToolkitError
+
 __all__ = [
     "IN_PER_MILE_PER_M_PER_KM",
     "QuantityError",
@@ -47,24 +49,29 @@ _IRI_UNITS = {
 }
 
 
+
+class QuantityError(ToolkitError, ValueError):
+    """A quantity written as text (speed, length, IRI, band, percentage) cannot be read."""
+
+
 def _parse(text: object, units: dict[str, float], what: str) -> float:
     if not isinstance(text, str):
-        raise ValueError(f"{what} must be text with a unit, got {text!r} "
+        raise QuantityError(f"{what} must be text with a unit, got {text!r} "
                          f"(accepted units: {', '.join(units)})")
     m = _PATTERN.match(text)
     if m is None:
-        raise ValueError(f"cannot read {what} {text!r}: expected a number followed by a unit "
+        raise QuantityError(f"cannot read {what} {text!r}: expected a number followed by a unit "
                          f"(accepted units: {', '.join(units)})")
     value = float(m.group(1))
     unit = m.group(2).replace(" ", "").lower()
     if not unit:
-        raise ValueError(f"{what} {text!r} has no unit (accepted units: {', '.join(units)})")
+        raise QuantityError(f"{what} {text!r} has no unit (accepted units: {', '.join(units)})")
     if unit not in units:
-        raise ValueError(f"{what} {text!r}: unknown unit {m.group(2).strip()!r} "
+        raise QuantityError(f"{what} {text!r}: unknown unit {m.group(2).strip()!r} "
                          f"(accepted units: {', '.join(units)})")
     si = value * units[unit]
     if not math.isfinite(si) or si <= 0.0:
-        raise ValueError(f"{what} {text!r} must be positive and finite")
+        raise QuantityError(f"{what} {text!r} must be positive and finite")
     return si
 
 
@@ -152,17 +159,17 @@ def parse_iri(text: str) -> float:
 
 
 def parse_band(text: str) -> tuple[float, float]:
-    """``"0.5-50Hz"`` / ``"0.5-50"`` -> (0.5, 50.0); raises ValueError with a clear message."""
+    """``"0.5-50Hz"`` / ``"0.5-50"`` -> (0.5, 50.0); raises QuantityError (a ValueError) with a clear message."""
     s = text.strip().lower().removesuffix("hz").strip()
     parts = s.split("-")
     if len(parts) != 2:
-        raise ValueError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz")
+        raise QuantityError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz")
     try:
         lo, hi = float(parts[0]), float(parts[1])
     except ValueError:
-        raise ValueError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz") from None
+        raise QuantityError(f"band {text!r}: expected LOW-HIGH in Hz, e.g. 0.5-50Hz") from None
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-        raise ValueError(f"band {text!r}: need 0 < low < high")
+        raise QuantityError(f"band {text!r}: need 0 < low < high")
     return lo, hi
 
 
@@ -179,5 +186,5 @@ def parse_percent(text: str) -> float:
     t = text.strip().rstrip("%").strip()
     v = float(t)
     if not (v > 0):
-        raise ValueError("must be > 0")
+        raise QuantityError("must be > 0")
     return v

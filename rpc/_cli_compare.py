@@ -43,12 +43,10 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
     """Identify and iterate each inner controller with each law; write DIR/report.md."""
     import shlex
 
-    from identification import IdentificationError
-
     from plant.units import parse_percent
-    from .compare import CompareError, run_compare, write_results
-    from .io.errors import FileFormatError
-    from .iteration import IterationError
+
+    from ._compare_report import write_report
+    from .compare import run_compare, write_results
 
     sp = _list(speeds) if speeds is not None else None
     if target is not None and sp is not None and len(sp) > 1:
@@ -65,19 +63,16 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
     say = lambda m: click.echo(f"rpc compare: {m}", err=True)  # noqa: E731
-    try:
-        res = run_compare(controllers=_list(controllers), methods=_list(methods),
-                          speeds=sp if sp is not None else ([] if target else ["55mph"]),
-                          target=target, out_dir=out_dir, max_iter=max_iter, floor_tol=ftol,
-                          jobs=jobs, progress=say)
-        from ._compare_report import write_report
-
-        command = "rpc compare" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
-            if len(sys.argv) > 1 and sys.argv[1] == "compare" else "rpc compare"
-        rpath = write_report(res, out_dir, command=command)
-        jpath = write_results(res, os.path.join(out_dir, "results.json"), str(rpath))
-    except (CompareError, IterationError, IdentificationError, FileFormatError, ValueError, OSError) as exc:
-        _fail(str(exc))
+    # a toolkit error (bad target, options, a rig that leaves its envelope) becomes one line in
+    # the rpc group (rpc._cli_common.ToolkitGroup)
+    res = run_compare(controllers=_list(controllers), methods=_list(methods),
+                      speeds=sp if sp is not None else ([] if target else ["55mph"]),
+                      target=target, out_dir=out_dir, max_iter=max_iter, floor_tol=ftol,
+                      jobs=jobs, progress=say)
+    command = "rpc compare" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
+        if len(sys.argv) > 1 and sys.argv[1] == "compare" else "rpc compare"
+    rpath = write_report(res, out_dir, command=command)
+    jpath = write_results(res, os.path.join(out_dir, "results.json"), str(rpath))
     if as_json:
         click.echo(json.dumps(json.loads(jpath.read_text()), indent=2))
         return

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Callable
 
 import numpy as np
+from plant.errors import InputError
 
 __all__ = ["BenchResult", "run_bench", "bench_drive"]
 
@@ -55,7 +56,7 @@ def bench_drive(duration: float, speed_mps: float = 55 * 0.44704, seed: int | No
     wi = wheel_inputs(prof, speed_mps, bus.wheelbase, fs=1024.0)
     n = int(round(duration * wi.fs)) + 1
     if wi.n_samples < n:
-        raise ValueError(f"bench drive is {wi.duration:.1f} s, shorter than {duration} s")
+        raise InputError(f"bench drive is {wi.duration:.1f} s, shorter than {duration} s")
     from plant.signals import TimeHistory
 
     return TimeHistory(wi.data[:, :n], wi.fs, wi.names, wi.units, meta=wi.meta)

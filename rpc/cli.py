@@ -95,9 +95,6 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
     """Run the bus on a road (no rig) and write the road-response target file."""
     import os
 
-    from plant.road import RoadError
-
-    from .io.errors import FileFormatError, OutputExistsError
     from .targets import make_road_target, write_road_target
 
     if iri is not None and profile is not None:
@@ -106,14 +103,10 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
     click.echo(f"rpc road: {'profile ' + profile if profile else 'generated road'} at "
                f"{speed * 3.6:.1f} km/h ...", err=True)
-    try:
-        target = make_road_target(speed_mps=speed, profile_file=profile, iri_m_per_km=iri,
-                                  length_m=length, seed=seed, fs=float(fs))
-        path = write_road_target(output, target, force=force)
-    except OutputExistsError as exc:
-        _fail(str(exc), 3)
-    except (RoadError, FileFormatError, ValueError, OSError) as exc:
-        _fail(str(exc))
+    # toolkit errors (a malformed profile, an impossible rate) become one line in the rpc group
+    target = make_road_target(speed_mps=speed, profile_file=profile, iri_m_per_km=iri,
+                              length_m=length, seed=seed, fs=float(fs))
+    path = write_road_target(output, target, force=force)
     r = target.responses
     summary = {"output": str(path), "iri_m_per_km": target.iri_m_per_km, "fs_hz": r.fs,
                "duration_s": r.duration, "channels": list(r.names),

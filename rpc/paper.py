@@ -34,6 +34,7 @@ from plant.channels import CORNERS
 from plant.units import IN_PER_MILE_PER_M_PER_KM
 
 from ._json import jsonable
+from plant.errors import InputError
 
 __all__ = ["PaperResult", "run_paper", "tuning_study", "interaction_study", "road_study",
            "sensitivity_study", "paper_values", "improvement_pct", "psd_error", "rms_accelerations",
@@ -129,7 +130,7 @@ def tuning_study(*, duration: float = 1.0, limit_steps: int = 8, progress: Progr
     from plant.parameters import MA_PER_CM, MA_PER_MPA, default_actuator
 
     if duration < 1.0:
-        raise ValueError(f"step runs of {duration:g} s are too short to judge stability (>= 1 s)")
+        raise InputError(f"step runs of {duration:g} s are too short to judge stability (>= 1 s)")
     say = progress or (lambda m: None)
     i_max = default_actuator().rated_current
     ctrls = {"nlc": NLC.paper_tuning(), "pid": PID.paper_tuning()}
@@ -464,15 +465,15 @@ def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 5
     t0 = time.perf_counter()
     unknown = set(parts) - {"tuning", "interaction", "road", "sensitivity"}
     if unknown:
-        raise ValueError(f"unknown part(s) {sorted(unknown)}; choose tuning, interaction, road, sensitivity")
+        raise InputError(f"unknown part(s) {sorted(unknown)}; choose tuning, interaction, road, sensitivity")
     if not speeds and ("road" in parts or "sensitivity" in parts):
-        raise ValueError("need at least one speed")
+        raise InputError("need at least one speed")
     for s in speeds:
         v = parse_speed(s)          # ValueError with the reason
         if not 1.0 <= v <= 60.0:
-            raise ValueError(f"speed {s!r}: {v * 3.6:.0f} km/h is outside 3.6-216 km/h")
+            raise InputError(f"speed {s!r}: {v * 3.6:.0f} km/h is outside 3.6-216 km/h")
     if not 50.0 <= length_m <= 5000.0:
-        raise ValueError(f"road length {length_m:g} m must be within 50-5000 m")
+        raise InputError(f"road length {length_m:g} m must be within 50-5000 m")
     tuning = tuning_study(duration=step_duration, limit_steps=limit_steps, progress=progress) \
         if "tuning" in parts else None
     inter = interaction_study(progress=progress) if "interaction" in parts else None

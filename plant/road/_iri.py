@@ -35,6 +35,7 @@ from scipy.linalg import expm
 from scipy.signal import lfilter
 
 from ..units import IN_PER_MILE_PER_M_PER_KM
+from ._errors import RoadError
 
 __all__ = [
     "GOLDEN_CAR",
@@ -213,13 +214,13 @@ def iri(elevation: np.ndarray, dx: float, *, start_m: float = 0.0,
     """
     y = np.asarray(elevation, dtype=float)
     if y.ndim != 1:
-        raise ValueError(f"elevation must be 1-D (n_samples,), got shape {y.shape}")
+        raise RoadError(f"elevation must be 1-D (n_samples,), got shape {y.shape}")
     dx = float(dx)
     if not np.isfinite(dx) or dx <= 0:
-        raise ValueError(f"dx={dx!r} m must be positive and finite")
+        raise RoadError(f"dx={dx!r} m must be positive and finite")
     if not np.all(np.isfinite(y)):
         k = int(np.argmax(~np.isfinite(y)))
-        raise ValueError(f"elevation has a non-finite value at sample {k} ({float(y[k])!r})")
+        raise RoadError(f"elevation has a non-finite value at sample {k} ({float(y[k])!r})")
     k_ma = max(1, int(round(_SMOOTHING_BASE_M / dx))) if prefilter else 1
     if k_ma > 1:
         c = np.concatenate(([0.0], np.cumsum(y)))
@@ -227,7 +228,7 @@ def iri(elevation: np.ndarray, dx: float, *, start_m: float = 0.0,
     x_off = 0.5 * (k_ma - 1) * dx            # smoothed sample i sits at x_i + x_off
     n11 = int(round(_INIT_BASE_M / dx))
     if y.size <= n11:
-        raise ValueError(f"profile of {np.asarray(elevation).size} samples x {dx} m is too short "
+        raise RoadError(f"profile of {np.asarray(elevation).size} samples x {dx} m is too short "
                          f"for IRI: it needs more than the {_INIT_BASE_M:g} m initialisation base")
     z0 = np.zeros(4)
     z0[0] = z0[2] = (y[n11] - y[0]) / (n11 * dx)
@@ -243,10 +244,10 @@ def iri(elevation: np.ndarray, dx: float, *, start_m: float = 0.0,
     if segment_length_m is not None:
         seg = float(segment_length_m)
         if not np.isfinite(seg) or seg <= 0:
-            raise ValueError(f"segment_length_m={segment_length_m!r} must be positive")
+            raise RoadError(f"segment_length_m={segment_length_m!r} must be positive")
         m = seg / dx
         if abs(m - round(m)) > 1e-6 * max(1.0, m):
-            raise ValueError(f"segment_length_m={seg:g} m is not a whole number of samples "
+            raise RoadError(f"segment_length_m={seg:g} m is not a whole number of samples "
                              f"(dx = {dx:g} m)")
         m = int(round(m))
         # interval i (between smoothed samples i and i+1) has its mid-point at

@@ -9,15 +9,13 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt, welch
 
 from ._iri import IRIResult, iri as _iri
-from ..errors import ToolkitError
+from ._errors import RoadError
 
 __all__ = ["RoadError", "RoadProfile", "Track"]
 
 Track = Literal["left", "right"]
 
 
-class RoadError(ToolkitError, ValueError):
-    """A road profile or a road-related argument is invalid."""
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
