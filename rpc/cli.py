@@ -84,7 +84,7 @@ def _parsed(parser):
 @click.option("--length", default="500m", show_default=True, metavar="LENGTH",
               callback=_parsed(parse_length),
               help="Length of the generated road.")
-@click.option("--seed", default=None, type=int, help="Seed of the generated road (default: the toolkit's).")
+@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed of the generated road (default: the toolkit's).")
 @click.option("--fs", default=1024, show_default=True, type=click.Choice(["256", "512", "1024", "2048"]),
               help="Sample rate of the target file (Hz).")
 @click.option("-o", "--output", default="road_response.h5", show_default=True,
