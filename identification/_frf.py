@@ -153,6 +153,23 @@ class FrequencyResponse:
         return self.freq.size
 
     @property
+    def n_out(self) -> int:
+        """Same as :attr:`n_outputs` (the FRF file schema's name)."""
+        return self.H.shape[0]
+
+    @property
+    def n_in(self) -> int:
+        """Same as :attr:`n_inputs` (the FRF file schema's name)."""
+        return self.H.shape[1]
+
+    @property
+    def extras(self) -> dict[str, np.ndarray]:
+        """The optional quality arrays that are set, by name (``coherence``,
+        ``multiple_coherence``, ``noise_var``, ``distortion_var``, in that order): the optional
+        datasets of an FRF file."""
+        return {k: getattr(self, k) for k in _OPTIONAL_ARRAY_KEYS if getattr(self, k) is not None}
+
+    @property
     def units(self) -> tuple[tuple[str, ...], ...]:
         """Unit of each ``H[o, i]`` as ``"output_unit/(input_unit)"``, nested (n_out, n_in)."""
         return tuple(tuple(f"{uo}/({ui})" for ui in self.input_units) for uo in self.output_units)

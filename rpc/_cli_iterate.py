@@ -21,11 +21,8 @@ EXIT_NOT_CONVERGED = 4
 
 
 def _parse_tol(text: str) -> float:
-    t = text.strip().rstrip("%").strip()
-    v = float(t)
-    if not (v > 0):
-        raise ValueError("must be > 0")
-    return v
+    """``2%``, ``2 %`` or ``2`` -> 2.0 (checked by :class:`~rpc.iteration.IterationSettings`)."""
+    return float(text.strip().rstrip("%").strip())
 
 
 def _read_target(path: str):
@@ -55,7 +52,11 @@ def _read_target(path: str):
 @click.option("--frf", "frf_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file from 'rpc identify' (default: identify the rig first, shaped by the target).")
 @click.option("--gain", default=0.5, show_default=True, type=float,
-              help="Iteration gain beta (improved: starting and per-line maximum).")
+              help="Iteration gain in (0, 2).  classic: u_next = u + gain * H+ e on every in-band "
+                   "line.  improved: the starting step; it grows x1.5 after every accepted "
+                   "iteration but the first, up to 1.0 (also when the gain is above 1), halves "
+                   "when the error grows, and is scaled per line by the coherence/distortion "
+                   "weight (<= 1).")
 @click.option("--tol", default="2%", show_default=True, help="Converged when every channel's rms error is below this.")
 @click.option("--max-iter", default=10, show_default=True, type=click.IntRange(min=1),
               help="Drives played at most (the first guess u0 is iteration 1).")
@@ -75,7 +76,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     from .identify import parse_band
 
     from .io.errors import FileFormatError
-    from .iteration import IterationError, iterate, prepare_target
+    from .iteration import IterationError, IterationSettings, iterate, prepare_target
     from .targets import default_target
 
     if not output.lower().endswith((".h5", ".hdf5")):
@@ -92,9 +93,12 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         band_hz = parse_band(band)
     except ValueError as exc:
         _fail(str(exc))
-    if not 0 < gain < 2:
-        _fail(f"--gain {gain:g}: must be in (0, 2)")
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
+    try:
+        settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
+                                     band=band_hz, channels=chans)
+    except IterationError as exc:
+        _fail(str(exc))
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     if frf_path is not None and not os.path.exists(frf_path):
@@ -102,7 +106,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     try:
         tpath = target or str(default_target())
         tg = _read_target(tpath)
-        prepare_target(tg, chans)            # refuse a bad target before any identification
+        prepare_target(tg, settings.channels)   # refuse a bad target before any identification
         frf = None
         if frf_path is not None:
             from .io import read_frf
@@ -113,10 +117,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, target {tpath}", err=True)
     try:
-        res = iterate(tg, controller=controller.lower(), frf=frf, method=method, gain=gain,
-                      tol_pct=tol_pct, max_iter=max_iter, band=band_hz, channels=chans,
-                      state_path=output, resume=resume, identify_target=ident_target,
-                      progress=lambda m: click.echo(m, err=True))
+        res = iterate(tg, settings, controller=controller.lower(), frf=frf, state_path=output,
+                      resume=resume, identify_target=ident_target, progress=lambda m: click.echo(m, err=True))
     except (IterationError, IdentificationError, FileFormatError, ValueError, OSError) as exc:
         _fail(str(exc))
     summary = res.summary()

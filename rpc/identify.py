@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
@@ -418,15 +418,10 @@ def write_identification(result: RigIdentification, path: str | Path, *, force: 
     """
     from .io import write_frf
 
-    arr = result.frf.to_arrays()
-    extras = {k: arr[k] for k in ("coherence", "multiple_coherence", "noise_var", "distortion_var")
-              if k in arr}
     summary = result.summary(output=str(path))
     summary.pop("plots")
-    meta = jsonable({**summary, "n_realisations": arr.get("n_realisations"), **result.meta}, max_array=64)
-    out = write_frf(path, freq=arr["freq"], H=arr["H"], input_names=arr["input_names"],
-                    output_names=arr["output_names"], input_units=arr["input_units"],
-                    output_units=arr["output_units"], extras=extras, meta=meta, force=force)
+    meta = jsonable({**summary, "n_realisations": result.frf.n_realisations, **result.meta}, max_array=64)
+    out = write_frf(path, replace(result.frf, meta=meta), force=force)
     written: list[str] = []
     if plots:
         written = _plots(result, Path(out))

@@ -19,6 +19,7 @@ from rpc.io import hdf5
 from rpc.io.errors import FileFormatError, OutputExistsError, SchemaError, SignalDataError
 from rpc.io.hdf5 import (
     FRFData,
+    frf_from_fields,
     check,
     file_info,
     read_frf,
@@ -40,7 +41,7 @@ def make_th(rng: np.random.Generator, n_ch: int = 3, n: int = 500, fs: float = 5
 
 
 def make_frf(rng: np.random.Generator, n_out: int = 4, n_in: int = 2, n_freq: int = 33,
-             extras: bool = True) -> FRFData:
+             extras: bool = True) -> FRFData:   # FRFData is identification.FrequencyResponse
     H = rng.standard_normal((n_out, n_in, n_freq)) + 1j * rng.standard_normal((n_out, n_in, n_freq))
     ex = {}
     if extras:
@@ -48,7 +49,7 @@ def make_frf(rng: np.random.Generator, n_out: int = 4, n_in: int = 2, n_freq: in
               "multiple_coherence": rng.uniform(0, 1, (n_out, n_freq)),
               "noise_var": rng.uniform(0, 1e-3, (n_out, n_in, n_freq)),
               "distortion_var": rng.uniform(0, 1e-3, (n_out, n_in, n_freq))}
-    return FRFData(freq=np.linspace(0.0, 50.0, n_freq), H=H,
+    return frf_from_fields(freq=np.linspace(0.0, 50.0, n_freq), H=H,
                    input_names=tuple(f"drive_{i}" for i in range(n_in)),
                    output_names=tuple(f"resp_{i}" for i in range(n_out)),
                    input_units=("m",) * n_in, output_units=("m/s^2",) * n_out,
@@ -336,26 +337,27 @@ def test_frfdata_refuses_inconsistent(rng, change, match):
                                            "input_units", "output_units", "extras")}
     fields.update(change)
     with pytest.raises(ValueError, match=match):
-        FRFData(**fields)
+        frf_from_fields(**fields)
 
 
 def test_write_frf_refuses_bad_values(tmp_path, rng):
     frf = make_frf(rng, 2, 2, 5)
     H = frf.H.copy()
     H[0, 1, 3] = np.nan
-    bad = FRFData(frf.freq, H, frf.input_names, frf.output_names, frf.input_units, frf.output_units)
+    bad = frf_from_fields(frf.freq, H, frf.input_names, frf.output_names, frf.input_units, frf.output_units)
     with pytest.raises(SchemaError, match=r"/frf: H holds non-finite values"):
         write_frf(tmp_path / "a.h5", bad)
     coh = dict(frf.extras, coherence=np.full((2, 2, 5), 1.5))
-    bad = FRFData(frf.freq, frf.H, frf.input_names, frf.output_names, frf.input_units,
-                  frf.output_units, coh)
+    bad = frf_from_fields(frf.freq, frf.H, frf.input_names, frf.output_names, frf.input_units,
+                          frf.output_units, coh)
     with pytest.raises(SchemaError, match=r"/frf/coherence: values must lie in \[0, 1\]"):
         write_frf(tmp_path / "b.h5", bad)
-    bad = FRFData(frf.freq[::-1], frf.H, frf.input_names, frf.output_names, frf.input_units,
-                  frf.output_units)
+    # a FrequencyResponse cannot hold decreasing lines: the file fields are refused by write_frf
+    bad = dict(freq=frf.freq[::-1], H=frf.H, input_names=frf.input_names, output_names=frf.output_names,
+               input_units=frf.input_units, output_units=frf.output_units)
     with pytest.raises(SchemaError, match=r"/frf/freq: must be >= 0 and strictly increasing"):
-        write_frf(tmp_path / "c.h5", bad)
-    bad = FRFData(frf.freq, frf.H, frf.input_names, frf.output_names, ("m", ""), frf.output_units)
+        write_frf(tmp_path / "c.h5", **bad)
+    bad = frf_from_fields(frf.freq, frf.H, frf.input_names, frf.output_names, ("m", ""), frf.output_units)
     with pytest.raises(SchemaError, match=r"input_units has an empty entry"):
         write_frf(tmp_path / "d.h5", bad)
     assert list(tmp_path.iterdir()) == []

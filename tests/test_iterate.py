@@ -53,6 +53,10 @@ class LinearRig:
                                  estimator="exact")
 
 
+# the stand-in's actuator, for the limits (a custom simulate must say what it is)
+STAND_IN = dict(half_stroke=0.125, rated_current=9e-3)
+
+
 def _drive(seconds: float = 4.0, rms: float = 1e-3, seed: int = 1) -> np.ndarray:
     rng = np.random.default_rng(seed)
     n = int(seconds * FS)
@@ -71,7 +75,7 @@ def _target(rig: LinearRig, scale: float = 1.0) -> TimeHistory:
 def test_classic_converges_at_one_minus_beta_on_a_linear_rig():
     rig = LinearRig()
     res = iterate(_target(rig), frf=rig.frf(), simulate=rig, method="classic", gain=0.5,
-                  tol_pct=1e-9, max_iter=6, half_stroke=0.125)
+                  tol_pct=1e-9, max_iter=6, **STAND_IN)
     err = np.array([h["max_error_pct"] for h in res.history])
     assert res.iterations == 6 and rig.calls == 6 and res.limits_ok
     ratio = err[2:] / err[1:-1]
@@ -93,14 +97,14 @@ def test_more_responses_than_drives_least_squares():
         y = rig.response(drive.data)
         return TimeHistory(np.vstack([y, 0.5 * y[:2]]), FS, extra.names, extra.units)
 
-    res = iterate(extra, channels=extra.names, frf=H6, simulate=sim6, gain=0.5, tol_pct=0.5, max_iter=6)
+    res = iterate(extra, channels=extra.names, frf=H6, simulate=sim6, gain=0.5, tol_pct=0.5, max_iter=6, **STAND_IN)
     assert res.converged and set(res.history[-1]["error_pct"]) == set(extra.names)
 
 
 def test_drive_over_a_limit_is_never_played():
     rig = LinearRig()
     big = _target(rig, scale=200.0)           # needs ~0.2 m rms of drive
-    res = iterate(big, frf=rig.frf(), simulate=rig, max_iter=3)
+    res = iterate(big, frf=rig.frf(), simulate=rig, max_iter=3, **STAND_IN)
     assert not res.limits_ok and not res.converged
     assert rig.calls == 0 and res.iterations == 0 and res.drive is None
     assert "not played" in res.message and "position" in res.message
@@ -108,7 +112,7 @@ def test_drive_over_a_limit_is_never_played():
 
 def test_every_played_drive_is_within_the_limits():
     rig = LinearRig()
-    iterate(_target(rig), frf=rig.frf(), simulate=rig, method="improved", max_iter=4, tol_pct=1e-9)
+    iterate(_target(rig), frf=rig.frf(), simulate=rig, method="improved", max_iter=4, tol_pct=1e-9, **STAND_IN)
     for u in rig.drives:
         assert np.max(np.abs(u)) <= 0.1
         assert np.max(np.abs(np.diff(u, axis=1))) * FS <= 0.8
@@ -118,10 +122,10 @@ def test_improved_backs_off_when_diverging():
     rig = LinearRig()
     tg = _target(rig)
     bad = rig.frf(phase_error_deg=60.0)
-    classic = iterate(tg, frf=bad, simulate=LinearRig(), method="classic", gain=1.9, tol_pct=1e-9, max_iter=6)
+    classic = iterate(tg, frf=bad, simulate=LinearRig(), method="classic", gain=1.9, tol_pct=1e-9, max_iter=6, **STAND_IN)
     e_c = [h["max_error_pct"] for h in classic.history]
     assert e_c[-1] > e_c[0]                    # the classic law diverges
-    res = iterate(tg, frf=bad, simulate=rig, method="improved", gain=1.9, tol_pct=1e-9, max_iter=8)
+    res = iterate(tg, frf=bad, simulate=rig, method="improved", gain=1.9, tol_pct=1e-9, max_iter=8, **STAND_IN)
     e = [h["max_error_pct"] for h in res.history]
     assert any(not h["accepted"] for h in res.history)
     steps = [h["step_next"] for h in res.history if not h["accepted"]]
@@ -134,8 +138,8 @@ def test_improved_needs_fewer_iterations_than_classic_on_linear():
     rig = LinearRig()
     tg = _target(rig)
     frf = rig.frf(phase_error_deg=20.0)       # an imperfect model
-    c = iterate(tg, frf=frf, simulate=LinearRig(), method="classic", tol_pct=0.5, max_iter=12)
-    i = iterate(tg, frf=frf, simulate=LinearRig(), method="improved", tol_pct=0.5, max_iter=12)
+    c = iterate(tg, frf=frf, simulate=LinearRig(), method="classic", tol_pct=0.5, max_iter=12, **STAND_IN)
+    i = iterate(tg, frf=frf, simulate=LinearRig(), method="improved", tol_pct=0.5, max_iter=12, **STAND_IN)
     assert i.converged and i.iterations < (c.iterations if c.converged else 13)
 
 
@@ -143,13 +147,13 @@ def test_improved_needs_fewer_iterations_than_classic_on_linear():
 def test_resume_gives_identical_results(tmp_path, method):
     tg = _target(LinearRig())
     frf = LinearRig().frf(phase_error_deg=30.0)
-    full = iterate(tg, frf=frf, simulate=LinearRig(), method=method, tol_pct=1e-9, max_iter=5)
+    full = iterate(tg, frf=frf, simulate=LinearRig(), method=method, tol_pct=1e-9, max_iter=5, **STAND_IN)
     state = tmp_path / "state.h5"
     part = iterate(tg, frf=frf, simulate=LinearRig(), method=method, tol_pct=1e-9, max_iter=3,
-                   state_path=state)
+                   state_path=state, **STAND_IN)
     assert part.iterations == 3 and state.exists()
     rest = iterate(tg, frf=None, simulate=LinearRig(), method=method, tol_pct=1e-9, max_iter=5,
-                   state_path=state, resume=True)
+                   state_path=state, resume=True, **STAND_IN)
     assert rest.iterations == 5
     for a, b in zip(full.history, rest.history):
         assert a["error_pct"] == b["error_pct"]
@@ -170,10 +174,10 @@ def _bad(th_fn):
 def test_bad_targets_refused(make, text):
     tg, rig = _bad(make)
     with pytest.raises(IterationError, match=text.replace("^", r"\^")):
-        iterate(tg, frf=rig.frf(), simulate=rig)
+        iterate(tg, frf=rig.frf(), simulate=rig, **STAND_IN)
     assert rig.calls == 0
     with pytest.raises(IterationError, match="unknown channel"):
-        iterate(_target(rig), channels=["spindle_XX_acc"], frf=rig.frf(), simulate=rig)
+        iterate(_target(rig), channels=["spindle_XX_acc"], frf=rig.frf(), simulate=rig, **STAND_IN)
 
 
 def test_target_at_other_rate_is_resampled():
@@ -181,7 +185,7 @@ def test_target_at_other_rate_is_resampled():
     t = _target(rig)
     from plant.signals import resample_history
     t2 = resample_history(t, 2048.0)
-    res = iterate(t2, frf=rig.frf(), simulate=rig, tol_pct=1.0, max_iter=3)
+    res = iterate(t2, frf=rig.frf(), simulate=rig, tol_pct=1.0, max_iter=3, **STAND_IN)
     assert res.converged and res.drive.fs == FS
 
 
@@ -263,3 +267,78 @@ def test_nlc_converged_drive_matches_target(short_road_target):
     h = res.history[-1]
     assert all(0.7 < d["m3"] < 1.3 for d in h["damage_ratio"].values())
     json.dumps(res.summary())
+
+
+# -- the parts: settings, records, the FRF type, the physical values ----------------------------
+@pytest.mark.parametrize("kw, text", [
+    (dict(gain=2.0), r"gain 2 must be in \(0, 2\)"),
+    (dict(tol_pct=0.0), "must be > 0"),
+    (dict(max_iter=0), "max_iter must be >= 1"),
+    (dict(band=(5.0, 1.0)), "0 < low < high"),
+    (dict(method="newton"), "unknown method"),
+    (dict(limits={"speed": 1.0}), "unknown limit"),
+    (dict(weights=[1.0, -1.0, 1.0, 1.0]), "positive and finite"),
+    (dict(weights=[1.0, 1.0]), "2 weights for 4 channels"),
+])
+def test_settings_are_checked_in_one_place(kw, text):
+    from rpc.iteration import IterationSettings
+    with pytest.raises(IterationError, match=text):
+        IterationSettings(**kw)
+    rig = LinearRig()
+    with pytest.raises(IterationError, match=text):
+        iterate(_target(rig), frf=rig.frf(), simulate=rig, **kw, **STAND_IN)
+    assert rig.calls == 0
+
+
+def test_settings_object_gives_the_same_run_and_records_round_trip():
+    from rpc.iteration import IterationRecord, IterationSettings
+    rig = LinearRig()
+    tg = _target(rig)
+    a = iterate(tg, frf=rig.frf(20.0), simulate=LinearRig(), method="improved", max_iter=3, **STAND_IN)
+    s = IterationSettings(method="improved", max_iter=3)
+    b = iterate(tg, s, frf=rig.frf(20.0), simulate=LinearRig(), **STAND_IN)
+    assert a.history == b.history and all(isinstance(r, IterationRecord) for r in b.records)
+    assert [IterationRecord.from_dict(h) for h in b.history] == list(b.records)
+    assert list(b.history[0]) == ["iteration", "error_pct", "psd_error_pct", "peak_error_pct",
+                                  "damage_ratio", "max_error_pct", "mean_error_pct", "step",
+                                  "accepted", "limits", "max_current_a", "current_saturated",
+                                  "step_next"]
+    with pytest.raises(IterationError, match="not both"):
+        iterate(tg, s, gain=0.3, frf=rig.frf(), simulate=rig, **STAND_IN)
+
+
+def test_custom_simulate_needs_the_actuator_values():
+    rig = LinearRig()
+    with pytest.raises(IterationError, match="half_stroke"):
+        iterate(_target(rig), frf=rig.frf(), simulate=rig)
+    assert rig.calls == 0
+
+
+def test_frf_must_be_a_frequency_response(tmp_path):
+    from rpc.io import read_frf, write_frf
+    rig = LinearRig()
+    path = write_frf(tmp_path / "h.h5", rig.frf())
+    with pytest.raises(IterationError, match="FrequencyResponse"):
+        iterate(_target(rig), frf=str(path), simulate=rig, **STAND_IN)
+    back = read_frf(path)
+    assert isinstance(back, FrequencyResponse) and back.estimator == "exact"
+    a = iterate(_target(rig), frf=rig.frf(), simulate=LinearRig(), max_iter=2, **STAND_IN)
+    b = iterate(_target(rig), frf=back, simulate=LinearRig(), max_iter=2, **STAND_IN)
+    assert a.history == b.history
+
+
+def test_rig_limit_error_stops_the_run_other_errors_propagate():
+    from innerloop import RigLimitError
+    rig = LinearRig()
+
+    def stops(drive):
+        raise RigLimitError("stroke exceeded at FL")
+
+    res = iterate(_target(rig), frf=rig.frf(), simulate=stops, **STAND_IN)
+    assert not res.limits_ok and "left its envelope" in res.message and res.iterations == 0
+
+    def breaks(drive):
+        raise RuntimeError("not a limit")
+
+    with pytest.raises(RuntimeError, match="not a limit"):
+        iterate(_target(rig), frf=rig.frf(), simulate=breaks, **STAND_IN)

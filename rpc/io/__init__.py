@@ -6,7 +6,9 @@ Public API::
     write_signals(path, {"responses": th, ...}, *, meta=None, force=False)
     read_signals(path) -> dict[str, TimeHistory]
     read_timehistory(path, group=None) -> TimeHistory
-    write_frf(path, frf | **fields, *, force=False);  read_frf(path) -> FRFData
+    write_frf(path, frf | **fields, *, force=False);  read_frf(path) -> FrequencyResponse
+    frf_from_fields(freq, H, input_names, output_names, input_units, output_units, extras, meta)
+    FRFData: another name of identification.FrequencyResponse, the one FRF type
     write_run(path, arrays, signals, meta, *, force=False);  read_run(path) -> RunData
     validate(path) -> list[str];  check(path) -> content;  file_info(path) -> dict
     # RPC III (rpc.io.rpc3)
@@ -40,6 +42,7 @@ from .hdf5 import (
     FORMAT_VERSION,
     FRFData,
     RunData,
+    frf_from_fields,
     check,
     file_info,
     read_frf,
@@ -59,7 +62,7 @@ __all__ = [
     "SignalDataError", "OutputExistsError",
     # HDF5
     "FORMAT_VERSION", "FRFData", "RunData", "write_signals", "read_signals", "read_timehistory",
-    "write_frf", "read_frf", "write_run", "read_run", "validate", "check", "file_info",
+    "write_frf", "read_frf", "frf_from_fields", "write_run", "read_run", "validate", "check", "file_info",
     # RPC III
     "read_rpc3", "read_rpc3_header", "write_rpc3",
     # CSV

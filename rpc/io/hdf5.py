@@ -49,6 +49,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from identification import FrequencyResponse
 from plant.signals import TimeHistory
 from ._atomic import atomic_output
 from ._checks import check_signal, make_timehistory
@@ -60,6 +61,7 @@ __all__ = [
     "CONTENT_KINDS",
     "FRF_EXTRAS",
     "FRFData",
+    "frf_from_fields",
     "RunData",
     "write_signals",
     "read_signals",
@@ -96,88 +98,84 @@ _COHERENCE_SLACK = 1e-9  # rounding in an estimator may put coherence a hair abo
 # ---------------------------------------------------------------------------
 # result objects
 # ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FRFData:
-    """A MIMO frequency response as stored in an HDF5 ``frf`` file.
+FRFData = FrequencyResponse
+"""The FRF type of files and code is :class:`identification.FrequencyResponse`; ``FRFData`` is
+kept as another name for it."""
+
+
+def _estimation_meta(meta: Mapping[str, Any]) -> tuple[str, int | None]:
+    """``estimator`` and ``n_realisations`` as a file's metadata holds them (top level, as
+    :func:`rpc.identify.write_identification` and :func:`write_frf` write them; else the
+    identification's ``estimation`` record)."""
+    est = meta.get("estimation")
+    est = est if isinstance(est, Mapping) else {}
+    n_real = meta.get("n_realisations") or est.get("n_realisations")
+    return str(meta.get("estimator", est.get("estimator", "H1"))), (None if n_real is None else int(n_real))
+
+
+def frf_from_fields(freq: Any, H: Any, input_names: Any, output_names: Any, input_units: Any,
+                    output_units: Any, extras: Mapping[str, Any] | None = None,
+                    meta: Mapping[str, Any] | None = None) -> FrequencyResponse:
+    """A :class:`~identification.FrequencyResponse` from the fields of an ``frf`` file.
 
     Parameters
     ----------
-    freq : ndarray, shape (n_freq,)
+    freq : array, shape (n_freq,)
         Frequency lines in Hz, strictly increasing, >= 0.
-    H : ndarray, shape (n_out, n_in, n_freq), complex
+    H : array, shape (n_out, n_in, n_freq), complex
         Frequency response, output units per input unit.
-    input_names, output_names : tuple of str, lengths n_in and n_out
-        Channel names of the drives (inputs) and the responses (outputs).
-    input_units, output_units : tuple of str, lengths n_in and n_out
-        Their units.
-    extras : dict of str to ndarray
-        Optional float arrays named in :data:`FRF_EXTRAS`: ``coherence``,
-        ``noise_var``, ``distortion_var`` (n_out, n_in, n_freq) and
-        ``multiple_coherence`` (n_out, n_freq).
-    meta : dict
-        JSON-serialisable metadata (estimator, averages, window, ...).
+    input_names, output_names : sequence of str, lengths n_in and n_out
+    input_units, output_units : sequence of str, lengths n_in and n_out
+    extras : dict of str to array, optional
+        Optional float arrays named in :data:`FRF_EXTRAS`: ``coherence``, ``noise_var``,
+        ``distortion_var`` (n_out, n_in, n_freq) and ``multiple_coherence`` (n_out, n_freq).
+    meta : dict, optional
+        JSON-serialisable metadata; its ``estimator`` and ``n_realisations`` (or
+        ``estimation.n_realisations``) become the response's fields.
 
     Raises
     ------
     ValueError
-        If shapes or lengths are inconsistent or an extra is unknown.
+        If shapes or lengths are inconsistent, an extra is unknown or the lines are not
+        increasing.
     """
-
-    freq: np.ndarray
-    H: np.ndarray
-    input_names: tuple[str, ...]
-    output_names: tuple[str, ...]
-    input_units: tuple[str, ...]
-    output_units: tuple[str, ...]
-    extras: dict[str, np.ndarray] = field(default_factory=dict)
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        freq = np.asarray(self.freq, dtype=float)
-        H = np.asarray(self.H, dtype=complex)
-        if freq.ndim != 1:
-            raise ValueError(f"freq must be 1-D (n_freq,), got shape {freq.shape}")
-        if H.ndim != 3:
-            raise ValueError(f"H must be (n_out, n_in, n_freq), got shape {H.shape}")
-        n_out, n_in, n_freq = H.shape
-        if n_freq != freq.size:
-            raise ValueError(f"H has {n_freq} frequency lines but freq has {freq.size}")
-        fields = {"input_names": n_in, "output_names": n_out, "input_units": n_in, "output_units": n_out}
-        for name, n in fields.items():
-            value = tuple(str(v) for v in getattr(self, name))
-            if len(value) != n:
-                raise ValueError(f"{name} has {len(value)} entries, H shape {H.shape} needs {n}")
-            object.__setattr__(self, name, value)
-        dims = {"n_out": n_out, "n_in": n_in, "n_freq": n_freq}
-        extras: dict[str, np.ndarray] = {}
-        for key, arr in dict(self.extras).items():
-            if key not in FRF_EXTRAS:
-                raise ValueError(f"unknown FRF extra {key!r}; allowed: {', '.join(FRF_EXTRAS)}")
-            arr = np.asarray(arr)
-            if np.iscomplexobj(arr):
-                raise ValueError(f"FRF extra {key!r} must be real, got {arr.dtype}")
-            arr = arr.astype(float)
-            want = tuple(dims[d] for d in FRF_EXTRAS[key])
-            if arr.shape != want:
-                raise ValueError(f"FRF extra {key!r} has shape {arr.shape}, expected {want} "
-                                 f"({', '.join(FRF_EXTRAS[key])})")
-            extras[key] = arr
-        object.__setattr__(self, "freq", freq)
-        object.__setattr__(self, "H", H)
-        object.__setattr__(self, "extras", extras)
-        object.__setattr__(self, "meta", dict(self.meta))
-
-    @property
-    def n_out(self) -> int:
-        return self.H.shape[0]
-
-    @property
-    def n_in(self) -> int:
-        return self.H.shape[1]
-
-    @property
-    def n_freq(self) -> int:
-        return self.H.shape[2]
+    freq = np.asarray(freq, dtype=float)
+    H = np.asarray(H, dtype=complex)
+    if freq.ndim != 1:
+        raise ValueError(f"freq must be 1-D (n_freq,), got shape {freq.shape}")
+    if H.ndim != 3:
+        raise ValueError(f"H must be (n_out, n_in, n_freq), got shape {H.shape}")
+    n_out, n_in, n_freq = H.shape
+    if n_freq != freq.size:
+        raise ValueError(f"H has {n_freq} frequency lines but freq has {freq.size}")
+    names = {"input_names": input_names, "output_names": output_names, "input_units": input_units,
+             "output_units": output_units}
+    sizes = {"input_names": n_in, "output_names": n_out, "input_units": n_in, "output_units": n_out}
+    for name, n in sizes.items():
+        value = tuple(str(v) for v in names[name])
+        if len(value) != n:
+            raise ValueError(f"{name} has {len(value)} entries, H shape {H.shape} needs {n}")
+        names[name] = value
+    dims = {"n_out": n_out, "n_in": n_in, "n_freq": n_freq}
+    arrays: dict[str, np.ndarray] = {}
+    for key, arr in dict(extras or {}).items():
+        if key not in FRF_EXTRAS:
+            raise ValueError(f"unknown FRF extra {key!r}; allowed: {', '.join(FRF_EXTRAS)}")
+        arr = np.asarray(arr)
+        if np.iscomplexobj(arr):
+            raise ValueError(f"FRF extra {key!r} must be real, got {arr.dtype}")
+        arr = arr.astype(float)
+        want = tuple(dims[d] for d in FRF_EXTRAS[key])
+        if arr.shape != want:
+            raise ValueError(f"FRF extra {key!r} has shape {arr.shape}, expected {want} "
+                             f"({', '.join(FRF_EXTRAS[key])})")
+        arrays[key] = arr
+    if freq.size == 0 or not np.all(np.isfinite(freq)) or freq[0] < 0 or np.any(np.diff(freq) <= 0):
+        raise ValueError("/frf/freq: must be >= 0 and strictly increasing")   # as the file check says
+    meta = dict(meta or {})
+    estimator, n_real = _estimation_meta(meta)
+    return FrequencyResponse(freq=freq, H=H, **names, **arrays, estimator=estimator,
+                             n_realisations=n_real, meta=meta)
 
 
 @dataclass(frozen=True)
@@ -754,7 +752,7 @@ def read_timehistory(path: PathLike, group: str | None = None) -> TimeHistory:
 # ---------------------------------------------------------------------------
 # FRFs
 # ---------------------------------------------------------------------------
-def write_frf(path: PathLike, frf: FRFData | Mapping[str, Any] | None = None, /, *,
+def write_frf(path: PathLike, frf: FrequencyResponse | Mapping[str, Any] | None = None, /, *,
               force: bool = False, **fields: Any) -> Path:
     """Write a MIMO FRF to an ``frf`` file.
 
@@ -762,11 +760,16 @@ def write_frf(path: PathLike, frf: FRFData | Mapping[str, Any] | None = None, /,
     ----------
     path : str or os.PathLike
         Output file.
-    frf : FRFData or mapping, optional, positional-only
-        The FRF, or a dict of :class:`FRFData` fields.  Alternatively give the
-        fields as keywords (``freq=..., H=..., input_names=..., ...``); not both.
+    frf : identification.FrequencyResponse or mapping, optional, positional-only
+        The FRF, or a dict of the file's fields (:func:`frf_from_fields`).  Alternatively give
+        the fields as keywords (``freq=..., H=..., input_names=..., ...``); not both.
     force : bool, keyword-only
         Replace an existing file.
+
+    The response's ``meta`` is written as the FRF's ``meta_json``, with its ``estimator`` and
+    (when set) ``n_realisations`` added unless ``meta`` already has them; the optional arrays
+    that are set (``coherence``, ``multiple_coherence``, ``noise_var``, ``distortion_var``)
+    are written as datasets.
 
     Returns
     -------
@@ -784,16 +787,21 @@ def write_frf(path: PathLike, frf: FRFData | Mapping[str, Any] | None = None, /,
         frf, fields = None, dict(frf)
     if frf is None:
         try:
-            frf = FRFData(**fields)
+            frf = frf_from_fields(**fields)
         except (TypeError, ValueError) as exc:
             raise SchemaError(path, f"cannot build FRF: {exc}") from None
     elif fields:
-        raise TypeError(f"write_frf: give an FRFData or fields, not both (got {sorted(fields)})")
-    elif not isinstance(frf, FRFData):
-        raise TypeError(f"write_frf: expected FRFData, got {type(frf).__name__}")
-    meta_json = _dump_meta(path, frf.meta, "/frf")
+        raise TypeError(f"write_frf: give a FrequencyResponse or fields, not both (got {sorted(fields)})")
+    elif not isinstance(frf, FrequencyResponse):
+        raise TypeError(f"write_frf: expected a FrequencyResponse, got {type(frf).__name__}")
+    meta = dict(frf.meta)
+    meta.setdefault("estimator", frf.estimator)
+    if frf.n_realisations is not None:
+        meta.setdefault("n_realisations", frf.n_realisations)
+    meta_json = _dump_meta(path, meta, "/frf")
+    extras = frf.extras
     # refuse bad content before touching the disk; the same checks run on the temp file
-    for label, arr in (("freq", frf.freq), ("H", frf.H), *frf.extras.items()):
+    for label, arr in (("freq", frf.freq), ("H", frf.H), *extras.items()):
         if not np.all(np.isfinite(arr)):
             raise SchemaError(path, f"{label} holds non-finite values", "/frf")
     for label in ("input_names", "output_names", "input_units", "output_units"):
@@ -809,31 +817,35 @@ def write_frf(path: PathLike, frf: FRFData | Mapping[str, Any] | None = None, /,
             g.attrs["meta_json"] = meta_json
             g.create_dataset("freq", data=frf.freq.astype(np.float64))
             g.create_dataset("H", data=frf.H.astype(np.complex128))
-            for key, arr in frf.extras.items():
+            for key, arr in extras.items():
                 g.create_dataset(key, data=arr.astype(np.float64))
         _finish(tmp, path)
     return Path(path)
 
 
-def read_frf(path: PathLike) -> FRFData:
+def read_frf(path: PathLike) -> FrequencyResponse:
     """Read the FRF of an ``frf`` file (validated first).
 
     Returns
     -------
-    FRFData
-        ``H`` shape (n_out, n_in, n_freq), ``freq`` in Hz, extras present in the file.
+    identification.FrequencyResponse
+        ``H`` shape (n_out, n_in, n_freq), ``freq`` in Hz, the optional arrays present in the
+        file, ``estimator`` and ``n_realisations`` from its metadata, ``meta`` all of it.
     """
     f, _ = _open_checked(path, ("frf",))
     with f:
         g = f["frf"]
         extras = {k: g[k][()] for k in g.keys() if k in FRF_EXTRAS}
-        return FRFData(
-            freq=g["freq"][()], H=g["H"][()],
-            input_names=tuple(_str_list(g.attrs["input_names"]) or ()),
-            output_names=tuple(_str_list(g.attrs["output_names"]) or ()),
-            input_units=tuple(_str_list(g.attrs["input_units"]) or ()),
-            output_units=tuple(_str_list(g.attrs["output_units"]) or ()),
-            extras=extras, meta=json.loads(_attr_str(g.attrs["meta_json"]) or "{}"))
+        try:
+            return frf_from_fields(
+                freq=g["freq"][()], H=g["H"][()],
+                input_names=tuple(_str_list(g.attrs["input_names"]) or ()),
+                output_names=tuple(_str_list(g.attrs["output_names"]) or ()),
+                input_units=tuple(_str_list(g.attrs["input_units"]) or ()),
+                output_units=tuple(_str_list(g.attrs["output_units"]) or ()),
+                extras=extras, meta=json.loads(_attr_str(g.attrs["meta_json"]) or "{}"))
+        except ValueError as exc:
+            raise SchemaError(path, f"cannot build FRF: {exc}", "/frf") from None
 
 
 # ---------------------------------------------------------------------------

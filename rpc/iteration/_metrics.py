@@ -1,0 +1,79 @@
+"""Drive limits (checked before a drive is played) and the per-channel metrics of a response."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from plant.channels import CORNERS
+
+from ._settings import LIMITS
+
+__all__ = ["check_drive", "metrics", "DAMAGE_EXPONENTS"]
+
+DAMAGE_EXPONENTS = (3, 5, 8)
+
+
+def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
+                limits: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """Peak position, velocity and acceleration of a drive (4, n) against ``limits``
+    (default :data:`LIMITS`)."""
+    from plant.drive import drive_peaks
+
+    L = dict(LIMITS, **(limits or {}))
+    pos, vel, acc = drive_peaks(drive, fs)
+    lim = {"position_m": L["stroke_fraction"] * half_stroke,
+           "velocity_mps": L["velocity_mps"], "acceleration_mps2": L["acceleration_mps2"]}
+    over = []
+    for key, val in (("position_m", pos), ("velocity_mps", vel), ("acceleration_mps2", acc)):
+        for c, v in zip(CORNERS, val):
+            if v > lim[key]:
+                over.append(f"{key.split('_')[0]} {c} {v:.4g} > {lim[key]:.4g} {key.split('_')[1]}")
+    return {"peak_position_m": pos.tolist(), "peak_velocity_mps": vel.tolist(),
+            "peak_acceleration_mps2": acc.tolist(), "limits": lim, "ok": not over, "over": over}
+
+
+def _damage(x: np.ndarray) -> np.ndarray:
+    import rainflow
+
+    cyc = np.asarray(rainflow.count_cycles(x), float).reshape(-1, 2)
+    return np.array([np.sum(cyc[:, 1] * cyc[:, 0] ** m) for m in DAMAGE_EXPONENTS])
+
+
+def _welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.signal import welch
+
+    nper = min(x.shape[-1], int(4 * fs))
+    return welch(x, fs=fs, nperseg=nper, axis=-1)
+
+
+def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: float,
+            band: tuple[float, float], target_cache: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Per-channel metrics of band-limited responses against the band-limited target.
+
+    rms error % of target rms (Eq 34 style), PSD error % (Euclidean norm over the band of the
+    Welch PSD difference, relative to the target PSD's norm), peak error % (peak |y| minus peak
+    |yt|, relative), pseudo-damage ratio achieved/target (rainflow, D = sum n S^m, m = 3, 5, 8).
+    """
+    tc = target_cache if target_cache is not None else {}
+    if "rms" not in tc:
+        tc["rms"] = np.sqrt(np.mean(yt_band ** 2, axis=1))
+        f, p = _welch(yt_band, fs)
+        tc["fmask"] = (f >= band[0]) & (f <= band[1])
+        tc["psd"] = p[:, tc["fmask"]]
+        tc["peak"] = np.max(np.abs(yt_band), axis=1)
+        tc["damage"] = np.array([_damage(row) for row in yt_band])
+    e = y_band - yt_band
+    rms = 100 * np.sqrt(np.mean(e ** 2, axis=1)) / np.maximum(tc["rms"], 1e-300)
+    _, p = _welch(y_band, fs)
+    p = p[:, tc["fmask"]]
+    psd = 100 * np.linalg.norm(p - tc["psd"], axis=1) / np.maximum(np.linalg.norm(tc["psd"], axis=1), 1e-300)
+    peak = 100 * (np.max(np.abs(y_band), axis=1) - tc["peak"]) / np.maximum(tc["peak"], 1e-300)
+    dmg = np.array([_damage(row) for row in y_band]) / np.maximum(tc["damage"], 1e-300)
+    return {"error_pct": {n: float(v) for n, v in zip(names, rms)},
+            "psd_error_pct": {n: float(v) for n, v in zip(names, psd)},
+            "peak_error_pct": {n: float(v) for n, v in zip(names, peak)},
+            "damage_ratio": {n: {f"m{m}": float(d[j]) for j, m in enumerate(DAMAGE_EXPONENTS)}
+                             for n, d in zip(names, dmg)},
+            "max_error_pct": float(np.max(rms)), "mean_error_pct": float(np.mean(rms))}

@@ -1,0 +1,89 @@
+"""What an iteration run returns: one record per drive played and the result."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Mapping
+
+from plant.signals import TimeHistory
+
+__all__ = ["IterationRecord", "IterationResult"]
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """One drive played (iteration 1 is ``u0``).
+
+    ``error_pct`` (channel -> rms error % of target rms, in band), ``psd_error_pct``,
+    ``peak_error_pct``, ``damage_ratio`` (channel -> {"m3", "m5", "m8"}: achieved/target),
+    ``max_error_pct``/``mean_error_pct`` over the channels, ``step`` the step the drive was made
+    with, ``accepted`` (improved: False when the error grew), ``limits`` (peak position, velocity
+    and acceleration per corner), ``max_current_a`` (per corner, None when the simulation does
+    not report it), ``current_saturated`` and, improved only, ``step_next``.
+    """
+
+    iteration: int
+    error_pct: Mapping[str, float]
+    psd_error_pct: Mapping[str, float]
+    peak_error_pct: Mapping[str, float]
+    damage_ratio: Mapping[str, Mapping[str, float]]
+    max_error_pct: float
+    mean_error_pct: float
+    step: float
+    accepted: bool
+    limits: Mapping[str, list[float]]
+    max_current_a: list[float] | None
+    current_saturated: bool
+    step_next: float | None = None
+
+    _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
+             "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
+             "current_saturated")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON/run-file form (these keys in this order; ``step_next`` only when set)."""
+        out = {k: getattr(self, k) for k in self._KEYS}
+        if self.step_next is not None:
+            out["step_next"] = self.step_next
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "IterationRecord":
+        """Inverse of :meth:`to_dict` (a run file's history entry)."""
+        return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"))
+
+
+@dataclass(frozen=True)
+class IterationResult:
+    """Outcome of :func:`rpc.iteration.iterate`.
+
+    ``records`` has one :class:`IterationRecord` per drive played; ``history`` is the same as
+    dicts (:meth:`IterationRecord.to_dict`), the form the JSON summary and the run file use.
+    """
+
+    converged: bool
+    iterations: int
+    method: str
+    controller: str
+    records: tuple[IterationRecord, ...]
+    drive: TimeHistory | None
+    responses: TimeHistory | None
+    limits_ok: bool
+    message: str
+    channels: tuple[str, ...] = ()
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @cached_property
+    def history(self) -> list[dict[str, Any]]:
+        """One dict per drive played (see :class:`IterationRecord`)."""
+        return [r.to_dict() for r in self.records]
+
+    def summary(self) -> dict[str, Any]:
+        """JSON summary (names scripts rely on: converged, iterations, method, controller,
+        history[].error_pct, limits_ok)."""
+        return {"converged": self.converged, "iterations": self.iterations, "method": self.method,
+                "controller": self.controller, "limits_ok": self.limits_ok, "message": self.message,
+                "channels": list(self.channels), "history": self.history,
+                **{k: v for k, v in self.meta.items() if k in ("gain", "tol_pct", "band_hz",
+                                                                "max_iter", "limits", "run_time_s")}}

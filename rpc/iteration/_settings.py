@@ -1,0 +1,124 @@
+"""The iteration's validated settings (:class:`IterationSettings`), its limits and its error."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from plant.channels import SPINDLE_CHANNELS
+from plant.errors import ToolkitError
+from plant.parameters import default_rig_settings
+
+__all__ = ["IterationError", "IterationSettings", "FS", "LIMITS", "METHODS", "response_channels"]
+
+FS = 1024.0                       # Hz: the rate the iteration works at
+METHODS = ("classic", "improved")
+_L = default_rig_settings().drive_limits       # data/rig.toml [drive_limits], reasons there
+LIMITS = {
+    "stroke_fraction": _L.stroke_fraction,          # peak |x_d| / half stroke
+    "velocity_mps": _L.command_velocity,            # peak |dx_d/dt| of the command
+    "acceleration_mps2": _L.command_acceleration,   # peak |d2x_d/dt2| of the command
+    "current_fraction": _L.current_fraction,        # max |valve current| / rated, after the run
+}
+
+
+class IterationError(ToolkitError, ValueError):
+    """Bad input to the iteration (target, channels, FRF, options, state file)."""
+
+
+def response_channels(channels: Sequence[str] | None) -> tuple[str, ...]:
+    """The response channels (default the four spindle accelerations): non-empty, unique."""
+    chans = tuple(SPINDLE_CHANNELS if channels is None else channels)
+    if not chans:
+        raise IterationError("no response channels given")
+    if len(set(chans)) != len(chans):
+        raise IterationError("response channels must be unique")
+    return chans
+
+
+@dataclass(frozen=True)
+class IterationSettings:
+    """What the iteration does, checked once (the only place these values are checked).
+
+    method : "classic" or "improved" (case and spaces ignored)
+    gain : in (0, 2).  Classic: ``u_{k+1} = u_k + gain * beta_line * H+ e_k`` with
+        ``beta_line = 1`` on every in-band line the FRF covers.  Improved: the starting step
+        (see :class:`rpc.iteration.ImprovedLaw`).
+    tol_pct : > 0; converged when every channel's in-band rms error (% of target rms) is <= this
+    max_iter : >= 1 drives played at most (u0 is iteration 1)
+    band : (low, high) Hz, 0 < low < high < FS/2
+    channels : response channels (default the four spindle accelerations), unique
+    weights : per-channel least-squares weights (sequence, or name -> weight with 1 for the
+        others), positive and finite; stored as one float per channel
+    limits : overrides of :data:`LIMITS`; stored as the complete dict of floats
+
+    Raises :class:`IterationError` naming the bad value.
+    """
+
+    method: str = "classic"
+    gain: float = 0.5
+    tol_pct: float = 2.0
+    max_iter: int = 10
+    band: tuple[float, float] = (0.5, 50.0)
+    channels: tuple[str, ...] | None = None
+    weights: Sequence[float] | Mapping[str, float] | None = None
+    limits: Mapping[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        bad_keys = set(self.limits or {}) - set(LIMITS)
+        if bad_keys:
+            raise IterationError(f"unknown limit(s) {', '.join(sorted(bad_keys))}; known: {', '.join(LIMITS)}")
+        put("limits", {k: float(v) for k, v in dict(LIMITS, **(self.limits or {})).items()})
+        method = str(self.method).strip().lower()
+        if method not in METHODS:
+            raise IterationError(f"unknown method {method!r}; choose classic or improved")
+        put("method", method)
+        if not (0 < self.gain < 2):
+            raise IterationError(f"gain {self.gain:g} must be in (0, 2)")
+        put("gain", float(self.gain))
+        if not (self.tol_pct > 0) or not math.isfinite(self.tol_pct):
+            raise IterationError(f"tolerance {self.tol_pct:g} % must be > 0")
+        put("tol_pct", float(self.tol_pct))
+        if self.max_iter < 1:
+            raise IterationError("max_iter must be >= 1")
+        put("max_iter", int(self.max_iter))
+        band = (float(self.band[0]), float(self.band[1]))
+        if not 0 < band[0] < band[1] < FS / 2:
+            raise IterationError(f"band {band[0]:g}-{band[1]:g} Hz must satisfy 0 < low < high < {FS / 2:g}")
+        put("band", band)
+        chans = response_channels(self.channels)
+        put("channels", chans)
+        n_out = len(chans)
+        weights = self.weights
+        if weights is None:
+            w = np.ones(n_out)
+        elif isinstance(weights, Mapping):
+            w = np.array([float(weights.get(c, 1.0)) for c in chans])
+        else:
+            w = np.asarray(weights, float)
+            if w.shape != (n_out,):
+                raise IterationError(f"{w.size} weights for {n_out} channels")
+        if np.any(~np.isfinite(w)) or np.any(w <= 0):
+            raise IterationError("weights must be positive and finite")
+        put("weights", tuple(w.tolist()))
+
+    @classmethod
+    def from_options(cls, settings: "IterationSettings | None" = None, **options: Any) -> "IterationSettings":
+        """``settings`` as given, or built from the keyword options that are not None (the
+        dataclass defaults for the others); giving both is refused."""
+        given = {k: v for k, v in options.items() if v is not None}
+        if settings is None:
+            return cls(**given)
+        if not isinstance(settings, cls):
+            raise IterationError(f"settings must be IterationSettings, got {type(settings).__name__}")
+        if given:
+            raise IterationError(f"give settings or the options {', '.join(sorted(given))}, not both")
+        return settings
+
+    def weight_array(self) -> np.ndarray:
+        """The weights as a float array, one per channel."""
+        return np.array(self.weights, float)

@@ -1,0 +1,54 @@
+"""The run file (HDF5 ``iteration_run``): the complete state after every iteration, for resume."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from plant.signals import TimeHistory
+
+from ._settings import IterationError
+
+__all__ = ["save_state", "load_state"]
+
+_STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY")
+
+
+def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
+               target: TimeHistory, drive: TimeHistory | None, resp: TimeHistory | None) -> None:
+    from ..io import write_run
+
+    arrays = {k: state[k] for k in _STATE_ARRAYS if state.get(k) is not None}
+    names = list(target.names)
+    err = np.array([[h["error_pct"].get(n, np.nan) for n in names] for h in history]) if history \
+        else np.zeros((0, len(names)))
+    arrays["rms_error_pct"] = err
+    signals = {"target": target}
+    if drive is not None:
+        signals["drive_final"] = drive
+    if resp is not None:
+        signals["response_final"] = resp
+    meta = {"settings": settings, "history": history,
+            "scalars": {k: (None if isinstance(state[k], float) and not math.isfinite(state[k]) else state[k])
+                        for k in ("step", "best_err", "best_iter", "k") if k in state},
+            "done": state.get("done", False), "message": state.get("message", ""),
+            "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False)}
+    write_run(path, arrays=arrays, signals=signals, meta=meta, force=True)
+
+
+def load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory | None, TimeHistory | None]:
+    from ..io import read_run
+
+    try:
+        run = read_run(path)
+    except (ValueError, OSError) as exc:
+        raise IterationError(f"cannot resume from {path}: {exc}") from None
+    st: dict[str, Any] = {k: None for k in _STATE_ARRAYS}
+    st.update({k: np.asarray(v) for k, v in run.arrays.items() if k in _STATE_ARRAYS})
+    st.update(run.meta.get("scalars", {}))
+    for k in ("done", "message", "limits_ok", "converged"):
+        st[k] = run.meta.get(k)
+    return (st, run.meta.get("settings", {}), list(run.meta.get("history", [])),
+            run.signals.get("drive_final"), run.signals.get("response_final"))
