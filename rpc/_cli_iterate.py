@@ -20,24 +20,6 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 EXIT_NOT_CONVERGED = 4
 
 
-def _read_target(path: str):
-    """Responses of a target file: the ``responses`` group of an HDF5 target, else the file's
-    only time history (HDF5, RPC III, CSV)."""
-    from .io import read_signals, read_timehistory_any
-
-    if path.lower().endswith((".h5", ".hdf5")):
-        try:
-            sig = read_signals(path)
-        except ValueError:
-            sig = None
-        if sig:
-            if "responses" in sig:
-                return sig["responses"]
-            if len(sig) == 1:
-                return next(iter(sig.values()))
-    return read_timehistory_any(path)
-
-
 @click.command("iterate")
 @click.option("--target", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Target responses (HDF5 target from 'rpc road', RPC III or CSV); default the "
@@ -47,7 +29,11 @@ def _read_target(path: str):
 @click.option("--frf", "frf_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file from 'rpc identify' (default: identify the rig first, shaped by the target).")
 @click.option("--gain", default=0.5, show_default=True, type=float,
-              help="Iteration gain beta (improved: starting and per-line maximum).")
+              help="Iteration gain in (0, 2).  classic: u_next = u + gain * H+ e on every in-band "
+                   "line.  improved: the starting step; it grows x1.5 after every accepted "
+                   "iteration but the first, up to 1.0 (also when the gain is above 1), halves "
+                   "when the error grows, and is scaled per line by the coherence/distortion "
+                   "weight (<= 1).")
 @click.option("--tol", default="2%", show_default=True, help="Converged when every channel's rms error is below this.")
 @click.option("--max-iter", default=10, show_default=True, type=click.IntRange(min=1),
               help="Drives played at most (the first guess u0 is iteration 1).")
@@ -63,13 +49,13 @@ def _read_target(path: str):
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
                 as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
-    from identification import IdentificationError
     from plant.units import parse_band, parse_percent
 
-    from .io.errors import FileFormatError
-    from .iteration import IterationError, iterate, prepare_target
-    from .targets import default_target
+    from .iteration import IterationSettings, iterate, prepare_target
+    from .targets import default_target, read_target
 
+    # toolkit errors past the option checks (a malformed file, a target the iteration refuses,
+    # an identification that cannot respect the limits) are one line in the rpc group
     if not output.lower().endswith((".h5", ".hdf5")):
         _fail(f"{output}: the run file must be HDF5 (.h5 or .hdf5)")
     if os.path.exists(output) and not (force or resume):
@@ -80,37 +66,26 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         tol_pct = parse_percent(tol)
     except ValueError:
         _fail(f"--tol {tol!r}: expected a percentage, e.g. 2%")
-    try:
-        band_hz = parse_band(band)
-    except ValueError as exc:
-        _fail(str(exc))
-    if not 0 < gain < 2:
-        _fail(f"--gain {gain:g}: must be in (0, 2)")
+    band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
+    settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
+                                 band=band_hz, channels=chans)
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     if frf_path is not None and not os.path.exists(frf_path):
         _fail(f"{frf_path}: no such file")
-    try:
-        tpath = target or str(default_target())
-        tg = _read_target(tpath)
-        prepare_target(tg, chans)            # refuse a bad target before any identification
-        frf = None
-        if frf_path is not None:
-            from .io import read_frf
-            frf = read_frf(frf_path)
-    except (IterationError, FileFormatError, ValueError, OSError) as exc:
-        _fail(str(exc))
-    ident_target = tpath if tpath.lower().endswith((".h5", ".hdf5")) and _has_wheel_inputs(tpath) else None
+    tpath = target or str(default_target())
+    tg = read_target(tpath)                         # the one read of the target file
+    prepare_target(tg.responses, settings.channels)   # refuse a bad target before any identification
+    frf = None
+    if frf_path is not None:
+        from .io import read_frf
+        frf = read_frf(frf_path)
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, target {tpath}", err=True)
-    try:
-        res = iterate(tg, controller=controller.lower(), frf=frf, method=method, gain=gain,
-                      tol_pct=tol_pct, max_iter=max_iter, band=band_hz, channels=chans,
-                      state_path=output, resume=resume, identify_target=ident_target,
-                      progress=lambda m: click.echo(m, err=True))
-    except (IterationError, IdentificationError, FileFormatError, ValueError, OSError) as exc:
-        _fail(str(exc))
+    res = iterate(tg.responses, settings, controller=controller.lower(), frf=frf, state_path=output,
+                  resume=resume, identify_target=tg if tg.wheel_inputs is not None else None,
+                  progress=lambda m: click.echo(m, err=True))
     summary = res.summary()
     summary["output"] = output if os.path.exists(output) else None
     if as_json:
@@ -128,10 +103,3 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             click.echo(f"wrote {output}")
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 
-
-def _has_wheel_inputs(path: str) -> bool:
-    try:
-        from .io import read_signals
-        return "wheel_inputs" in read_signals(path)
-    except Exception:  # noqa: BLE001 - any unreadable file simply has none
-        return False
