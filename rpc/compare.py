@@ -97,8 +97,7 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     target = read_target(tpath)
-    point = run_point(target, ctrl, methods=job["methods"], gain=job["gain"], tol_pct=job["floor_tol"],
-                      max_iter=job["max_iter"], band=job["band"], frf_file=out / f"frf_{ctrl}_{lab}.h5",
+    point = run_point(target, ctrl, job["settings"], methods=job["methods"], frf_file=out / f"frf_{ctrl}_{lab}.h5",
                       run_file=lambda method: out / f"run_{ctrl}_{method}_{lab}.h5", progress=say)
     yt = prepare_target(target.responses)
     fs, band = yt.fs, point.band
@@ -210,9 +209,14 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
     for c in controllers:
         if c not in ("nlc", "pid"):
             raise CompareError(f"unknown controller {c!r}; choose nlc or pid")
-    for m in methods:
-        if m not in ("classic", "improved"):
-            raise CompareError(f"unknown method {m!r}; choose classic or improved")
+    from .iteration import IterationError, IterationSettings
+
+    try:        # the iteration's own checks of method, gain, tolerance, drives and band
+        settings = IterationSettings(gain=gain, tol_pct=floor_tol, max_iter=max_iter, band=band)
+        for m in methods:
+            IterationSettings(method=m)
+    except IterationError as exc:
+        raise CompareError(str(exc)) from None
     if not controllers or not methods or (not speeds and target is None):
         raise CompareError("need at least one controller, method and speed")
     if len(set(controllers)) != len(controllers) or len(set(methods)) != len(methods) \
@@ -237,8 +241,7 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
             targets.append((lab, str(speed_target(v, lab))))
     out.mkdir(parents=True, exist_ok=True)
     todo = [{"controller": c, "speed": lab, "target": tp, "out": str(out), "methods": methods,
-             "max_iter": int(max_iter), "floor_tol": float(floor_tol), "gain": float(gain),
-             "band": (float(band[0]), float(band[1])), "verbose": verbose}
+             "settings": settings, "verbose": verbose}
             for lab, tp in targets for c in controllers]
     say("loading the rig kernels ...")
     _warm_kernels()

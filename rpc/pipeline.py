@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from innerloop import Rig
 
     from .identify import RigIdentification
-    from .iteration import IterationResult
+    from .iteration import IterationResult, IterationSettings
     from .targets import Target
 
 __all__ = ["PointError", "PointRun", "PointResult", "run_point", "outer_loop_figures",
@@ -174,9 +174,8 @@ class PointResult:
     road: np.ndarray | None = field(default=None, repr=False)   # (4, n) wheel inputs at the target's rate
 
 
-def run_point(target: "Target", rig: "Rig | str", *, methods: Sequence[str] = ("classic",),
-              gain: float = 0.5, tol_pct: float = 2.0, max_iter: int = 10,
-              band: tuple[float, float] = (0.5, 50.0),
+def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings", *,
+              methods: Sequence[str] = ("classic",),
               identification: Mapping[str, Any] | None = None,
               frf_file: str | Path | None = None,
               run_file: Callable[[str], str | Path] | None = None,
@@ -190,8 +189,11 @@ def run_point(target: "Target", rig: "Rig | str", *, methods: Sequence[str] = ("
         and measure the drive against the road.
     rig : "nlc", "pid" or an :class:`innerloop.Rig`
         The rig, as :func:`rpc.identify.identify_rig` and :func:`rpc.iteration.iterate` take it.
+    settings : IterationSettings
+        The iteration's validated settings (gain, tolerance, drives at most, band, channels);
+        its ``method`` is replaced by each of ``methods`` in turn.  The identification uses
+        the same band.
     methods : laws to iterate with ("classic", "improved"), each on the same FRF.
-    gain, tol_pct, max_iter, band : the iteration's settings (see :func:`rpc.iteration.iterate`).
     identification : extra keywords of :func:`rpc.identify.identify_rig` (``duration``,
         ``n_realisations``, ``seed``; default seed 0).
     frf_file : where to write the FRF (HDF5, no plots), or None.
@@ -203,11 +205,14 @@ def run_point(target: "Target", rig: "Rig | str", *, methods: Sequence[str] = ("
     PointError
         The identification or an iteration raised a toolkit error (the stage is named).
     """
+    from dataclasses import replace
+
     from .identify import identify_rig, write_identification
     from .iteration import iterate, prepare_target
 
     say = progress or (lambda m: None)
-    band = (float(band[0]), float(band[1]))
+    band = settings.band
+    laws = [replace(settings, method=m) for m in methods]     # each checked by IterationSettings
     t0 = time.perf_counter()
     shaped = target if target.wheel_inputs is not None else None
     say("identifying the rig ...")
@@ -225,12 +230,12 @@ def run_point(target: "Target", rig: "Rig | str", *, methods: Sequence[str] = ("
     if target.wheel_inputs is not None and target.wheel_inputs.fs == fs:
         road = target.wheel_inputs.data
     runs = []
-    for method in methods:
+    for law in laws:
+        method = law.method
         t1 = time.perf_counter()
         path = Path(run_file(method)) if run_file is not None else None
         try:
-            res = iterate(target.responses, controller=rig, frf=ident.frf, method=method, gain=gain,
-                          tol_pct=tol_pct, max_iter=max_iter, band=band, state_path=path,
+            res = iterate(target.responses, law, controller=rig, frf=ident.frf, state_path=path,
                           progress=lambda m, me=method: say(f"{me} {m}"))
         except ToolkitError as exc:
             raise PointError("iteration", exc) from exc

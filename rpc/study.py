@@ -36,6 +36,8 @@ import numpy as np
 from plant.channels import CORNERS
 from plant.units import IN_PER_MILE_PER_M_PER_KM
 
+from .iteration import IterationError, IterationSettings
+
 from ._json import jsonable
 from plant.errors import ToolkitError
 
@@ -145,17 +147,31 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
     _check_keys(src, "study", st, _STUDY_KEYS)
     s = dict(DEFAULTS, **st)
     name = str(s.get("name", default_name)).strip() or default_name
-    if s["method"] not in ("classic", "improved"):
+    # the file's types here; the values through the iteration's own checks (IterationSettings),
+    # one key at a time so that the message names the key; then the study's own bounds
+    if not isinstance(s["method"], str):
         raise StudyError(f"{_where(src, 'study')} method = {s['method']!r}: choose 'classic' or 'improved'")
-    if not (_is_num(s["gain"]) and 0 < s["gain"] < 2):
+    if not _is_num(s["gain"]):
         raise StudyError(f"{_where(src, 'study')} gain = {s['gain']!r}: must be a number in (0, 2)")
-    if not (isinstance(s["max_iter"], int) and not isinstance(s["max_iter"], bool) and 1 <= s["max_iter"] <= 50):
+    if not (isinstance(s["max_iter"], int) and not isinstance(s["max_iter"], bool)):
         raise StudyError(f"{_where(src, 'study')} max_iter = {s['max_iter']!r}: must be an integer in [1, 50]")
-    if not (_is_num(s["floor_tol_pct"]) and 0 < s["floor_tol_pct"] < 100):
+    if not _is_num(s["floor_tol_pct"]):
         raise StudyError(f"{_where(src, 'study')} floor_tol_pct = {s['floor_tol_pct']!r}: must be in (0, 100) %")
     b = s["band_hz"]
-    if not (isinstance(b, list) and len(b) == 2 and all(_is_num(x) for x in b) and 0 < b[0] < b[1] < 512):
+    if not (isinstance(b, list) and len(b) == 2 and all(_is_num(x) for x in b)):
         raise StudyError(f"{_where(src, 'study')} band_hz = {b!r}: need [low, high] Hz with 0 < low < high < 512")
+    for key, field, value in (("method", "method", s["method"]), ("gain", "gain", s["gain"]),
+                              ("max_iter", "max_iter", s["max_iter"]),
+                              ("floor_tol_pct", "tol_pct", s["floor_tol_pct"]),
+                              ("band_hz", "band", tuple(b))):
+        try:
+            IterationSettings(**{field: value})
+        except IterationError as exc:
+            raise StudyError(f"{_where(src, 'study')} {key} = {value!r}: {exc}") from None
+    if s["max_iter"] > 50:
+        raise StudyError(f"{_where(src, 'study')} max_iter = {s['max_iter']!r}: must be an integer in [1, 50]")
+    if s["floor_tol_pct"] >= 100:
+        raise StudyError(f"{_where(src, 'study')} floor_tol_pct = {s['floor_tol_pct']!r}: must be in (0, 100) %")
     r = s["ident_realisations"]
     if not (isinstance(r, int) and not isinstance(r, bool) and 2 <= r <= 32):
         raise StudyError(f"{_where(src, 'study')} ident_realisations = {r!r}: must be an integer in [2, 32] "
@@ -376,8 +392,9 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
         row["tracking_error_mm"] = {c: float(x) for c, x in zip(CORNERS, te)}
         row["tracking_error_max_mm"] = float(te.max())
         stage = "identification and iteration"
-        pt = run_pipeline(target, rig, methods=(st["method"],), gain=st["gain"], tol_pct=st["floor_tol_pct"],
-                          max_iter=st["max_iter"], band=tuple(st["band_hz"]),
+        settings = IterationSettings(method=st["method"], gain=st["gain"], tol_pct=st["floor_tol_pct"],
+                                     max_iter=st["max_iter"], band=tuple(st["band_hz"]))
+        pt = run_pipeline(target, rig, settings, methods=(settings.method,),
                           identification={"duration": st["ident_period_s"],
                                           "n_realisations": st["ident_realisations"],
                                           "seed": st["ident_seed"]})
