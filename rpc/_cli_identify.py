@@ -40,7 +40,7 @@ __all__ = ["identify_cmd"]
 @click.option("--responses", default=None,
               help="Comma-separated response channels (default the four spindle_*_acc), e.g. "
                    "spindle_FL_acc,body_FL_acc.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the excitation.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the excitation.")
 @click.option("--no-plots", is_flag=True, help="Do not write the PNG plots.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file to write (HDF5 schema v1).")
@@ -49,11 +49,10 @@ __all__ = ["identify_cmd"]
 def identify_cmd(controller, target, excitation, band, level, duration, realisations, periods,
                  estimator, responses, seed, no_plots, output, force, as_json) -> None:
     """Identify the rig's MIMO FRF from the four drives to the responses; write it to OUTPUT."""
-    from identification import IdentificationError
-    from .identify import identify_rig, write_identification
     from plant.channels import SPINDLE_CHANNELS
     from plant.units import parse_band
-    from rpc.io.errors import FileFormatError, OutputExistsError
+
+    from .identify import identify_rig, write_identification
 
     if not output.lower().endswith((".h5", ".hdf5")):
         _fail(f"{output}: the FRF file must be HDF5 (.h5 or .hdf5)")
@@ -76,16 +75,12 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
     resp = SPINDLE_CHANNELS if responses is None else tuple(r.strip() for r in responses.split(",") if r.strip())
     summaries = []
     for ctrl_name, out in zip(controllers, outputs):
-        try:
-            result = identify_rig(ctrl_name, target=target, excitation=excitation, band=band_hz,
-                                  level=lv, duration=duration, seed=seed, responses=resp,
-                                  estimator=estimator, n_realisations=realisations, n_periods=periods,
-                                  progress=lambda m: click.echo(m, err=True))
-            path, plots = write_identification(result, out, force=force, plots=not no_plots)
-        except OutputExistsError as exc:
-            _fail(str(exc), 3)
-        except (IdentificationError, FileFormatError, ValueError, OSError) as exc:
-            _fail(str(exc))
+        # toolkit errors (a malformed target, limits that cannot be met) are one line in the group
+        result = identify_rig(ctrl_name, target=target, excitation=excitation, band=band_hz,
+                              level=lv, duration=duration, seed=seed, responses=resp,
+                              estimator=estimator, n_realisations=realisations, n_periods=periods,
+                              progress=lambda m: click.echo(m, err=True))
+        path, plots = write_identification(result, out, force=force, plots=not no_plots)
         summary = result.summary(output=str(path), plots=plots)
         summaries.append(summary)
         if not as_json:

@@ -33,25 +33,21 @@ __all__ = ["study_cmd"]
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
     """Run the grid of SPEC (TOML) on Dask; results in DIR/results.h5, report in DIR/report.md."""
-    from .io.errors import FileFormatError
-    from .study import StudyError, load_study, run_study
+    from ._study_report import write_report
+    from .study import load_study, run_study
 
     if scheduler is not None and workers is not None:
         _fail("--workers sizes the local cluster; it cannot be used with --scheduler")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
     say = lambda m: click.echo(f"rpc study: {m}", err=True)  # noqa: E731
-    try:
-        sp = load_study(spec)
-        say(f"{sp.name}: {len(sp.points)} grid point(s)")
-        res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
-        from ._study_report import write_report
-
-        command = "rpc study" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
-            if len(sys.argv) > 1 and sys.argv[1] == "study" else "rpc study"
-        rpath = write_report(res, out_dir, command=command)
-    except (StudyError, FileFormatError, ValueError, OSError) as exc:
-        _fail(str(exc))
+    # toolkit errors (a malformed study file, an impossible value) are one line in the group
+    sp = load_study(spec)
+    say(f"{sp.name}: {len(sp.points)} grid point(s)")
+    res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
+    command = "rpc study" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
+        if len(sys.argv) > 1 and sys.argv[1] == "study" else "rpc study"
+    rpath = write_report(res, out_dir, command=command)
     if as_json:
         click.echo(json.dumps(res.to_json(str(rpath)), indent=2))
     else:
