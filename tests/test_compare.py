@@ -126,3 +126,22 @@ def test_drive_vs_road_known_offset():
     d = drive_vs_road(off, road, fs, (0.5, 50))
     assert d["rms_diff_pct"]["FL"] == pytest.approx(10.0, rel=1e-6)
     assert np.allclose(band_limit(np.ones(n), fs, (0.5, 50)), 0, atol=1e-12)
+
+
+def test_report_reading_is_computed_from_the_runs():
+    """The 'why not half' paragraph states the runs' own numbers, not a fixed text."""
+    from rpc._compare_report import _why_not_half
+
+    def run(method, worst, n5, n2):
+        return {"controller": "nlc", "speed": "35mph", "method": method, "worst_error_pct": worst,
+                "iterations_to_5pct": n5, "iterations_to_2pct": n2}
+
+    rs = [run("classic", [30.0, 12.0, 6.0, 4.0, 1.5], 4, 5), run("improved", [30.0, 9.0, 3.0, 1.0], 3, 4)]
+    (line,) = _why_not_half(rs, 0.7)
+    assert "β = 0.7" in line and "1 − β = 0.30" in line
+    assert "contracts it by 0.40 (classic) and 0.30 (improved)" in line
+    assert "the laws part at iteration 2" in line
+    assert "Halving classic's 4 iterations to 5 % would need iteration 2 within 5 %" in line
+    # 5 to 2 %: halving needs iteration 2 within 2 %, one step of 2/30 from u0's 30 %
+    assert "Halving classic's 5 iterations to 2 % would need iteration 2 within 2 %" in line
+    assert f"a contraction of {2.0 / 30.0:.2f} per iteration" in line
