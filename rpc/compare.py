@@ -22,7 +22,6 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from plant.channels import CORNERS
 
 from ._json import jsonable
 from .pipeline import TOLERANCES, band_limit, drive_vs_road, iterations_to, run_metrics

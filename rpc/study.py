@@ -160,12 +160,12 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
     b = s["band_hz"]
     if not (isinstance(b, list) and len(b) == 2 and all(_is_num(x) for x in b)):
         raise StudyError(f"{_where(src, 'study')} band_hz = {b!r}: need [low, high] Hz with 0 < low < high < 512")
-    for key, field, value in (("method", "method", s["method"]), ("gain", "gain", s["gain"]),
+    for key, name, value in (("method", "method", s["method"]), ("gain", "gain", s["gain"]),
                               ("max_iter", "max_iter", s["max_iter"]),
                               ("floor_tol_pct", "tol_pct", s["floor_tol_pct"]),
                               ("band_hz", "band", tuple(b))):
         try:
-            IterationSettings(**{field: value})
+            IterationSettings(**{name: value})
         except IterationError as exc:
             raise StudyError(f"{_where(src, 'study')} {key} = {value!r}: {exc}") from None
     if s["max_iter"] > 50:
