@@ -15,6 +15,7 @@ import control
 import numpy as np
 
 from . import _physics as ph
+from .channels import CORNERS
 from .equilibrium import bus_equilibrium
 from .parameters import ActuatorPacked, BusPacked
 
@@ -122,17 +123,25 @@ def hydraulic_modes(bus: BusPacked, act: ActuatorPacked, y0: np.ndarray, i0: np.
     pos = list(range(7)) + [7 + 7 + 4 * j for j in range(4)]  # after reduction: 14 + 4j
     lam, vec = np.linalg.eig(A)
     w = np.array([bus.Ms, bus.Ip, bus.Ir, bus.Muf, bus.Iuf, bus.Mur, bus.Iur] + [act.mp] * 4)
-    names = BUS_DOF + tuple(f"plate_{c}" for c in ("FL", "FR", "RR", "RL"))
-    modes = []
+    found = []      # (eigenvalue, kinetic-energy share of each plate) of the plate modes
     for k in np.argsort(np.abs(lam)):
         if lam[k].imag <= 1e-6:
             continue
         energy = w * np.abs(vec[pos, k]) ** 2
-        name = names[int(np.argmax(energy))]
-        if name.startswith("plate"):
-            wn = abs(lam[k])
-            modes.append(Mode(name, wn / (2 * math.pi), -lam[k].real / wn))
-    return modes
+        if np.argmax(energy) >= 7:          # dominated by a load plate, not a bus coordinate
+            found.append((lam[k], energy[7:] / energy[7:].sum()))
+    # Name each mode by its plate.  Left and right plates of an axle are alike, so their two modes
+    # nearly coincide and the eigenvectors mix them; naming each by its largest share can give
+    # both the same corner.  Per axle, the mode with the larger left-minus-right share is the left
+    # plate's, the other the right plate's.
+    modes = []
+    for left, right in ((0, 1), (3, 2)):            # (FL, FR), (RL, RR) in FL, FR, RR, RL order
+        axle = [m for m in found if m[1][left] + m[1][right] >= 0.5]
+        axle.sort(key=lambda m: m[1][right] - m[1][left])
+        for (ev, _), corner in zip(axle, (left, right)):
+            wn = abs(ev)
+            modes.append(Mode(f"plate_{CORNERS[corner]}", wn / (2 * math.pi), -ev.real / wn))
+    return sorted(modes, key=lambda m: m.freq_hz)
 
 
 def hand_formulas(bus: BusPacked, act: ActuatorPacked | None = None) -> dict[str, float]:

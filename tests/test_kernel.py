@@ -91,3 +91,34 @@ def test_spool_dynamics_are_a_model_mismatch_for_the_nlc():
     assert e_lag < 5e-3                                   # still tracks (stable)
     spool = lagged.final_state[14 + 6 * 3 + 4]
     assert np.isfinite(spool)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", [NLC.paper_road(), PID.paper_road()], ids=["nlc", "pid"])
+def test_kernel_agrees_with_reference_on_a_random_four_corner_drive(controller):
+    """Two seconds of uncorrelated random drives on all four plates at once (0.5-20 Hz, 3 mm rms,
+    tapered in and out), so that the four loops, the bus's coupling, both valve-current signs and
+    the dampers' rebound and bump all take part; the kernel against DOP853 at rtol 1e-10."""
+    rig = Rig(controller)
+    fs, n = 1024.0, 2048
+    rng = np.random.default_rng(12)
+    X = np.fft.rfft(rng.normal(size=(4, n)), axis=1)
+    f = np.fft.rfftfreq(n, 1 / fs)
+    X[:, (f < 0.5) | (f > 20.0)] = 0
+    drive = np.fft.irfft(X, n=n, axis=1)
+    drive *= 3e-3 / drive.std(axis=1, keepdims=True)
+    drive *= np.sin(np.pi * np.minimum(1.0, np.minimum(np.arange(n), n - 1 - np.arange(n)) / 256)) ** 2
+    ref = reference_from_drive(drive, fs, rig.fs)
+    fast = rig.simulate(reference=ref).outputs
+    slow = simulate_reference(rig, ref).outputs
+    names = list(fast.names)
+    cur = np.array([fast[f"valve_{c}_current"] for c in ("FL", "FR", "RR", "RL")])
+    assert (cur > 0).any() and (cur < 0).any()                     # both valve edges worked
+    # the same tolerances as the short step above: plates to 0.05 um (here they move ~10 mm),
+    # every other channel to 1e-3 of the range of its quantity over the four corners
+    assert np.abs(fast.data[:4] - slow.data[:4]).max() < 5e-8
+    rng_ = np.ptp(slow.data, axis=1)
+    group = np.array([rng_[(k // 4) * 4:(k // 4) * 4 + 4].max() if k < 36 else rng_[k]
+                      for k in range(rng_.size)]) + 1e-12
+    rel = np.abs(fast.data - slow.data).max(axis=1) / group
+    assert rel.max() < 1e-3, names[int(np.argmax(rel))]

@@ -42,6 +42,7 @@ def test_hydraulic_resonance(lossless):
     packed = pack_actuator(act)
     modes = hydraulic_modes(BUS, packed, eq.y, eq.current)
     assert len(modes) == 4
+    assert sorted(m.name for m in modes) == ["plate_FL", "plate_FR", "plate_RL", "plate_RR"]
     hand = hand_formulas(BUS, packed)
     for m in modes:
         key = "hydraulic_front" if m.name in ("plate_FL", "plate_FR") else "hydraulic_rear"

@@ -37,8 +37,16 @@ def test_every_package_is_listed() -> None:
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
-                   check=True, capture_output=True, text=True)
+    build = ROOT / "build"
+    had_build = build.exists()
+    try:
+        subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+                       check=True, capture_output=True, text=True)
+    finally:            # setuptools builds in the checkout's build/: leave the checkout as it was
+        if not had_build and build.exists():
+            import shutil
+
+            shutil.rmtree(build, ignore_errors=True)
     (path,) = out.glob("rpc_toolkit-*.whl")
     return path
 
