@@ -6,25 +6,21 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
-import numpy as np
-
 from innerloop import RigLimitError
-from plant.channels import drive_channels
-from plant.signals import TimeHistory, resample_history
+from plant.signals import TimeHistory
 
-from ._laws import LAWS
 from ._lines import record_frf
-from ._metrics import check_drive, metrics
 from ._records import IterationRecord, IterationResult
 from ._rig import Simulate, rig_simulator
-from ._settings import FS, IterationError, IterationSettings
+from ._settings import IterationError, IterationSettings
 from ._state import load_state, save_state
+from ._step import check_next, drive_history, measure_step, setup_run
 from ._target import prepare_target
 
 if TYPE_CHECKING:
     from ..targets import Target
 
-__all__ = ["iterate"]
+__all__ = ["iterate", "check_resumable", "converged_message", "not_converged_message", "RESUME_KEYS"]
 
 Progress = Callable[[str], None]
 
@@ -100,7 +96,6 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     chans = yt_th.names
     w = cfg.weight_array()
     band = cfg.band
-    lims = cfg.limits
 
     rig = rig_obj
     if simulate is None:
@@ -112,19 +107,10 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         raise IterationError("with a custom simulate and no Rig, give half_stroke (m) and "
                              "rated_current (A): the limits depend on them")
 
-    fs, n = FS, yt_th.n_samples
-    f = np.fft.rfftfreq(n, 1 / fs)
-    inb = (f >= band[0]) & (f <= band[1])
-    Yt = np.fft.rfft(yt_th.data, axis=1)
-    Yt[:, ~inb] = 0
-    yt_band = np.fft.irfft(Yt, n=n, axis=1)
-    tcache: dict[str, Any] = {}
-
-    settings_rec = {"method": cfg.method, "controller": controller, "gain": cfg.gain,
-                    "tol_pct": cfg.tol_pct, "band_hz": list(band), "channels": list(chans),
-                    "weights": list(cfg.weights), "n_samples": int(n), "fs": fs, "limits": lims,
-                    "half_stroke_m": float(half_stroke), "rated_current_a": float(rated_current)}
-    Law = LAWS[cfg.method]
+    run = setup_run(yt_th, cfg, controller, half_stroke, rated_current)
+    f, inb = run.f, run.inb
+    settings_rec = run.settings_record()
+    Law = run.law_class
 
     records: list[IterationRecord] = []
     drive_th = resp_th = None
@@ -133,10 +119,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         if state_path is None or not Path(state_path).exists():
             raise IterationError(f"nothing to resume: {state_path} does not exist")
         st, saved, hist, drive_th, resp_th = load_state(state_path)
-        for key in ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "n_samples"):
-            if saved.get(key) != settings_rec[key]:
-                raise IterationError(f"cannot resume: the state file has {key}={saved.get(key)!r}, "
-                                     f"this run {settings_rec[key]!r}")
+        check_resumable(saved, settings_rec)
         records = [IterationRecord.from_dict(h) for h in hist]
         law = Law.from_state(st, weights=w, band_lines=inb)
         U, k_done = st["U"], int(st["k"])
@@ -156,7 +139,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
                                progress=say).frf
         law = Law.start(record_frf(frf, chans, f, inb, band, say), gain=cfg.gain, weights=w,
                         band_lines=inb)
-        U, k_done = law.first_drive(Yt), 0
+        U, k_done = law.first_drive(run.Yt), 0
 
     def save(done: bool) -> None:
         state = {"U": U, **law.state(), "k": k_done, "done": done, "message": message if done else "",
@@ -166,14 +149,13 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
 
     while k_done < cfg.max_iter:
         k = k_done + 1
-        u = np.fft.irfft(U, n=n, axis=1)
-        chk = check_drive(u, fs, half_stroke, lims)
-        if not chk["ok"]:
+        u, chk, over = check_next(run, U, k)
+        if over:
             limits_ok = False
-            message = (f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"]))
+            message = over
             say(message)
             break
-        d_th = TimeHistory(u, fs, drive_channels(), ("m",) * 4)
+        d_th = drive_history(run, u)
         try:
             out = simulate(d_th)
         except RigLimitError as exc:          # stop, say where and when
@@ -181,55 +163,52 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             message = f"iteration {k}: the rig left its envelope: {exc}"
             say(message)
             break
-        if out.fs != fs:
-            out = resample_history(out, fs)
-        y = out.select(chans).data
-        if y.shape[1] < n:
-            y = np.hstack([y, np.repeat(y[:, -1:], n - y.shape[1], axis=1)])
-        y = y[:, :n]
-        imax = out.meta.get("max_current_a")
-        Y = np.fft.rfft(y, axis=1)
-        Y[:, ~inb] = 0
-        E = Yt - Y
-        y_band = np.fft.irfft(Y, n=n, axis=1)
-        m = metrics(y_band, yt_band, chans, fs, band, tcache)
-        saturated = bool(imax is not None and max(imax) >= 0.999 * rated_current)
-        cur_ok = imax is None or max(imax) <= lims["current_fraction"] * rated_current * (1 + 1e-9)
-        step = float(law.step)
-        nxt = law.update(k, U, Y, E, m["mean_error_pct"])
-        records.append(IterationRecord(
-            iteration=k, **m, step=step, accepted=nxt.accepted,
-            limits={kk: chk[kk] for kk in ("peak_position_m", "peak_velocity_mps", "peak_acceleration_mps2")},
-            max_current_a=None if imax is None else [float(v) for v in imax],
-            current_saturated=saturated, step_next=nxt.step_next))
-        if nxt.accepted:                  # the result is the best drive played, never a rejected one
-            drive_th, resp_th = d_th, TimeHistory(y, fs, chans, yt_th.units)
-        U, k_done = nxt.U_next, k
-        line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
-        if imax is not None:
-            line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
-        say(f"iteration {k}: {line}{nxt.note}")
-        if not cur_ok:
+        step = measure_step(run, law, k, U, chk, out)
+        records.append(step.record)
+        if step.accepted:                 # the result is the best drive played, never a rejected one
+            drive_th, resp_th = d_th, step.response
+        U, k_done = step.U_next, k
+        say(step.line)
+        if step.current_message:
             limits_ok = False
-            message = (f"iteration {k}: valve current {max(imax) * 1e3:.2f} mA reached the rated "
-                       f"{rated_current * 1e3:g} mA (saturated); stopped")
+            message = step.current_message
             say(message)
             break
-        if m["max_error_pct"] <= cfg.tol_pct:
+        if step.converged:
             converged = True
-            message = f"converged in {k} iterations: max rms error {m['max_error_pct']:.2f} % <= {cfg.tol_pct:g} %"
+            message = converged_message(k, step.record, cfg)
             break
         if state_path is not None:
             save(done=False)
     if not message:
-        last = records[-1].max_error_pct if records else float("nan")
-        message = f"not converged after {k_done} iterations: max rms error {last:.2f} % > {cfg.tol_pct:g} %"
+        message = not_converged_message(k_done, records, cfg)
     if records and not converged and not records[-1].accepted:
         message += f" (result: the best drive, iteration {law.best_iter})"
     if state_path is not None:
         save(done=True)
     return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message, chans,
                    t_start)
+
+
+RESUME_KEYS = ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "n_samples")
+
+
+def check_resumable(saved: Mapping[str, Any], settings_rec: Mapping[str, Any]) -> None:
+    """Refuse to continue a run file whose settings differ in what changes the result."""
+    for key in RESUME_KEYS:
+        if saved.get(key) != settings_rec[key]:
+            raise IterationError(f"cannot resume: the state file has {key}={saved.get(key)!r}, "
+                                 f"this run {settings_rec[key]!r}")
+
+
+def converged_message(k: int, record: IterationRecord, cfg: IterationSettings) -> str:
+    return (f"converged in {k} iterations: max rms error {record.max_error_pct:.2f} % <= "
+            f"{cfg.tol_pct:g} %")
+
+
+def not_converged_message(k_done: int, records: Sequence[IterationRecord], cfg: IterationSettings) -> str:
+    last = records[-1].max_error_pct if records else float("nan")
+    return f"not converged after {k_done} iterations: max rms error {last:.2f} % > {cfg.tol_pct:g} %"
 
 
 def _result(cfg: IterationSettings, controller: str, records: list[IterationRecord], drive_th, resp_th,

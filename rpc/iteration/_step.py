@@ -1,0 +1,143 @@
+"""One iteration step, shared by the simulated loop (:func:`rpc.iteration.iterate`) and the
+external rig (:mod:`rpc.external`): the problem fixed for a run (:class:`RunSetup`), the limits
+check of a drive before it is played (:func:`check_next`) and, given the drive played and its
+measured response, the metrics, the record and the law's next drive (:func:`measure_step`).
+
+Both paths call these functions with the same law objects, so a drive count or an error figure
+means the same thing whichever rig played the drives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from plant.channels import drive_channels
+from plant.signals import TimeHistory, resample_history
+
+from ._laws import LAWS
+from ._metrics import check_drive, metrics
+from ._records import IterationRecord
+from ._settings import FS, IterationSettings
+
+__all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "measure_step", "drive_history"]
+
+
+@dataclass
+class RunSetup:
+    """What is fixed for a run: settings, the prepared target and its spectra, the limits."""
+
+    cfg: IterationSettings
+    controller: str
+    target: TimeHistory                 # prepared (FS, chosen channels)
+    half_stroke: float
+    rated_current: float
+    fs: float
+    n: int
+    f: np.ndarray
+    inb: np.ndarray
+    Yt: np.ndarray
+    yt_band: np.ndarray
+    tcache: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def chans(self) -> tuple[str, ...]:
+        return tuple(self.target.names)
+
+    @property
+    def law_class(self):
+        return LAWS[self.cfg.method]
+
+    def settings_record(self) -> dict[str, Any]:
+        """The run file's ``settings`` (what a resumed run must match)."""
+        cfg = self.cfg
+        return {"method": cfg.method, "controller": self.controller, "gain": cfg.gain,
+                "tol_pct": cfg.tol_pct, "band_hz": list(cfg.band), "channels": list(self.chans),
+                "weights": list(cfg.weights), "n_samples": int(self.n), "fs": self.fs,
+                "limits": cfg.limits, "half_stroke_m": float(self.half_stroke),
+                "rated_current_a": float(self.rated_current)}
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one played drive gave: its record, the law's next drive, the response kept when the
+    drive is accepted, the progress line and, when the run must stop, why."""
+
+    record: IterationRecord
+    U_next: np.ndarray
+    accepted: bool
+    response: TimeHistory
+    line: str
+    current_message: str = ""
+    converged: bool = False
+
+
+def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half_stroke: float,
+              rated_current: float) -> RunSetup:
+    """The run's fixed problem for a prepared target (see :func:`prepare_target`)."""
+    fs, n = FS, target.n_samples
+    f = np.fft.rfftfreq(n, 1 / fs)
+    band = cfg.band
+    inb = (f >= band[0]) & (f <= band[1])
+    Yt = np.fft.rfft(target.data, axis=1)
+    Yt[:, ~inb] = 0
+    yt_band = np.fft.irfft(Yt, n=n, axis=1)
+    return RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
+                    rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
+                    yt_band=yt_band)
+
+
+def drive_history(run: RunSetup, u: np.ndarray) -> TimeHistory:
+    """The four drives (m) as a time history at the run's rate."""
+    return TimeHistory(u, run.fs, drive_channels(), ("m",) * 4)
+
+
+def check_next(run: RunSetup, U: np.ndarray, k: int) -> tuple[np.ndarray, dict[str, Any], str]:
+    """Drive ``k`` (spectrum ``U``) in time and its limits check; the message is empty when the
+    drive may be played, else it names the limit (the drive is then neither played nor written)."""
+    u = np.fft.irfft(U, n=run.n, axis=1)
+    chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits)
+    msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
+    return u, chk, msg
+
+
+def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
+                 out: TimeHistory) -> StepOutcome:
+    """Iteration ``k`` played drive ``U`` (checked: ``chk``) and measured ``out`` (any rate;
+    the run's channels, at least; ``meta['max_current_a']`` is used when present): metrics,
+    the record, and the law's next drive."""
+    fs, n, chans, inb = run.fs, run.n, run.chans, run.inb
+    lims, rated_current = run.cfg.limits, run.rated_current
+    if out.fs != fs:
+        out = resample_history(out, fs)
+    y = out.select(chans).data
+    if y.shape[1] < n:
+        y = np.hstack([y, np.repeat(y[:, -1:], n - y.shape[1], axis=1)])
+    y = y[:, :n]
+    imax = out.meta.get("max_current_a")
+    Y = np.fft.rfft(y, axis=1)
+    Y[:, ~inb] = 0
+    E = run.Yt - Y
+    y_band = np.fft.irfft(Y, n=n, axis=1)
+    m = metrics(y_band, run.yt_band, chans, fs, run.cfg.band, run.tcache)
+    saturated = bool(imax is not None and max(imax) >= 0.999 * rated_current)
+    cur_ok = imax is None or max(imax) <= lims["current_fraction"] * rated_current * (1 + 1e-9)
+    step = float(law.step)
+    nxt = law.update(k, U, Y, E, m["mean_error_pct"])
+    record = IterationRecord(
+        iteration=k, **m, step=step, accepted=nxt.accepted,
+        limits={kk: chk[kk] for kk in ("peak_position_m", "peak_velocity_mps", "peak_acceleration_mps2")},
+        max_current_a=None if imax is None else [float(v) for v in imax],
+        current_saturated=saturated, step_next=nxt.step_next)
+    line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
+    if imax is not None:
+        line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
+    line = f"iteration {k}: {line}{nxt.note}"
+    cur_msg = "" if cur_ok else (f"iteration {k}: valve current {max(imax) * 1e3:.2f} mA reached the rated "
+                                 f"{rated_current * 1e3:g} mA (saturated); stopped")
+    return StepOutcome(record=record, U_next=nxt.U_next, accepted=nxt.accepted,
+                       response=TimeHistory(y, fs, chans, run.target.units), line=line,
+                       current_message=cur_msg,
+                       converged=bool(cur_ok and m["max_error_pct"] <= run.cfg.tol_pct))
