@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 
     from .targets import Target
 
-__all__ = ["RigIdentification", "ExcitationPlan", "identify_rig", "plan_excitation",
+__all__ = ["RigIdentification", "ExcitationPlan", "identify_rig", "identify_from_records", "plan_excitation",
            "check_drive_limits", "rest_check", "write_identification", "linearity_table",
            "format_linearity_table", "parse_band", "DEFAULT_BAND", "DEFAULT_LEVEL_RMS",
            "STROKE_MARGIN", "VELOCITY_LIMIT", "CURRENT_MARGIN"]
@@ -363,11 +363,54 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
     final_limits["scale"] = float(scale)
 
     out = res.responses(responses, fs, drive.n_samples)
+    return identify_from_records(drive, out, ex.design if excitation == "multisine" else None,
+                                 band=band, estimator=estimator, controller=controller.strip().lower(),
+                                 controller_description=ctrl.describe(), plan=plan, limits=final_limits,
+                                 rest=rest, max_current_a=imax, scale_history=history,
+                                 meta={"scale": float(scale), "rated_current_a": float(act.rated_current),
+                                       "seed": seed, "excitation_design": _design_meta(ex)},
+                                 t_start=t_start)
 
-    if excitation == "multisine":
-        frf = estimate_bla(drive, out, ex.design)
+
+def identify_from_records(drive: TimeHistory, response: TimeHistory, design: Any = None, *,
+                          band: tuple[float, float] = DEFAULT_BAND,
+                          responses: Sequence[str] | None = None, estimator: str = "H1",
+                          controller: str = "external", controller_description: str = "external rig",
+                          plan: ExcitationPlan | None = None, limits: dict[str, Any] | None = None,
+                          rest: dict[str, dict[str, float]] | None = None,
+                          max_current_a: dict[str, float] | None = None,
+                          scale_history: list[dict[str, Any]] | None = None,
+                          meta: dict[str, Any] | None = None,
+                          t_start: float | None = None) -> RigIdentification:
+    """The FRF from a played drive and its recorded response (any rig: simulated or a lab's).
+
+    ``drive`` (4 drives, m) and ``response`` (at least ``responses``, default all its channels)
+    must have the same rate and length.  ``design``: the :class:`identification.MultisineDesign`
+    the drive was made with (the BLA, with noise and distortion; see :func:`excitation_design`
+    to rebuild it from a drive file's header), or None for random excitation (Welch,
+    ``estimator``).  The other arguments describe how the record was made and go to the result
+    as given.  This is the one estimation step :func:`identify_rig` uses too.
+    """
+    t0 = time.perf_counter() if t_start is None else t_start
+    band = (float(band[0]), float(band[1]))
+    fs = float(drive.fs)
+    if response.fs != drive.fs:
+        raise IdentificationError(f"the response is sampled at {response.fs:g} Hz, the drive at {fs:g} Hz")
+    if response.n_samples != drive.n_samples:
+        raise IdentificationError(f"the response has {response.n_samples} samples, the drive "
+                                  f"{drive.n_samples}")
+    if responses is not None:
+        missing = [r for r in responses if r not in response.names]
+        if missing:
+            raise IdentificationError(f"the response has no channel(s) {', '.join(missing)}")
+        out = response.select(tuple(responses))
+    else:
+        out = response
+    if design is not None:
+        frf = estimate_bla(drive, out, design)
         frf_meta = dict(frf.meta)
-        df = fs / ex.design.n_period
+        df = fs / design.n_period
+        excitation = "multisine"
     else:
         # segments long enough for 4 lines per low band edge (0.5 Hz -> 8 s, 0.125 Hz lines)
         nperseg = int(2 ** math.ceil(math.log2(4.0 * fs / band[0])))
@@ -377,15 +420,22 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
         df = float(frf_meta.get("df_Hz", fs / frf_meta.get("nperseg", 1)))
         m = (frf.freq >= band[0]) & (frf.freq <= band[1])
         frf = frf.band(band[0], band[1]) if m.sum() >= 2 else frf
-    meta = {"scale": float(scale), "df_hz": float(df), "rated_current_a": float(act.rated_current),
-            "seed": seed, "fs": fs, "estimation": jsonable(frf_meta, max_array=64),
-            "excitation_design": _design_meta(ex)}
-    run_time = time.perf_counter() - t_start
-    return RigIdentification(frf=frf, controller=controller.strip().lower(),
-                             controller_description=ctrl.describe(), band=band, excitation=excitation,
-                             plan=plan, limits=final_limits, rest=rest, max_current_a=imax,
-                             scale_history=history, run_time_s=run_time, simulated_s=drive.duration,
-                             meta=meta)
+        excitation = "random"
+    meta_in = dict(meta or {})
+    full_meta = {"scale": float(meta_in.pop("scale", 1.0)), "df_hz": float(df),
+                 "rated_current_a": float(meta_in.pop("rated_current_a", float("nan"))),
+                 "seed": meta_in.pop("seed", None), "fs": fs,
+                 "estimation": jsonable(frf_meta, max_array=64), **meta_in}
+    if plan is None:
+        rms = np.sqrt(np.mean(drive.data ** 2, axis=1))
+        plan = ExcitationPlan(rms, None, "as recorded in the drive file")
+    return RigIdentification(frf=frf, controller=controller, controller_description=controller_description,
+                             band=band, excitation=excitation, plan=plan,
+                             limits=dict(limits or {}), rest=dict(rest or {}),
+                             max_current_a=dict(max_current_a or {}),
+                             scale_history=list(scale_history or []),
+                             run_time_s=time.perf_counter() - t0, simulated_s=drive.duration,
+                             meta=full_meta)
 
 
 def _design_meta(ex: Excitation) -> dict[str, Any]:
