@@ -7,10 +7,12 @@ from typing import NoReturn
 
 import click
 
-__all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS"]
+__all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED", "EXIT_WAITING"]
 
 EXIT_ERROR = 1       # bad input: one line on stderr, nothing written
 EXIT_EXISTS = 3      # the output exists and --force was not given
+EXIT_NOT_CONVERGED = 4   # rpc iterate: not converged, or stopped at a limit
+EXIT_WAITING = 5     # external rig: waiting for a response file (the line names it)
 
 
 def fail(message: str, code: int = 1) -> NoReturn:

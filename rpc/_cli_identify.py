@@ -18,7 +18,7 @@ __all__ = ["identify_cmd"]
 
 
 @click.command("identify")
-@click.option("--controller", required=True, type=click.Choice(["nlc", "pid", "both"], case_sensitive=False),
+@click.option("--controller", default=None, type=click.Choice(["nlc", "pid", "both"], case_sensitive=False),
               help="Inner loop: NLC or PID + dp (the paper's road-test gains); 'both' identifies "
                    "with each on the same excitation, writes OUTPUT_nlc.h5 and OUTPUT_pid.h5 and "
                    "prints their linearity side by side.")
@@ -41,14 +41,22 @@ __all__ = ["identify_cmd"]
               help="Comma-separated response channels (default the four spindle_*_acc), e.g. "
                    "spindle_FL_acc,body_FL_acc.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the excitation.")
+@click.option("--external", "external", default=None, type=click.Path(file_okay=False, path_type=str),
+              help="Identify a lab's rig through files in this folder: the first call writes "
+                   "DIR/excitation.drv and exits 5 naming it and DIR/excitation_response.rsp "
+                   "(.h5/.csv accepted) to record; the same command run again reads the response "
+                   "and writes the FRF.  --controller is not used.")
 @click.option("--no-plots", is_flag=True, help="Do not write the PNG plots.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file to write (HDF5 schema v1).")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def identify_cmd(controller, target, excitation, band, level, duration, realisations, periods,
-                 estimator, responses, seed, no_plots, output, force, as_json) -> None:
-    """Identify the rig's MIMO FRF from the four drives to the responses; write it to OUTPUT."""
+                 estimator, responses, seed, external, no_plots, output, force, as_json) -> None:
+    """Identify the rig's MIMO FRF from the four drives to the responses; write it to OUTPUT.
+
+    --controller (nlc, pid, both) identifies the simulated rig; --external DIR a lab's rig through
+    a drive file and a response file (exit 5 while the response is awaited)."""
     from plant.channels import SPINDLE_CHANNELS
     from plant.units import parse_band
 
@@ -56,6 +64,11 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
 
     if not output.lower().endswith((".h5", ".hdf5")):
         _fail(f"{output}: the FRF file must be HDF5 (.h5 or .hdf5)")
+    if external is not None:
+        return _identify_external(external, target, excitation, band, level, duration, realisations,
+                                  periods, estimator, responses, seed, no_plots, output, force, as_json)
+    if controller is None:
+        _fail("give --controller nlc|pid|both (the simulated rig) or --external DIR (a lab's rig)")
     controllers = ["nlc", "pid"] if controller.lower() == "both" else [controller.lower()]
     if len(controllers) > 1:
         stem, ext = os.path.splitext(output)
@@ -111,10 +124,14 @@ def _print_summary(result, summary, path, plots, band_hz) -> None:
     f = result.frf
     click.echo(f"wrote {path}: {f.estimator} FRF, {f.n_outputs} responses x {f.n_inputs} drives, "
                f"{f.n_freq} lines in {band_hz[0]:g}-{band_hz[1]:g} Hz ({result.controller_description})")
+    cur = (f"max valve current {max(summary['max_current_mA'].values()):.2f} mA of "
+           f"{summary['rated_current_mA']:g} mA" if summary["max_current_mA"] else "valve current not recorded")
     click.echo(f"  drive {summary['level_rms_m'][0] * 1e3:.2f} mm rms per channel (scale "
-               f"{summary['scale']:.3f}; {result.plan.source}); max valve current "
-               f"{max(summary['max_current_mA'].values()):.2f} mA of {summary['rated_current_mA']:g} mA")
-    click.echo(f"  {result.simulated_s:.0f} s simulated in {result.run_time_s:.1f} s")
+               f"{summary['scale']:.3f}; {result.plan.source}); {cur}")
+    if result.controller == "external":
+        click.echo(f"  {result.simulated_s:.0f} s of drive played by the lab, estimated in {result.run_time_s:.1f} s")
+    else:
+        click.echo(f"  {result.simulated_s:.0f} s simulated in {result.run_time_s:.1f} s")
     dist = summary["distortion_db"]
     for ch, mc in summary["multiple_coherence_min"].items():
         d = "" if dist[ch] is None else f", nonlinear distortion {dist[ch]:.1f} dB re BLA"
@@ -122,3 +139,47 @@ def _print_summary(result, summary, path, plots, band_hz) -> None:
         click.echo(f"  {ch:<18} min multiple coherence {mc_s}{d}")
     for p in plots:
         click.echo(f"  plot {p}")
+
+
+def _identify_external(directory, target, excitation, band, level, duration, realisations, periods,
+                       estimator, responses, seed, no_plots, output, force, as_json) -> None:
+    import sys
+
+    from plant.channels import SPINDLE_CHANNELS
+    from plant.units import parse_band
+
+    from ._cli_common import EXIT_WAITING
+    from .external import identify_external
+    from .identify import write_identification
+
+    if not output.lower().endswith((".h5", ".hdf5")):
+        _fail(f"{output}: the FRF file must be HDF5 (.h5 or .hdf5)")
+    if os.path.exists(output) and not force:
+        _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
+    if target is not None and not os.path.exists(target):
+        _fail(f"{target}: no such file")
+    band_hz = parse_band(band)
+    try:
+        lv = "auto" if level.strip().lower() == "auto" else float(level)
+    except ValueError:
+        _fail(f"--level {level!r}: expected 'auto' or an rms in m")
+    resp = SPINDLE_CHANNELS if responses is None else tuple(r.strip() for r in responses.split(",") if r.strip())
+    st = identify_external(directory, responses=resp, band=band_hz, estimator=estimator,
+                           progress=lambda m: click.echo(m, err=True), excitation=excitation,
+                           level=lv, target=target, duration=duration, seed=seed,
+                           n_realisations=realisations, n_periods=periods)
+    if st.waiting:
+        if as_json:
+            click.echo(json.dumps({"status": "waiting", "play": str(st.play), "record": st.record,
+                                   "files": st.files}, indent=2))
+        click.echo(st.message, err=as_json)
+        sys.exit(EXIT_WAITING)
+    path, plots = write_identification(st.result, output, force=force, plots=not no_plots)
+    summary = st.result.summary(output=str(path), plots=plots)
+    summary["external"] = {"files": st.files}
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+        return
+    _print_summary(st.result, summary, path, plots, st.result.band)
+    for f in st.files:
+        click.echo(f"  {f['role']:<8} {f['file']}  sha256 {f['sha256']}")

@@ -13,11 +13,9 @@ import sys
 
 import click
 
-from ._cli_common import fail as _fail
+from ._cli_common import EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
-
-EXIT_NOT_CONVERGED = 4
 
 
 @click.command("iterate")
@@ -42,12 +40,18 @@ EXIT_NOT_CONVERGED = 4
 @click.option("--method", default="classic", show_default=True, type=click.Choice(["classic", "improved"]),
               help="Classic RPC law or the improved one (per-line gain, FRF update, back-off).")
 @click.option("--resume", is_flag=True, help="Continue the run saved in OUTPUT.")
+@click.option("--external", "external", default=None, type=click.Path(file_okay=False, path_type=str),
+              help="Iterate a lab's rig through files in this folder: each call writes the next "
+                   "DIR/drive_NNN.drv and exits 5 naming DIR/response_NNN.rsp (.h5/.csv accepted) "
+                   "to record; the next call reads it.  Exit 0 converged (DIR/drive_final.drv), 4 "
+                   "not converged or stopped at a limit.  The state lives in OUTPUT; the first call "
+                   "needs --frf.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
               help="Run file (HDF5 iteration_run), written after every iteration.")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
-                as_json, output, force) -> None:
+                external, as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from plant.units import parse_band, parse_percent
 
@@ -58,9 +62,11 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     # an identification that cannot respect the limits) are one line in the rpc group
     if not output.lower().endswith((".h5", ".hdf5")):
         _fail(f"{output}: the run file must be HDF5 (.h5 or .hdf5)")
-    if os.path.exists(output) and not (force or resume):
+    if external is not None:
+        pass                          # OUTPUT is the external run's state: continued, or --force restarts
+    elif os.path.exists(output) and not (force or resume):
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
-    if resume and not os.path.exists(output):
+    if resume and external is None and not os.path.exists(output):
         _fail(f"{output}: nothing to resume (no such file)")
     try:
         tol_pct = parse_percent(tol)
@@ -81,6 +87,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     if frf_path is not None:
         from .io import read_frf
         frf = read_frf(frf_path)
+    if external is not None:
+        _iterate_external(tg, settings, frf, external, output, as_json, force)
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, target {tpath}", err=True)
     res = iterate(tg.responses, settings, controller=controller.lower(), frf=frf, state_path=output,
@@ -103,3 +111,28 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             click.echo(f"wrote {output}")
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 
+
+
+def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> None:
+    from .external import iterate_external
+
+    step = iterate_external(tg.responses, settings, directory=directory, state_path=output, frf=frf, restart=force,
+                            progress=lambda m: click.echo(m, err=True))
+    summary = step.summary()
+    summary["output"] = output if os.path.exists(output) else None
+    code = {"waiting": EXIT_WAITING, "converged": 0}.get(step.status, EXIT_NOT_CONVERGED)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+        if step.status == "waiting":
+            click.echo(step.message, err=True)
+        sys.exit(code)
+    if step.status == "waiting":
+        click.echo(step.message)
+        sys.exit(code)
+    click.echo(("converged" if step.status == "converged" else "NOT converged") + f": {step.message}")
+    if step.final_drive is not None:
+        click.echo(f"  final drive {step.final_drive}")
+    for f in step.files:
+        click.echo(f"  {f.get('iteration', '-'):>3} {f['role']:<11} {f['file']}  sha256 {f['sha256']}")
+    click.echo(f"wrote {output}")
+    sys.exit(code)

@@ -19,6 +19,7 @@ from plant.units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse
 from ._cli_road import iri_cmd
 from ._cli_identify import identify_cmd
 from ._cli_iterate import iterate_cmd
+from ._cli_play import play_cmd
 from ._cli_compare import compare_cmd
 from ._cli_paper import paper_cmd
 from ._cli_study import study_cmd
@@ -127,6 +128,7 @@ main.add_command(validate_cmd)
 main.add_command(convert_cmd)
 main.add_command(identify_cmd)
 main.add_command(iterate_cmd)
+main.add_command(play_cmd)
 main.add_command(compare_cmd)
 main.add_command(paper_cmd)
 main.add_command(study_cmd)

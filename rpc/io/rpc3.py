@@ -31,7 +31,7 @@ import math
 import os
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Mapping
 
 import numpy as np
 
@@ -407,7 +407,8 @@ def write_rpc3(path: PathLike, th: TimeHistory, *,
                data_type: Literal["int16", "float32"] = "int16",
                byte_order: Literal["little", "big"] = "little",
                pts_per_frame: int = 1024, pts_per_group: int | None = None,
-               time_type: str | None = None, force: bool = False) -> Path:
+               time_type: str | None = None, force: bool = False,
+               extra_header: Mapping[str, str] | None = None) -> Path:
     """Write a time history as an RPC III file.
 
     Parameters
@@ -434,6 +435,11 @@ def write_rpc3(path: PathLike, th: TimeHistory, *,
         ``TIME_TYPE``; default ``DRIVE`` for a ``.drv`` file, else ``RESPONSE``.
     force : bool, keyword-only
         Replace an existing file.
+    extra_header : mapping, optional, keyword-only
+        More header entries, keyword -> text (at most 32 / 96 bytes, cp1252), written after the
+        toolkit's ``RPCTK_*`` keys; a keyword the writer sets itself is refused.  Other readers
+        ignore unknown keys; :func:`read_rpc3` returns them in ``meta["rpc3_header"]``.  The
+        external-rig workflow records the identification drive's design this way.
 
     Returns
     -------
@@ -520,6 +526,14 @@ def write_rpc3(path: PathLike, th: TimeHistory, *,
         ("RPCTK_NUM_SAMPLES", str(n)),
         ("RPCTK_T0", _fmt_float(th.t0) if th.t0 else "0.0"),
     ]
+    taken = {k for k, _ in entries}
+    for key, value in (extra_header or {}).items():
+        key = str(key).strip().upper()
+        if not key or key in taken or key.split(".")[0] in ("DESC", "UNITS", "SCALE", "UPPER_LIMIT",
+                                                            "LOWER_LIMIT", "MAP"):
+            raise ValueError(f"extra_header key {key!r} is empty or set by the writer")
+        entries.append((key, str(value)))
+        taken.add(key)
     for c in range(n_ch):
         k = c + 1
         entries += [

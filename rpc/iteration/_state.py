@@ -17,7 +17,10 @@ _STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv",
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
-               target: TimeHistory, drive: TimeHistory | None, resp: TimeHistory | None) -> None:
+               target: TimeHistory, drive: TimeHistory | None, resp: TimeHistory | None,
+               extra_meta: dict[str, Any] | None = None) -> None:
+    """Write the run file; ``extra_meta`` (e.g. the external rig's record of files) goes to its
+    metadata beside the state."""
     from ..io import write_run
 
     arrays = {k: state[k] for k in _STATE_ARRAYS if state.get(k) is not None}
@@ -35,6 +38,8 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
                         for k in ("step", "best_err", "best_iter", "k") if k in state},
             "done": state.get("done", False), "message": state.get("message", ""),
             "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False)}
+    if extra_meta:
+        meta.update(extra_meta)
     write_run(path, arrays=arrays, signals=signals, meta=meta, force=True)
 
 
