@@ -424,8 +424,9 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
         if not isinstance(ext, dict):
             raise ExternalError(f"{state_path} is not an external run (no 'external' record); "
                                 "give another run file")
-        if Path(ext["directory"]).resolve() != directory.resolve():
-            raise ExternalError(f"{state_path} belongs to the folder {ext['directory']}, not {directory}")
+        # the folder may have moved with the run file (it is recorded anew); the pending drive's
+        # SHA-256 below makes sure it is the same campaign
+        ext["directory"] = str(directory)
         st, saved, hist, drive_th, resp_th = load_state(state_path)
         check_resumable(saved, settings_rec)
         saved_t = run_file.signals.get("target")
