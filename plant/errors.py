@@ -5,15 +5,43 @@ impossible option, a rig that leaves its envelope) derives from :class:`ToolkitE
 caller (the ``rpc`` command among them) catches one class and prints one line.  Each subclass also
 derives from the built-in it resembles (``ValueError`` for bad input, ``RuntimeError`` for a
 simulation that cannot go on), so ``except ValueError`` keeps working.
+
+Every toolkit error pickles (``pickle.loads(pickle.dumps(exc))`` gives the same class, message and
+attributes), whatever its ``__init__`` signature, so that an error raised in a worker process
+(``rpc compare``, ``rpc study``) reaches the parent as itself instead of breaking the pool.
 """
 
 from __future__ import annotations
 
+import pickle
+
 __all__ = ["ToolkitError", "InputError"]
+
+
+def _rebuild(cls: type, args: tuple, state: dict) -> "ToolkitError":
+    """Unpickle a toolkit error without calling its ``__init__`` (whose signature may differ)."""
+    exc = cls.__new__(cls, *args)
+    exc.args = args
+    exc.__dict__.update(state)
+    return exc
+
+
+def _picklable(value: object) -> object:
+    try:
+        pickle.dumps(value)
+        return value
+    except Exception:  # noqa: BLE001 - anything that cannot cross a process boundary
+        if isinstance(value, BaseException):
+            return RuntimeError(f"{type(value).__name__}: {value}")
+        return repr(value)
 
 
 class ToolkitError(Exception):
     """Base class of every error the rpc toolkit raises on purpose."""
+
+    def __reduce__(self):
+        state = {k: _picklable(v) for k, v in self.__dict__.items()}
+        return (_rebuild, (type(self), tuple(_picklable(a) for a in self.args), state))
 
 
 class InputError(ToolkitError, ValueError):

@@ -23,7 +23,14 @@ __all__ = [
     "parse_iri",
     "parse_band",
     "parse_percent",
+    "parse_tolerance",
+    "check_road_iri",
+    "MAX_ROAD_IRI_M_PER_KM",
 ]
+
+#: Above this IRI (m/km) a "road" is not a road: unpaved, badly damaged roads reach 15-25 m/km;
+#: a larger figure is a unit mistake (a profile in mm read as m gives 1000 x the IRI).
+MAX_ROAD_IRI_M_PER_KM: float = 50.0
 
 #: 1 m/km of IRI expressed in in/mile: 1e-3 m/m x 63 360 in/mile.
 IN_PER_MILE_PER_M_PER_KM: float = 63.36
@@ -184,7 +191,54 @@ def parse_percent(text: str) -> float:
         percentage``).
     """
     t = text.strip().rstrip("%").strip()
-    v = float(t)
-    if not (v > 0):
-        raise QuantityError("must be > 0")
+    try:
+        v = float(t)
+    except ValueError:
+        raise QuantityError(f"{text!r} is not a percentage") from None
+    if not (v > 0) or not math.isfinite(v):
+        raise QuantityError("must be > 0 and finite")
+    return v
+
+
+def parse_tolerance(text: str, option: str = "--tol") -> float:
+    """A tolerance in percent, the ``%`` required: ``"2%"`` -> 2.0; 0 < tol < 100, finite.
+
+    A bare number is refused (``"0.02"`` could mean 0.02 % or 2 %), with both readings in the
+    message.  Raises :class:`QuantityError` naming ``option``.
+    """
+    if not isinstance(text, str):
+        raise QuantityError(f"{option} {text!r}: expected a percentage with '%', e.g. 2%")
+    t = text.strip()
+    if not t.endswith("%"):
+        try:
+            v = float(t)
+        except ValueError:
+            raise QuantityError(f"{option} {text!r}: expected a percentage with '%', e.g. 2%") from None
+        hint = f" or {v * 100:g}% if it is a fraction" if math.isfinite(v) and 0 < v < 1 else ""
+        raise QuantityError(f"{option} {text!r}: the unit is required: write {t}%{hint}")
+    try:
+        v = float(t[:-1].strip())
+    except ValueError:
+        raise QuantityError(f"{option} {text!r}: expected a percentage with '%', e.g. 2%") from None
+    if not math.isfinite(v) or not (0 < v < 100):
+        raise QuantityError(f"{option} {text!r}: must be finite, above 0 % and below 100 % "
+                            f"(an rms error of 100 % is no match at all)")
+    return v
+
+
+def check_road_iri(iri_m_per_km: float, what: str = "IRI") -> float:
+    """Refuse an IRI that no road has: NaN, <= 0 or above :data:`MAX_ROAD_IRI_M_PER_KM`, naming the
+    likely unit mistake.  Returns the value."""
+    v = float(iri_m_per_km)
+    if not math.isfinite(v):
+        raise QuantityError(f"{what} is {v} (not a number): the profile has too few samples, "
+                            f"gaps or non-finite heights")
+    if v <= 0:
+        raise QuantityError(f"{what} {v:g} m/km must be positive")
+    if v > MAX_ROAD_IRI_M_PER_KM:
+        hint = ""
+        if v / 1000 <= MAX_ROAD_IRI_M_PER_KM:
+            hint = f"; heights in mm read as m? (/1000: {v / 1000:.3g} m/km)"
+        raise QuantityError(f"{what} {v:.4g} m/km ({v * IN_PER_MILE_PER_M_PER_KM:.4g} in/mile) is not "
+                            f"a road's (at most {MAX_ROAD_IRI_M_PER_KM:g} m/km){hint}")
     return v

@@ -2,41 +2,139 @@
 
 from __future__ import annotations
 
+import json
+import os
+import re
 import sys
 from typing import NoReturn
 
 import click
 
-__all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS"]
+__all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_INTERRUPTED"]
 
 EXIT_ERROR = 1       # bad input: one line on stderr, nothing written
 EXIT_EXISTS = 3      # the output exists and --force was not given
+EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT)
+
+_META_ARGS = "rpc.args"
+_META_ERROR = "rpc.error"
+
+# what to tell a user who pressed Ctrl-C, per command
+_RESUME_HINT = {
+    "iterate": "the run file holds every finished iteration: add --resume to the same command "
+               "to continue",
+    "study": "the results table holds every finished point: run the same command again to "
+             "continue",
+}
+_TMP_NAME = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{6,}\.(tmp|old)$")
+
+
+def _one_line(message: object) -> str:
+    return " ".join(str(message).split())
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
     """One clear line on stderr (``rpc: error: ...``) and exit ``code``; never a traceback."""
-    click.echo("rpc: error: " + " ".join(str(message).split()), err=True)
+    line = _one_line(message)
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None:
+        ctx.meta[_META_ERROR] = line
+    click.echo("rpc: error: " + line, err=True)
     sys.exit(code)
 
 
+def _public_name(path: object) -> str:
+    """A temporary file's name (``.run.h5.ab12cd.tmp``) shown as the file it stands for."""
+    s = os.fspath(path) if isinstance(path, (str, os.PathLike)) else str(path)
+    head, tail = os.path.split(s)
+    m = _TMP_NAME.match(tail)
+    return os.path.join(head, m.group("name")) if m else s
+
+
+def _os_message(exc: OSError) -> str:
+    where = f"{_public_name(exc.filename)}: " if exc.filename else ""
+    text = exc.strerror or str(exc)
+    if getattr(exc, "errno", None) == 28:        # ENOSPC
+        text = "no space left on device; nothing was replaced (free some space and run again)"
+    return f"{where}{text}"
+
+
 class ToolkitGroup(click.Group):
-    """The ``rpc`` group: any toolkit error a command lets through becomes one line.
+    """The ``rpc`` group: any error a command lets through becomes one line.
 
     Every error the toolkit raises on purpose derives from :class:`plant.errors.ToolkitError`;
     this is the one place the command line catches it (exit 1, or 3 when an output exists and
     ``--force`` was not given), so that no command can end in a traceback over bad input.  File
-    system errors (a missing folder, no permission) get the same treatment.
+    system errors (a missing folder, no permission, a full disk), memory exhaustion, a broken
+    worker pool and any unexpected error get the same treatment (``RPC_TRACEBACK=1`` shows the
+    traceback of an unexpected one); Ctrl-C prints how to resume and exits 130.  With ``--json``
+    the error is also printed on stdout as ``{"error": "...", "exit_code": N}``.
     """
 
+    def resolve_command(self, ctx: click.Context, args):
+        cmd_name, cmd, rest = super().resolve_command(ctx, args)
+        ctx.meta[_META_ARGS] = (cmd_name, list(rest))
+        return cmd_name, cmd, rest
+
+    def _fail(self, ctx: click.Context, message: str, code: int) -> NoReturn:
+        import logging
+        import warnings
+
+        # no log or warning noise (Dask, h5py) after the one line, while things shut down
+        logging.disable(logging.CRITICAL)
+        warnings.simplefilter("ignore")
+        ctx.meta[_META_ERROR] = _one_line(message)
+        click.echo("rpc: error: " + _one_line(message), err=True)
+        raise SystemExit(code)
+
+    def _wants_json(self, ctx: click.Context) -> bool:
+        _, rest = ctx.meta.get(_META_ARGS, (None, []))
+        return "--json" in rest
+
     def invoke(self, ctx: click.Context):
+        try:
+            return self._invoke(ctx)
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            if code not in (0, 4) and self._wants_json(ctx):
+                msg = ctx.meta.get(_META_ERROR) or f"exit {code}"
+                click.echo(json.dumps({"error": msg, "exit_code": code}))
+            raise
+        except click.ClickException as exc:       # usage errors: click prints them (exit 2)
+            if self._wants_json(ctx):
+                click.echo(json.dumps({"error": _one_line(exc.format_message()),
+                                       "exit_code": exc.exit_code}))
+            raise
+
+    def _invoke(self, ctx: click.Context):
+        from concurrent.futures.process import BrokenProcessPool
+
         from plant.errors import ToolkitError
 
         try:
             return super().invoke(ctx)
+        except (SystemExit, click.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
+        except KeyboardInterrupt:
+            name = ctx.meta.get(_META_ARGS, (None, []))[0]
+            hint = _RESUME_HINT.get(name, "no output was replaced; run the same command again")
+            self._fail(ctx, f"interrupted; {hint}", EXIT_INTERRUPTED)
         except FileExistsError as exc:        # rpc.io.OutputExistsError among them
-            fail(str(exc), EXIT_EXISTS)
+            if isinstance(exc, ToolkitError):
+                self._fail(ctx, str(exc), EXIT_EXISTS)
+            self._fail(ctx, _os_message(exc), EXIT_EXISTS)
         except ToolkitError as exc:
-            fail(str(exc), EXIT_ERROR)
+            self._fail(ctx, str(exc) or type(exc).__name__, EXIT_ERROR)
         except OSError as exc:
-            where = f"{exc.filename}: " if exc.filename else ""
-            fail(f"{where}{exc.strerror or exc}", EXIT_ERROR)
+            self._fail(ctx, _os_message(exc), EXIT_ERROR)
+        except MemoryError:
+            self._fail(ctx, "out of memory: the run is too large for this machine (shorten the "
+                            "road, target or record)", EXIT_ERROR)
+        except BrokenProcessPool as exc:
+            self._fail(ctx, f"a worker process died ({_one_line(exc) or 'killed'}); the machine may "
+                            f"be out of memory: run with --jobs 1 to see the error", EXIT_ERROR)
+        except Exception as exc:  # noqa: BLE001 - never a traceback on the command line
+            if os.environ.get("RPC_TRACEBACK"):
+                raise
+            self._fail(ctx, f"internal error: {type(exc).__name__}: {_one_line(exc)} (set "
+                            f"RPC_TRACEBACK=1 to see where)", EXIT_ERROR)

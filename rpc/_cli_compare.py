@@ -11,11 +11,26 @@ import json
 import os
 import sys
 
+from pathlib import Path
+
 import click
 
 from ._cli_common import fail as _fail
 
 __all__ = ["compare_cmd"]
+
+
+def _relocate(obj, old: str, new: str):
+    """Replace the staging folder ``old`` by the final folder ``new`` in every string of ``obj``
+    (lists and dicts changed in place)."""
+    if isinstance(obj, str):
+        return new + obj[len(old):] if obj.startswith(old) else obj
+    if isinstance(obj, list):
+        obj[:] = [_relocate(v, old, new) for v in obj]
+    elif isinstance(obj, dict):
+        for k in list(obj):
+            obj[k] = _relocate(obj[k], old, new)
+    return obj
 
 
 def _list(text: str) -> list[str]:
@@ -43,36 +58,46 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
     """Identify and iterate each inner controller with each law; write DIR/report.md."""
     import shlex
 
-    from plant.units import parse_percent
+    from plant.units import parse_tolerance
 
     from ._compare_report import write_report
+    from ._guard import refuse_inside
     from .compare import run_compare, write_results
+    from .io._lock import StagedFolder, acquire_output_lock
 
     sp = _list(speeds) if speeds is not None else None
     if target is not None and sp is not None and len(sp) > 1:
         _fail("--target is one road at one speed; give --speeds only without --target")
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
-    try:
-        ftol = parse_percent(floor_tol)
-    except ValueError:
-        _fail(f"--floor-tol {floor_tol!r}: expected a percentage, e.g. 0.5%")
+    ftol = parse_tolerance(floor_tol, "--floor-tol")
     report = os.path.join(out_dir, "report.md")
-    if os.path.exists(report) and not force:
-        _fail(f"{report}: report exists; refusing to overwrite (use --force)", 3)
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
+    if os.path.exists(report) and not force:
+        _fail(f"{report}: report exists; refusing to overwrite (use --force)", 3)
+    if os.path.isdir(out_dir) and os.listdir(out_dir) and not force:
+        _fail(f"{out_dir}: folder exists and is not empty; refusing to replace it (use --force)", 3)
+    refuse_inside(out_dir, {"target": target})
+    acquire_output_lock(out_dir)      # a second writer of DIR is refused until this command ends
     say = lambda m: click.echo(f"rpc compare: {m}", err=True)  # noqa: E731
-    # a toolkit error (bad target, options, a rig that leaves its envelope) becomes one line in
-    # the rpc group (rpc._cli_common.ToolkitGroup)
-    res = run_compare(controllers=_list(controllers), methods=_list(methods),
-                      speeds=sp if sp is not None else ([] if target else ["55mph"]),
-                      target=target, out_dir=out_dir, max_iter=max_iter, floor_tol=ftol,
-                      jobs=jobs, progress=say)
-    command = "rpc compare" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
-        if len(sys.argv) > 1 and sys.argv[1] == "compare" else "rpc compare"
-    rpath = write_report(res, out_dir, command=command)
-    jpath = write_results(res, os.path.join(out_dir, "results.json"), str(rpath))
+    # the report is built in a sibling folder and put in place at the end: an interrupted or
+    # failed run leaves DIR as it was.  A toolkit error (bad target, options, a rig that leaves
+    # its envelope) becomes one line in the rpc group (rpc._cli_common.ToolkitGroup)
+    with StagedFolder(out_dir) as stage:
+        res = run_compare(controllers=_list(controllers), methods=_list(methods),
+                          speeds=sp if sp is not None else ([] if target else ["55mph"]),
+                          target=target, out_dir=stage.path, max_iter=max_iter, floor_tol=ftol,
+                          jobs=jobs, progress=say)
+        _relocate(res.tasks, str(stage.path), out_dir.rstrip(os.sep) or out_dir)
+        command = "rpc compare" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
+            if len(sys.argv) > 1 and sys.argv[1] == "compare" else "rpc compare"
+        write_report(res, stage.path, command=command)
+        rel_report = os.path.join(out_dir, "report.md")
+        write_results(res, os.path.join(stage.path, "results.json"), rel_report)
+        stage.commit()
+    rpath = Path(rel_report)
+    jpath = Path(out_dir) / "results.json"
     if as_json:
         click.echo(json.dumps(json.loads(jpath.read_text()), indent=2))
         return

@@ -179,6 +179,9 @@ def convert_cmd(src: str, dst: str, force: bool, int16: bool | None, big_endian:
             raise ValueError("--int16/--float32 and --big-endian/--little-endian apply to RPC III output only")
         if out_fmt != "hdf5" and out_group is not None:
             raise ValueError("--out-group applies to HDF5 output only")
+        from ._guard import refuse_same_file
+
+        refuse_same_file(dst, {"input": src})     # even with --force: the input would be lost
         if os.path.exists(dst) and not force:
             raise _errors.OutputExistsError(dst)  # fail before reading a large input
         th, in_group = _read_input(src, group, default_unit)

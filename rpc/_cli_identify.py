@@ -72,6 +72,9 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
         _fail(f"--level {level!r}: expected 'auto' or an rms in m" if "band" not in str(exc) else str(exc))
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
+    from ._guard import refuse_same_file
+    for out in outputs:
+        refuse_same_file(out, {"target": target})
     resp = SPINDLE_CHANNELS if responses is None else tuple(r.strip() for r in responses.split(",") if r.strip())
     summaries = []
     for ctrl_name, out in zip(controllers, outputs):

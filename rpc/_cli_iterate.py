@@ -12,6 +12,7 @@ import os
 import sys
 
 import click
+import numpy as np
 
 from ._cli_common import fail as _fail
 
@@ -34,7 +35,9 @@ EXIT_NOT_CONVERGED = 4
                    "iteration but the first, up to 1.0 (also when the gain is above 1), halves "
                    "when the error grows, and is scaled per line by the coherence/distortion "
                    "weight (<= 1).")
-@click.option("--tol", default="2%", show_default=True, help="Converged when every channel's rms error is below this.")
+@click.option("--tol", default="2%", show_default=True,
+              help="Converged when every channel's rms error is below this, in % (the % is "
+                   "required; 0 < tol < 100).")
 @click.option("--max-iter", default=10, show_default=True, type=click.IntRange(min=1),
               help="Drives played at most (the first guess u0 is iteration 1).")
 @click.option("--band", default="0.5-50Hz", show_default=True, help="Control band, LOW-HIGH in Hz.")
@@ -49,9 +52,13 @@ EXIT_NOT_CONVERGED = 4
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
                 as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
-    from plant.units import parse_band, parse_percent
+    from plant.units import parse_band, parse_tolerance
 
+    from ._guard import refuse_same_file
+    from .io._lock import acquire_output_lock
     from .iteration import IterationSettings, iterate, prepare_target
+    from .iteration._lines import check_frf
+    from .iteration._settings import check_band_lines
     from .targets import default_target, read_target
 
     # toolkit errors past the option checks (a malformed file, a target the iteration refuses,
@@ -62,10 +69,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
     if resume and not os.path.exists(output):
         _fail(f"{output}: nothing to resume (no such file)")
-    try:
-        tol_pct = parse_percent(tol)
-    except ValueError:
-        _fail(f"--tol {tol!r}: expected a percentage, e.g. 2%")
+    refuse_same_file(output, {"target": target, "FRF": frf_path})
+    tol_pct = parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
     settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
@@ -76,11 +81,14 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         _fail(f"{frf_path}: no such file")
     tpath = target or str(default_target())
     tg = read_target(tpath)                         # the one read of the target file
-    prepare_target(tg.responses, settings.channels)   # refuse a bad target before any identification
+    yt = prepare_target(tg.responses, settings.channels)   # refuse a bad target before any identification
+    check_band_lines(band_hz, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
     frf = None
     if frf_path is not None:
         from .io import read_frf
         frf = read_frf(frf_path)
+        check_frf(frf, yt.names, band_hz)
+    acquire_output_lock(output)      # a second writer of OUTPUT is refused until this command ends
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, target {tpath}", err=True)
     res = iterate(tg.responses, settings, controller=controller.lower(), frf=frf, state_path=output,

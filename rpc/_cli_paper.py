@@ -50,23 +50,37 @@ def paper_cmd(speeds, length, parts, out_dir, force, as_json) -> None:
         _fail(f"{out_dir}: exists and is not a folder")
     if os.path.exists(report) and not force:
         _fail(f"{report}: report exists; refusing to overwrite (use --force)", 3)
+    if os.path.isdir(out_dir) and os.listdir(out_dir) and not force:
+        _fail(f"{out_dir}: folder exists and is not empty; refusing to replace it (use --force)", 3)
+    from ._guard import check_sim_seconds
+    from .io._lock import StagedFolder, acquire_output_lock
+    from plant.units import parse_speed
+
+    for s_text in sp:
+        try:
+            v = parse_speed(s_text)
+        except ValueError as exc:
+            _fail(f"--speed {s_text!r}: {exc}")
+        check_sim_seconds(length_m / v, f"--length {length} at {s_text}", "shorten the road (--length)",
+                          factor=3.0)
+    acquire_output_lock(out_dir)      # a second writer of DIR is refused until this command ends
     say = lambda m: click.echo(f"rpc paper: {m}", err=True)  # noqa: E731
-    try:
+    # built in a sibling folder (created now: an unwritable place fails before any work) and put
+    # in place at the end; an interrupted or failed run leaves DIR as it was
+    with StagedFolder(out_dir) as stage:
         res = run_paper(speeds=sp, length_m=length_m, parts=[p.strip() for p in parts.split(",") if p.strip()],
                         progress=say)
         from ._paper_report import write_report
 
         command = "rpc paper" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
             if len(sys.argv) > 1 and sys.argv[1] == "paper" else "rpc paper"
-        rpath = write_report(res, out_dir, command=command)
+        write_report(res, stage.path, command=command)
+        rpath = os.path.join(out_dir, "report.md")
         data = res.to_json(str(rpath))
-        jpath = os.path.join(out_dir, "results.json")
-        tmp = jpath + ".tmp"
-        with open(tmp, "w") as f:
+        with open(os.path.join(stage.path, "results.json"), "w") as f:
             json.dump(data, f, indent=2)
-        os.replace(tmp, jpath)
-    except (ValueError, OSError) as exc:
-        _fail(str(exc))
+        stage.commit()
+    jpath = os.path.join(out_dir, "results.json")
     if as_json:
         click.echo(json.dumps(data, indent=2))
         return

@@ -13,7 +13,7 @@ import sys
 import click
 
 from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadError
-from plant.units import parse_length
+from plant.units import check_road_iri, parse_length
 
 from .io.profile import read_profile
 
@@ -80,10 +80,15 @@ def iri_cmd(profile: str, segment_m: float | None, as_json: bool) -> None:
     try:
         prof = read_profile(profile)
         summary = _summary(prof, segment_m)
+        # a NaN or absurd figure is an error, not a result (heights in mm read as m)
+        check_road_iri(summary["iri_m_per_km"], "IRI")
     except (RoadError, ValueError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         if profile not in msg:
             msg = f"{profile}: {msg}"
+        ctx = click.get_current_context(silent=True)
+        if ctx is not None:
+            ctx.meta["rpc.error"] = msg
         click.echo(f"error: {msg}", err=True)
         sys.exit(EXIT_BAD_INPUT)
     if as_json:

@@ -20,6 +20,23 @@ from ._cli_common import fail as _fail
 __all__ = ["study_cmd"]
 
 
+def _report_aside(write_report, res, out_dir: str, command: str):
+    """Write the report in a temporary folder inside DIR, then move each file into place (the
+    results table, DIR's resume state, is written by the study itself, atomically)."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    stage = Path(tempfile.mkdtemp(prefix=".report.", suffix=".tmp", dir=out_dir))
+    try:
+        made = write_report(res, stage, command=command)
+        for item in sorted(stage.iterdir()):
+            os.replace(item, Path(out_dir) / item.name)
+        return Path(out_dir) / Path(made).name
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
 @click.command("study")
 @click.argument("spec", type=click.Path(dir_okay=False, path_type=str))
 @click.option("-o", "--output", "out_dir", default="study_out", show_default=True,
@@ -40,14 +57,19 @@ def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
         _fail("--workers sizes the local cluster; it cannot be used with --scheduler")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
+    from ._guard import check_writable_folder
+    from .io._lock import acquire_output_lock
+
     say = lambda m: click.echo(f"rpc study: {m}", err=True)  # noqa: E731
     # toolkit errors (a malformed study file, an impossible value) are one line in the group
     sp = load_study(spec)
+    check_writable_folder(out_dir)     # before any point is run
+    acquire_output_lock(out_dir)       # a second writer of DIR is refused until this command ends
     say(f"{sp.name}: {len(sp.points)} grid point(s)")
     res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
     command = "rpc study" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 1 and sys.argv[1] == "study" else "rpc study"
-    rpath = write_report(res, out_dir, command=command)
+    rpath = _report_aside(write_report, res, out_dir, command)
     if as_json:
         click.echo(json.dumps(res.to_json(str(rpath)), indent=2))
     else:

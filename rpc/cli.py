@@ -99,6 +99,9 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
 
     if iri is not None and profile is not None:
         _fail("give --iri or --profile, not both")
+    from ._guard import refuse_same_file
+
+    refuse_same_file(output, {"profile": profile})
     if os.path.exists(output) and not force:
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
     click.echo(f"rpc road: {'profile ' + profile if profile else 'generated road'} at "

@@ -11,6 +11,7 @@ wheels.  Tasks run in worker processes (one per (controller, speed)); the numba 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -127,6 +128,24 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
             "signals": sig, "task_time_s": time.perf_counter() - t0}
 
 
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the parent (which stops them): no traceback from each worker."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def check_target(path: str | os.PathLike, band: tuple[float, float] = (0.5, 50.0)) -> None:
+    """Read and check a target file in this (the parent) process, before any worker starts:
+    its format, the iteration's checks (channels, units, rate, length, memory) and the band."""
+    from .iteration import prepare_target
+    from .iteration._settings import check_band_lines
+    from .targets import read_target
+
+    yt = prepare_target(read_target(path).responses)
+    check_band_lines(band, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
+
+
 def _warm_kernels() -> None:
     """Load (or compile once) the rig kernels in this process before the workers fork."""
     from innerloop import Rig, controller_from_name
@@ -228,6 +247,7 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
             raise CompareError("--target is one road at one speed; give at most one --speeds label")
         if not os.path.exists(target):
             raise CompareError(f"{target}: no such file")
+        check_target(target, band)
         targets.append((speed_label(speeds[0]) if speeds else _target_label(str(target)), str(target)))
     else:
         for s in speeds:
@@ -253,8 +273,19 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
         from concurrent.futures import ProcessPoolExecutor
 
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+        try:
             tasks = list(pool.map(_task, todo))
+        except BaseException:
+            # Ctrl-C, or an error in one task: stop the others now, quietly
+            procs = list(getattr(pool, "_processes", {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
+                with contextlib.suppress(Exception):
+                    proc.terminate()
+            raise
+        else:
+            pool.shutdown(wait=True)
     settings = {"controllers": controllers, "methods": methods, "speeds": [t[0] for t in targets],
                 "targets": {lab: tp for lab, tp in targets}, "max_iter": int(max_iter),
                 "floor_tol_pct": float(floor_tol), "gain": float(gain), "band_hz": list(band),

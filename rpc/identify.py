@@ -264,6 +264,25 @@ class RigIdentification:
         }
 
 
+def _check_record_size(excitation: str, duration: float | None, n_realisations: int, n_periods: int,
+                       n_transient: int) -> None:
+    """Refuse, before any sample is made, a record that is not finite and positive or that the
+    machine's memory cannot hold (``rpc._guard``)."""
+    from ._guard import check_sim_seconds
+
+    if duration is not None:
+        d = float(duration)
+        if not (d > 0) or d == float("inf"):
+            raise IdentificationError(f"duration {d:g} s must be positive and finite")
+    if excitation == "random":
+        total = DEFAULT_RANDOM_DURATION if duration is None else float(duration)
+    else:
+        period = DEFAULT_PERIOD if duration is None else float(duration)
+        total = period * int(n_realisations) * (int(n_periods) + int(n_transient))
+    check_sim_seconds(total, f"an identification of {excitation} excitation", "shorten --duration"
+                      + ("" if excitation == "random" else " or use fewer --realisations/--periods"))
+
+
 def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeHistory | Target | None" = None,
                  excitation: str = "multisine", band: tuple[float, float] = DEFAULT_BAND,
                  level: str | float = "auto", duration: float | None = None, seed: int = 0,
@@ -309,6 +328,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
         raise IdentificationError("response channels must be unique")
     if excitation == "random" and estimator not in ("H1", "H2", "Hv"):
         raise IdentificationError(f"unknown estimator {estimator!r}; choose H1, H2 or Hv")
+    _check_record_size(excitation, duration, n_realisations, n_periods, n_transient)
     if isinstance(controller, Rig):
         rig = controller
         ctrl = rig.controller

@@ -137,7 +137,9 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
     """Check a study given as a dict (the TOML's content) and expand its grid; see docs/study.md."""
     from plant.parameters import ACTUATOR_MODEL_FACTORS, ParameterError, default_actuator, default_bus, \
         scaled_actuator, scaled_bus
-    from plant.units import parse_iri, parse_length, parse_speed
+    from plant.units import check_road_iri, parse_iri, parse_length, parse_speed
+
+    from ._guard import check_sim_seconds
 
     src = source
     unknown = sorted(set(raw) - _TOP_KEYS)
@@ -262,6 +264,12 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
             if rd["length_m"] / v < 2.5:
                 raise StudyError(f"{src or 'study'}: a {rd['length_m']:g} m road at {lab} lasts "
                                  f"{rd['length_m'] / v:.2f} s; the iteration needs at least 2.5 s")
+            try:          # refused here, before any worker starts (not lost point by point)
+                check_road_iri(rd["iri_m_per_km"], "road iri")
+                check_sim_seconds(rd["length_m"] / v, f"a {rd['length_m']:g} m road at {lab}",
+                                  "shorten road_length", factor=3.0)
+            except ValueError as exc:
+                raise StudyError(f"{src or 'study'}: {exc}") from None
     # model mismatch
     mismatches = []
     for mm in tables("mismatch") or [{}]:

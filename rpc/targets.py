@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from plant.channels import CORNERS
 from plant.on_road import simulate_road
 from plant.parameters import BusParameters, default_bus, file_hash
@@ -103,8 +105,34 @@ def read_target(path: str | os.PathLike) -> Target:
             if responses is None and len(groups) == 1:
                 responses = next(iter(groups.values()))
             if responses is not None:
-                return Target(responses, groups.get("wheel_inputs"), meta, p)
+                wheels = groups.get("wheel_inputs")
+                if wheels is not None:
+                    check_wheel_inputs(wheels, p)
+                return Target(responses, wheels, meta, p)
     return Target(read_timehistory_any(p), None, {}, p)
+
+
+#: A road under a tyre: heights beyond this (m) are not a road (a profile in mm labelled m).
+MAX_WHEEL_INPUT_M = 1.0
+
+
+def check_wheel_inputs(wheels: TimeHistory, path: str | os.PathLike = "") -> None:
+    """Refuse wheel inputs that are not road heights in metres: another unit, non-finite values,
+    or a peak above :data:`MAX_WHEEL_INPUT_M` (with the likely mistake, mm read as m)."""
+    from .io.errors import SchemaError
+
+    for name, unit in zip(wheels.names, wheels.units):
+        if unit.strip() != "m":
+            raise SchemaError(path, f"wheel input {name} is in {unit!r}; road heights must be in m",
+                              "/wheel_inputs")
+    data = np.asarray(wheels.data, float)
+    if not np.all(np.isfinite(data)):
+        raise SchemaError(path, "wheel inputs have NaN or infinite samples", "/wheel_inputs")
+    peak = float(np.max(np.abs(data - data.mean(axis=1, keepdims=True)))) if data.size else 0.0
+    if peak > MAX_WHEEL_INPUT_M:
+        hint = "; heights in mm read as m?" if peak / 1000 <= MAX_WHEEL_INPUT_M else ""
+        raise SchemaError(path, f"wheel inputs reach {peak:.4g} m from their mean; a road under a "
+                                f"tyre stays within {MAX_WHEEL_INPUT_M:g} m{hint}", "/wheel_inputs")
 
 
 def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfile | None = None,
@@ -124,8 +152,14 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
     fs : float
         Sample rate of the target file (Hz), e.g. 512 or 1024.
     """
+    from plant.units import check_road_iri
+
+    from ._guard import check_sim_seconds
+
     bus = bus or default_bus()
     source: dict[str, Any]
+    if iri_m_per_km is not None:
+        check_road_iri(iri_m_per_km, "the requested IRI")
     if profile_file is not None:
         profile = read_profile(profile_file)
         source = {"kind": "measured profile", "file": str(profile_file),
@@ -133,6 +167,9 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
     elif profile is not None:
         source = {"kind": "profile", "tracks": profile.n_tracks}
     else:
+        check_sim_seconds(float(length_m) / float(speed_mps),
+                          f"a {float(length_m):g} m road at {float(speed_mps) * 3.6:.1f} km/h",
+                          "shorten the road (--length)")
         kwargs: dict[str, Any] = {"length_m": float(length_m)}
         if iri_m_per_km is not None:
             kwargs["iri_m_per_km"] = float(iri_m_per_km)
@@ -141,8 +178,15 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
         profile = paper_road(**kwargs)
         source = {"kind": "ISO 8608 random profile scaled to IRI",
                   **{k: v for k, v in profile.meta.items() if isinstance(v, (int, float, str))}}
+    if profile_file is not None or source["kind"] == "profile":
+        check_sim_seconds(float(profile.length_m) / float(speed_mps),
+                          f"the {float(profile.length_m):g} m profile at {float(speed_mps) * 3.6:.1f} km/h",
+                          "cut the profile shorter")
     tracks = profile.iri_tracks()
     iri = {"left": float(tracks["left"]), "right": float(tracks["right"])}
+    name = f"profile {profile_file}" if profile_file is not None else "the road"
+    for side, v in iri.items():
+        check_road_iri(v, f"{name}: IRI ({side} track)")
     sim_in = wheel_inputs(profile, speed_mps, bus.wheelbase, fs=SIM_INPUT_RATE)
     road = simulate_road(sim_in, bus=bus)
     responses = resample_history(road.outputs.select(TARGET_CHANNELS), fs)

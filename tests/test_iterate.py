@@ -272,7 +272,7 @@ def test_nlc_converged_drive_matches_target(short_road_target):
 # -- the parts: settings, records, the FRF type, the physical values ----------------------------
 @pytest.mark.parametrize("kw, text", [
     (dict(gain=2.0), r"gain 2 must be in \(0, 2\)"),
-    (dict(tol_pct=0.0), "must be > 0"),
+    (dict(tol_pct=0.0), "> 0 and < 100"), (dict(tol_pct=150.0), "< 100"),
     (dict(max_iter=0), "max_iter must be >= 1"),
     (dict(band=(5.0, 1.0)), "0 < low < high"),
     (dict(method="newton"), "unknown method"),

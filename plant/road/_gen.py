@@ -289,5 +289,9 @@ def paper_road(*, seed: int = PAPER_ROAD_SEED, length_m: float = 500.0,
     base = generate_profile(length_m=length_m, roughness="B", waviness=2.0, dx=dx, seed=seed)
     out = scale_to_iri(base, iri_m_per_km, convention="mean")
     md = dict(out.meta)
-    md["name"] = "paper road (IRI 170 in/mile, 'mediocre')"
+    iri_in = float(iri_m_per_km) * IN_PER_MILE_PER_M_PER_KM
+    if abs(iri_in - 170.0) < 0.05:
+        md["name"] = "paper road (IRI 170 in/mile, 'mediocre')"
+    else:
+        md["name"] = f"ISO 8608 road scaled to IRI {iri_in:.4g} in/mile ({float(iri_m_per_km):.4g} m/km)"
     return RoadProfile(out.dx, out.distance, out.left, out.right, md)

@@ -9,9 +9,9 @@ import numpy as np
 
 from identification import FrequencyResponse
 
-from ._settings import IterationError
+from ._settings import MIN_BAND_LINES, IterationError, check_band_lines
 
-__all__ = ["RecordFRF", "record_frf", "tikhonov_inverse", "apply_lines", "interp_lines"]
+__all__ = ["RecordFRF", "record_frf", "check_frf", "check_band_lines", "MIN_BAND_LINES", "tikhonov_inverse", "apply_lines", "interp_lines"]
 
 
 def interp_lines(freq: np.ndarray, values: np.ndarray, f: np.ndarray, inb: np.ndarray) -> np.ndarray:
@@ -42,6 +42,36 @@ def apply_lines(M: np.ndarray, X: np.ndarray) -> np.ndarray:
     return np.einsum("ijk,jk->ik", M, X)
 
 
+def check_frf(frf: FrequencyResponse, channels: Sequence[str], band: tuple[float, float]) -> None:
+    """Refuse an FRF that cannot drive this iteration: not the rig's four drives as inputs, a
+    response channel missing, NaN/inf or all-zero rows, or a frequency range short of ``band``."""
+    from plant.channels import drive_channels
+
+    if not isinstance(frf, FrequencyResponse):
+        raise IterationError(f"frf must be an identification.FrequencyResponse (read a file with "
+                             f"rpc.io.read_frf), got {type(frf).__name__}")
+    drives = tuple(drive_channels())
+    if tuple(frf.input_names) != drives:
+        raise IterationError(f"the FRF's inputs are {', '.join(frf.input_names)}; the rig's drives are "
+                             f"{', '.join(drives)} (an FRF from 'rpc identify' is needed)")
+    outputs = tuple(frf.output_names)
+    missing = [c for c in channels if c not in outputs]
+    if missing:
+        raise IterationError(f"the FRF has no response channel(s) {', '.join(missing)}")
+    H = np.asarray(frf.H)[[outputs.index(c) for c in channels]]
+    if not np.all(np.isfinite(H)):
+        raise IterationError("the FRF has NaN or infinite values")
+    for c, row in zip(channels, H):
+        if not np.any(np.abs(row) > 0):
+            raise IterationError(f"the FRF is zero from every drive to {c}")
+    fq = np.asarray(frf.freq)
+    slack = float(np.max(np.diff(fq))) if fq.size > 1 else 0.0     # one line of the FRF's grid
+    if fq.size < 2 or fq[0] > band[0] + slack + 1e-9 or fq[-1] < band[1] - slack - 1e-9:
+        raise IterationError(f"the FRF covers {fq[0]:g}-{fq[-1]:g} Hz, not the band "
+                             f"{band[0]:g}-{band[1]:g} Hz: narrow the band (--band) or identify "
+                             f"over it")
+
+
 @dataclass(frozen=True)
 class RecordFRF:
     """An FRF's rows for the chosen responses, interpolated onto the record's grid.
@@ -67,16 +97,11 @@ def record_frf(frf: FrequencyResponse, channels: Sequence[str], f: np.ndarray, i
     if not isinstance(frf, FrequencyResponse):
         raise IterationError(f"frf must be an identification.FrequencyResponse (read a file with "
                              f"rpc.io.read_frf), got {type(frf).__name__}")
+    check_frf(frf, channels, band)
     outputs = tuple(frf.output_names)
-    missing = [c for c in channels if c not in outputs]
-    if missing:
-        raise IterationError(f"the FRF has no response channel(s) {', '.join(missing)}")
-    if len(frf.input_names) != 4:
-        raise IterationError(f"the FRF has {len(frf.input_names)} inputs; the rig has 4 drives")
     rows = tuple(outputs.index(c) for c in channels)
     fq = np.asarray(frf.freq)
-    if fq[0] > band[0] + 1e-9 or fq[-1] < band[1] - 1e-9:
-        say(f"warning: the FRF covers {fq[0]:g}-{fq[-1]:g} Hz, not the whole band")
+    check_band_lines(band, f)
     inb_frf = inb & (f >= fq[0]) & (f <= fq[-1])
     H0 = interp_lines(fq, np.asarray(frf.H)[list(rows)], f, inb_frf)
     return RecordFRF(frf=frf, rows=rows, f=f, inb=inb_frf, H0=H0)

@@ -17,7 +17,8 @@ from ._lines import record_frf
 from ._metrics import check_drive, metrics
 from ._records import IterationRecord, IterationResult
 from ._rig import Simulate, rig_simulator
-from ._settings import FS, IterationError, IterationSettings
+from ._fingerprint import check_resume, frf_sha256, input_fingerprint, nothing_to_resume
+from ._settings import FS, IterationError, IterationSettings, check_band_lines
 from ._state import load_state, save_state
 from ._target import prepare_target
 
@@ -115,6 +116,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     fs, n = FS, yt_th.n_samples
     f = np.fft.rfftfreq(n, 1 / fs)
     inb = (f >= band[0]) & (f <= band[1])
+    check_band_lines(band, f)
     Yt = np.fft.rfft(yt_th.data, axis=1)
     Yt[:, ~inb] = 0
     yt_band = np.fft.irfft(Yt, n=n, axis=1)
@@ -124,6 +126,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
                     "tol_pct": cfg.tol_pct, "band_hz": list(band), "channels": list(chans),
                     "weights": list(cfg.weights), "n_samples": int(n), "fs": fs, "limits": lims,
                     "half_stroke_m": float(half_stroke), "rated_current_a": float(rated_current)}
+    settings_rec["inputs"] = input_fingerprint(yt_th, frf, rig, controller, half_stroke, rated_current)
     Law = LAWS[cfg.method]
 
     records: list[IterationRecord] = []
@@ -137,13 +140,16 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             if saved.get(key) != settings_rec[key]:
                 raise IterationError(f"cannot resume: the state file has {key}={saved.get(key)!r}, "
                                      f"this run {settings_rec[key]!r}")
+        check_resume(saved, settings_rec, state_path)
         records = [IterationRecord.from_dict(h) for h in hist]
         law = Law.from_state(st, weights=w, band_lines=inb)
         U, k_done = st["U"], int(st["k"])
         converged, limits_ok = bool(st.get("converged")), bool(st.get("limits_ok", True))
         message = str(st.get("message") or "")
         say(f"resuming after iteration {k_done} from {state_path}")
-        if st.get("done") and (converged or not limits_ok):
+        if nothing_to_resume(st, k_done, cfg.max_iter):
+            message = nothing_to_resume(st, k_done, cfg.max_iter)
+            say(message)
             return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message,
                            chans, t_start)
     else:
@@ -154,6 +160,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             frf = identify_rig(rig if rig is not None else controller, target=identify_target,
                                excitation="multisine", band=band, responses=chans, seed=0,
                                progress=say).frf
+            settings_rec["inputs"]["frf_sha256"] = frf_sha256(frf)
         law = Law.start(record_frf(frf, chans, f, inb, band, say), gain=cfg.gain, weights=w,
                         band_lines=inb)
         U, k_done = law.first_drive(Yt), 0

@@ -12,7 +12,7 @@ from plant.channels import SPINDLE_CHANNELS
 from plant.errors import ToolkitError
 from plant.parameters import default_rig_settings
 
-__all__ = ["IterationError", "IterationSettings", "FS", "LIMITS", "METHODS", "response_channels"]
+__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "FS", "LIMITS", "METHODS", "response_channels"]
 
 FS = 1024.0                       # Hz: the rate the iteration works at
 METHODS = ("classic", "improved")
@@ -27,6 +27,19 @@ LIMITS = {
 
 class IterationError(ToolkitError, ValueError):
     """Bad input to the iteration (target, channels, FRF, options, state file)."""
+
+
+MIN_BAND_LINES = 3          # a control band with fewer lines of the record cannot be iterated
+
+
+def check_band_lines(band: tuple[float, float], f: np.ndarray) -> None:
+    """Refuse a band holding fewer than :data:`MIN_BAND_LINES` lines of the record's grid ``f``."""
+    n_in = int(np.count_nonzero((f >= band[0]) & (f <= band[1])))
+    if n_in < MIN_BAND_LINES:
+        df = float(f[1] - f[0]) if f.size > 1 else float("nan")
+        raise IterationError(f"band {band[0]:g}-{band[1]:g} Hz holds {n_in} line(s) of the target's "
+                             f"spectrum (line spacing {df:.3g} Hz); at least {MIN_BAND_LINES} are "
+                             f"needed: widen the band or use a longer target")
 
 
 def response_channels(channels: Sequence[str] | None) -> tuple[str, ...]:
@@ -80,8 +93,8 @@ class IterationSettings:
         if not (0 < self.gain < 2):
             raise IterationError(f"gain {self.gain:g} must be in (0, 2)")
         put("gain", float(self.gain))
-        if not (self.tol_pct > 0) or not math.isfinite(self.tol_pct):
-            raise IterationError(f"tolerance {self.tol_pct:g} % must be > 0")
+        if not (0 < self.tol_pct < 100) or not math.isfinite(self.tol_pct):
+            raise IterationError(f"tolerance {self.tol_pct:g} % must be finite, > 0 and < 100 %")
         put("tol_pct", float(self.tol_pct))
         if self.max_iter < 1:
             raise IterationError("max_iter must be >= 1")

@@ -1,0 +1,137 @@
+"""Checks made before any work: memory a run needs, outputs that are inputs, writable folders.
+
+Every check raises a :class:`plant.errors.InputError` (a :class:`~plant.errors.ToolkitError`)
+with one line naming the value, so the ``rpc`` group prints it and exits 1 before a sample is
+simulated.
+
+Memory: the rig and the bus on the road are simulated at the control rate (5 kHz) and keep every
+state of every sample; measured on ``rpc road``, a simulated second holds about 3 MB
+(:data:`BYTES_PER_SIM_SECOND`, about 80 float64 values per 5 kHz sample).  A run whose estimate is
+above half of the machine's available memory (:func:`available_memory`, ``/proc/meminfo``
+``MemAvailable``; ``$RPC_MEMORY_BYTES`` overrides it) is refused with both numbers.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Mapping
+
+from plant.errors import InputError
+
+__all__ = ["SIM_RATE_HZ", "BYTES_PER_SIM_SECOND", "MEMORY_FRACTION", "available_memory",
+           "format_bytes", "simulation_bytes", "check_memory", "check_sim_seconds",
+           "refuse_same_file", "check_writable_folder"]
+
+SIM_RATE_HZ = 5000.0                       # the rig's control rate (data/rig.toml [simulation])
+BYTES_PER_SIM_SECOND = SIM_RATE_HZ * 80 * 8  # ~80 float64 per sample kept (measured: 2.9 MB/s)
+BASE_BYTES = 500e6                         # the process itself: numba, LLVM, numpy (~400 MB)
+MEMORY_FRACTION = 0.5                      # refuse above this share of the available memory
+
+
+def available_memory() -> float | None:
+    """Bytes of memory available to a new run: ``$RPC_MEMORY_BYTES``, else ``MemAvailable`` of
+    ``/proc/meminfo``, else free physical pages (``os.sysconf``); None when unknown."""
+    env = os.environ.get("RPC_MEMORY_BYTES")
+    if env:
+        try:
+            return float(env)
+        except ValueError:
+            pass
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def format_bytes(n: float) -> str:
+    """``3.2e9`` -> ``"3.2 GB"`` (decimal units)."""
+    for unit, f in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if abs(n) >= f:
+            return f"{n / f:.3g} {unit}"
+    return f"{n / 1e3:.3g} kB"
+
+
+def simulation_bytes(sim_seconds: float, factor: float = 1.0) -> float:
+    """Estimated peak bytes of a run simulating ``sim_seconds`` at 5 kHz (``factor`` copies)."""
+    return BASE_BYTES + float(sim_seconds) * BYTES_PER_SIM_SECOND * float(factor)
+
+
+def check_memory(needed_bytes: float, what: str, hint: str = "") -> None:
+    """Refuse ``what`` when ``needed_bytes`` is above :data:`MEMORY_FRACTION` of the available
+    memory (nothing is refused when the machine's memory cannot be read)."""
+    if needed_bytes != needed_bytes or needed_bytes == float("inf"):
+        raise InputError(f"{what}: the size of the run cannot be computed")
+    avail = available_memory()
+    if avail is None or needed_bytes <= MEMORY_FRACTION * avail:
+        return
+    tail = f"; {hint}" if hint else ""
+    raise InputError(f"{what} needs about {format_bytes(needed_bytes)} of memory, more than half of "
+                     f"the {format_bytes(avail)} this machine has available{tail}")
+
+
+def check_sim_seconds(sim_seconds: float, what: str, hint: str = "", factor: float = 1.0) -> None:
+    """:func:`check_memory` for a run simulating ``sim_seconds`` at the rig's 5 kHz."""
+    s = float(sim_seconds)
+    if not (s == s) or s == float("inf"):
+        raise InputError(f"{what}: the simulated time {s} s is not finite")
+    check_memory(simulation_bytes(s, factor),
+                 f"{what} ({s:.4g} s simulated at {SIM_RATE_HZ / 1e3:g} kHz)", hint)
+
+
+def _same(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    try:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def refuse_same_file(output: str | os.PathLike, inputs: Mapping[str, str | os.PathLike | None]) -> None:
+    """Refuse an output that is one of the inputs (same path or the same file by another name),
+    even with ``--force``: the input would be replaced by the result."""
+    for label, path in inputs.items():
+        if path is not None and _same(output, path):
+            raise InputError(f"{os.fspath(output)}: the output is the {label} file; write the result "
+                             f"to another file (the input would be lost)")
+
+
+def refuse_inside(folder: str | os.PathLike, inputs: Mapping[str, str | os.PathLike | None]) -> None:
+    """Refuse an output folder holding one of the inputs (the folder is replaced at the end)."""
+    root = os.path.realpath(folder)
+    for label, path in inputs.items():
+        if path is not None and os.path.realpath(path).startswith(root + os.sep):
+            raise InputError(f"{os.fspath(folder)}: the output folder holds the {label} file "
+                             f"{os.fspath(path)}; the folder is replaced at the end: move the "
+                             f"{label} out of it or write to another folder")
+
+
+def check_writable_folder(folder: str | os.PathLike) -> Path:
+    """Check, before any work, that files can be created in ``folder`` (created, parents too, if
+    missing): one line naming the folder when not.  Returns the folder."""
+    p = Path(folder)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise InputError(f"{os.fspath(folder)}: exists and is not a folder") from None
+    except OSError as exc:
+        raise InputError(f"{os.fspath(folder)}: cannot create the folder: {exc.strerror or exc}") from None
+    if not p.is_dir():
+        raise InputError(f"{os.fspath(folder)}: exists and is not a folder")
+    try:
+        fd, name = tempfile.mkstemp(prefix=".rpc-write-check.", dir=p)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise InputError(f"{os.fspath(folder)}: cannot write in this folder: "
+                         f"{exc.strerror or exc}") from None
+    return p
