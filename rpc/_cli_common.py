@@ -80,9 +80,17 @@ class ToolkitGroup(click.Group):
         import logging
         import warnings
 
-        # no log or warning noise (Dask, h5py) after the one line, while things shut down
+        # no log or warning noise (Dask, h5py) after the one line, while things shut down;
+        # restored when the command's context closes (a test runner goes on)
+        level = logging.root.manager.disable
+        filters = list(warnings.filters)
         logging.disable(logging.CRITICAL)
         warnings.simplefilter("ignore")
+
+        def restore() -> None:
+            logging.disable(level)
+            warnings.filters[:] = filters
+        ctx.call_on_close(restore)
         ctx.meta[_META_ERROR] = _one_line(message)
         click.echo("rpc: error: " + _one_line(message), err=True)
         raise SystemExit(code)
@@ -122,7 +130,7 @@ class ToolkitGroup(click.Group):
         except FileExistsError as exc:        # rpc.io.OutputExistsError among them
             if isinstance(exc, ToolkitError):
                 self._fail(ctx, str(exc), EXIT_EXISTS)
-            self._fail(ctx, _os_message(exc), EXIT_EXISTS)
+            self._fail(ctx, _os_message(exc), EXIT_ERROR)     # e.g. a file where a folder must be
         except ToolkitError as exc:
             self._fail(ctx, str(exc) or type(exc).__name__, EXIT_ERROR)
         except OSError as exc:

@@ -107,7 +107,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                 click.echo(f"  {ch:<18} rms error {e:6.2f} %, PSD error {h['psd_error_pct'][ch]:6.2f} %, "
                            f"peak {h['peak_error_pct'][ch]:+6.2f} %, damage ratio m3/5/8 "
                            f"{d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}")
-        if summary["output"]:
+        if summary["output"] and not res.message.startswith("nothing left to do"):
             click.echo(f"wrote {output}")
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 

@@ -127,7 +127,13 @@ class StagedFolder:
     def __init__(self, final: PathLike) -> None:
         self.final = Path(os.path.abspath(os.fspath(final)))
         parent = self.final.parent
-        parent.mkdir(parents=True, exist_ok=True)
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OSError(exc.errno, f"cannot create the folder {os.fspath(parent)!r}: "
+                                     f"{exc.strerror or exc}") from None
+        if not parent.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, f"{os.fspath(parent)!r} is not a folder")
         try:
             self.path = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.", suffix=".tmp", dir=parent))
         except OSError as exc:

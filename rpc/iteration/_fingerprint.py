@@ -57,8 +57,8 @@ def _canon(obj: Any, depth: int = 0) -> Any:
 
 def frf_sha256(frf: Any) -> str | None:
     """SHA-256 of an FRF's lines, values and channel names (None for no FRF)."""
-    if frf is None:
-        return None
+    if frf is None or not all(hasattr(frf, a) for a in ("freq", "H", "input_names", "output_names")):
+        return None               # not an FRF: refused later, by name (record_frf)
     return _sha(np.asarray(frf.freq, float), np.asarray(frf.H, complex), list(frf.input_names),
                 list(frf.output_names))
 
