@@ -43,6 +43,18 @@ def fail(message: str, code: int = 1) -> NoReturn:
     sys.exit(code)
 
 
+def _option(tokens: list[str], names: tuple[str, ...], default: str) -> str:
+    """The value of an option among a command's raw arguments (the last one given)."""
+    value = default
+    for i, tok in enumerate(tokens):
+        if tok in names and i + 1 < len(tokens):
+            value = tokens[i + 1]
+        for n in names:
+            if n.startswith("--") and tok.startswith(n + "="):
+                value = tok[len(n) + 1:]
+    return value
+
+
 def _public_name(path: object) -> str:
     """A temporary file's name (``.run.h5.ab12cd.tmp``) shown as the file it stands for."""
     s = os.fspath(path) if isinstance(path, (str, os.PathLike)) else str(path)
@@ -124,8 +136,10 @@ class ToolkitGroup(click.Group):
         except (SystemExit, click.ClickException, click.exceptions.Exit, click.exceptions.Abort):
             raise
         except KeyboardInterrupt:
-            name = ctx.meta.get(_META_ARGS, (None, []))[0]
+            name, rest = ctx.meta.get(_META_ARGS, (None, []))
             hint = _RESUME_HINT.get(name, "no output was replaced; run the same command again")
+            if name == "iterate" and not os.path.exists(_option(rest, ("-o", "--output"), "run.h5")):
+                hint = "no iteration was finished, nothing was saved; run the same command again"
             self._fail(ctx, f"interrupted; {hint}", EXIT_INTERRUPTED)
         except FileExistsError as exc:        # rpc.io.OutputExistsError among them
             if isinstance(exc, ToolkitError):

@@ -84,7 +84,7 @@ def check_sim_seconds(sim_seconds: float, what: str, hint: str = "", factor: flo
     if not (s == s) or s == float("inf"):
         raise InputError(f"{what}: the simulated time {s} s is not finite")
     check_memory(simulation_bytes(s, factor),
-                 f"{what} ({s:.4g} s simulated at {SIM_RATE_HZ / 1e3:g} kHz)", hint)
+                 f"{what} ({s:.6g} s simulated at {SIM_RATE_HZ / 1e3:g} kHz)", hint)
 
 
 def _same(a: str | os.PathLike, b: str | os.PathLike) -> bool:

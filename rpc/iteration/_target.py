@@ -41,7 +41,7 @@ def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None) -
         raise IterationError(f"target is {sel.duration:.2f} s long; at least {MIN_DURATION:g} s needed")
     from .._guard import check_sim_seconds
 
-    check_sim_seconds(sel.duration, f"a {sel.duration:.4g} s target",
+    check_sim_seconds(sel.duration, f"a {sel.duration:.6g} s target",
                       "cut the target into shorter sections")
     if sel.fs != FS:
         try:
