@@ -66,7 +66,7 @@ def _public_name(path: object) -> str:
 def _os_message(exc: OSError) -> str:
     where = f"{_public_name(exc.filename)}: " if exc.filename else ""
     text = exc.strerror or str(exc)
-    if getattr(exc, "errno", None) == 28:        # ENOSPC
+    if getattr(exc, "errno", None) == 28 or "errno = 28" in text or "No space left" in text:  # ENOSPC
         text = "no space left on device; nothing was replaced (free some space and run again)"
     return f"{where}{text}"
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import contextlib
 import json
 import math
 import os
@@ -511,6 +512,22 @@ def warm_kernels() -> None:
     simulate_road(TimeHistory(np.zeros((4, 256)), 2048.0, tuple(f"road_{c}" for c in CORNERS), ("m",) * 4))
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while child processes start (main thread only; otherwise a no-op)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def run_study(spec: StudySpec, out_dir: str | os.PathLike, *, scheduler: str | None = None,
               client: Any = None, n_workers: int | None = None, retries: int = 2, force: bool = False,
               progress: Progress | None = None, on_row: Callable[[dict[str, Any]], None] | None = None
@@ -562,8 +579,11 @@ def run_study(spec: StudySpec, out_dir: str | os.PathLike, *, scheduler: str | N
                 n = int(n_workers or os.cpu_count() or 1)
                 n = max(1, min(n, len(todo)))
                 say(f"starting a local Dask cluster of {n} worker process(es) ...")
-                own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=logging.ERROR)
+                # the worker processes leave Ctrl-C to this one (which stops the cluster): they
+                # start with SIGINT ignored, so an interrupt prints no traceback per worker
+                with _sigint_ignored():
+                    own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                               dashboard_address=None, silence_logs=logging.CRITICAL)
                 client = Client(own_cluster)
             else:
                 say(f"connecting to the Dask scheduler at {scheduler} ...")
