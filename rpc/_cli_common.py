@@ -67,7 +67,8 @@ def _os_message(exc: OSError) -> str:
     where = f"{_public_name(exc.filename)}: " if exc.filename else ""
     text = exc.strerror or str(exc)
     if getattr(exc, "errno", None) == 28 or "errno = 28" in text or "No space left" in text:  # ENOSPC
-        text = "no space left on device; nothing was replaced (free some space and run again)"
+        text = ("no space left on device; what was being written was discarded, no file is left "
+                "half-written (free some space and run again)")
     return f"{where}{text}"
 
 

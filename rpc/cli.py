@@ -42,8 +42,10 @@ def main() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
 def bench_cmd(duration: float, reference_seconds: float, repeats: int, as_json: bool) -> None:
     """Real-time factor of the rig (NLC, PID + dp, on the road), speed-up, peak memory."""
+    from ._guard import check_sim_seconds
     from .bench import run_bench
 
+    check_sim_seconds(duration, f"--duration {duration:g}", "shorten --duration", factor=2.0)
     res = run_bench(duration, reference_seconds=reference_seconds, repeats=repeats,
                     progress=lambda m: click.echo(m, err=True))
     if as_json:

@@ -282,7 +282,7 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
             pool.shutdown(wait=False, cancel_futures=True)
             for proc in procs:
                 with contextlib.suppress(Exception):
-                    proc.terminate()
+                    proc.kill()          # at once, and silent (no feeder-thread traceback)
             raise
         else:
             pool.shutdown(wait=True)

@@ -318,11 +318,18 @@ def test_compare_report_fault_leaves_old_folder(files, tmp_path, monkeypatch):
 def test_iterate_ctrl_c_says_resume(files, tmp_path, monkeypatch):
     import rpc.iteration
 
-    def interrupted(*a, **k):
+    def during_identification(*a, **k):
         raise KeyboardInterrupt
-    monkeypatch.setattr(rpc.iteration, "iterate", interrupted)
+
+    def after_an_iteration(*a, state_path, **k):
+        Path(state_path).write_bytes(b"saved")
+        raise KeyboardInterrupt
+    monkeypatch.setattr(rpc.iteration, "iterate", during_identification)
     res = _run(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
-    _assert_one_line(res, 130, "--resume")
+    _assert_one_line(res, 130, "nothing was saved")
+    monkeypatch.setattr(rpc.iteration, "iterate", after_an_iteration)
+    res = _run(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
+    _assert_one_line(res, 130, "add --resume")
     assert not (tmp_path / "run.h5.lock").exists()
 
 
