@@ -43,8 +43,10 @@ def main() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
 def bench_cmd(duration: float, reference_seconds: float, repeats: int, as_json: bool) -> None:
     """Real-time factor of the rig (NLC, PID + dp, on the road), speed-up, peak memory."""
+    from ._guard import check_sim_seconds
     from .bench import run_bench
 
+    check_sim_seconds(duration, f"--duration {duration:g}", "shorten --duration", factor=2.0)
     res = run_bench(duration, reference_seconds=reference_seconds, repeats=repeats,
                     progress=lambda m: click.echo(m, err=True))
     if as_json:
@@ -100,6 +102,9 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
 
     if iri is not None and profile is not None:
         _fail("give --iri or --profile, not both")
+    from ._guard import refuse_same_file
+
+    refuse_same_file(output, {"profile": profile})
     if os.path.exists(output) and not force:
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
     click.echo(f"rpc road: {'profile ' + profile if profile else 'generated road'} at "

@@ -12,7 +12,8 @@ from plant.signals import TimeHistory
 from ._lines import record_frf
 from ._records import IterationRecord, IterationResult
 from ._rig import Simulate, rig_simulator
-from ._settings import IterationError, IterationSettings
+from ._fingerprint import check_resume, frf_sha256, input_fingerprint, nothing_to_resume
+from ._settings import IterationError, IterationSettings, check_band_lines
 from ._state import load_state, save_state
 from ._step import check_next, drive_history, measure_step, setup_run
 from ._target import prepare_target
@@ -111,6 +112,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     f, inb = run.f, run.inb
     settings_rec = run.settings_record()
     Law = run.law_class
+    check_band_lines(cfg.band, f)
+    settings_rec["inputs"] = input_fingerprint(yt_th, frf, rig, controller, half_stroke, rated_current)
 
     records: list[IterationRecord] = []
     drive_th = resp_th = None
@@ -120,13 +123,16 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             raise IterationError(f"nothing to resume: {state_path} does not exist")
         st, saved, hist, drive_th, resp_th = load_state(state_path)
         check_resumable(saved, settings_rec)
+        check_resume(saved, settings_rec, state_path)
         records = [IterationRecord.from_dict(h) for h in hist]
         law = Law.from_state(st, weights=w, band_lines=inb)
         U, k_done = st["U"], int(st["k"])
         converged, limits_ok = bool(st.get("converged")), bool(st.get("limits_ok", True))
         message = str(st.get("message") or "")
         say(f"resuming after iteration {k_done} from {state_path}")
-        if st.get("done") and (converged or not limits_ok):
+        if nothing_to_resume(st, k_done, cfg.max_iter):
+            message = nothing_to_resume(st, k_done, cfg.max_iter)
+            say(message)
             return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message,
                            chans, t_start)
     else:
@@ -137,6 +143,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             frf = identify_rig(rig if rig is not None else controller, target=identify_target,
                                excitation="multisine", band=band, responses=chans, seed=0,
                                progress=say).frf
+            settings_rec["inputs"]["frf_sha256"] = frf_sha256(frf)
         law = Law.start(record_frf(frf, chans, f, inb, band, say), gain=cfg.gain, weights=w,
                         band_lines=inb)
         U, k_done = law.first_drive(run.Yt), 0
