@@ -24,7 +24,7 @@ __all__ = ["run_rig"]
 
 @njit(cache=True, error_model="numpy")
 def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info, liftoff,
-            model=None):
+            model=None, fb_noise=None, fb_step=None, delay_buf=None):
     """Simulate ``ref.shape[0]`` control samples from state ``y`` (updated in place).
 
     Parameters
@@ -53,6 +53,19 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
     model : ActuatorPacked, optional
         The actuator parameters the NLC uses for f_p, g_p (model mismatch); default the plant's
         ``act`` (perfect knowledge; see :func:`innerloop._laws.control_currents`).
+    fb_noise : ndarray (n, 4, 3), optional
+        The realistic rig's feedback transducers: noise added to what controller j reads at
+        sample k, ``[x_p, p_b, p_t]`` (m, Pa); the plant's state is not touched.  With it the
+        controllers read a copy of the state with the measured values (the NLC then needs
+        ``model``: its f_p, g_p are evaluated at the measured x_p, p_b, p_t).
+    fb_step : ndarray (3,), optional
+        With ``fb_noise``: ADC steps of those readings (m, Pa, Pa); 0 leaves a reading unrounded.
+    delay_buf : ndarray (N, 4), optional
+        Control delay of N >= 1 samples: the current computed at sample k is applied from
+        sample k+N.  Holds the currents in flight (initially the equilibrium currents); updated.
+        N = 0: no delay.
+
+    Without the optional arguments numba compiles the ideal kernel, which runs no extra code.
 
     Returns
     -------
@@ -66,6 +79,11 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
     k3 = np.empty(N_STATES)
     yt = np.empty(N_STATES)
     i_cmd = np.empty(4)
+    if delay_buf is None:
+        i_ctl = i_cmd           # the controller's output is applied at once
+    else:
+        i_ctl = np.empty(4)     # the controller's output enters the delay line
+    ym = np.empty(y.shape[0])
     for j in range(4):
         i_cmd[j] = cs[j, 0] + act.i_off
     h = dt_ctrl / n_sub
@@ -95,7 +113,29 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
                 if stage == 0:
                     if sub == 0:    # the control sample: measure, control, record
                         rig_measurements(y, bus, act, aux)
-                        control_currents(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_cmd, model)
+                        if fb_noise is None:
+                            control_currents(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_ctl, model)
+                        else:
+                            for s in range(m):
+                                ym[s] = y[s]
+                            for j in range(4):
+                                for q in range(3):      # x_p, p_b, p_t: states 0, 2, 3 of the actuator
+                                    idx = ACT0 + N_ACT * j + (0 if q == 0 else q + 1)
+                                    v = y[idx] + fb_noise[k, j, q]
+                                    if fb_step[q] > 0.0:
+                                        v = np.round(v / fb_step[q]) * fb_step[q]
+                                    ym[idx] = v
+                            control_currents(kind, ym, aux, ref, k, gains, cs, dt_ctrl, act, i_ctl, model)
+                        if delay_buf is not None:
+                            nd = delay_buf.shape[0]
+                            if nd == 0:
+                                for j in range(4):
+                                    i_cmd[j] = i_ctl[j]
+                            else:
+                                slot = k % nd
+                                for j in range(4):
+                                    i_cmd[j] = delay_buf[slot, j]
+                                    delay_buf[slot, j] = i_ctl[j]
                         if act.spool == 0.0:
                             for j in range(4):
                                 y[ACT0 + N_ACT * j + 4] = i_cmd[j]

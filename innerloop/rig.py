@@ -24,6 +24,8 @@ from plant.equilibrium import RigEquilibrium, rig_equilibrium
 from plant.parameters import (ActuatorParameters, ParameterError, BusParameters, RigSettings, default_actuator,
                               default_bus, default_rig_settings, pack_actuator, pack_bus)
 from plant.signals import SignalError, TimeHistory, resample_history
+from plant.imperfections import (ACC_CHANNEL_UNIT, RigImperfections, actuator_at_temperature, daq_chain,
+                                 default_imperfections, feedback_noise)
 
 from ._kernel import run_rig
 from ._laws import N_CTRL_STATE, nlc_terms
@@ -31,7 +33,8 @@ from .controllers import NLC, PID, Controller, OpenLoop
 from .references import reference_time_major
 from plant.errors import ToolkitError
 
-__all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state"]
+__all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
+           "realistic_rig"]
 
 _STATUS_TEXT = {
     ph.STATUS_NAN: "the state became NaN/Inf",
@@ -152,14 +155,35 @@ class Rig:
         :func:`plant.parameters.scaled_actuator`).  Default: the plant's own actuator (the paper's
         perfect knowledge).  Only the NLC reads it; the model must share the plant's rated and
         offset currents (the saturation and the current bookkeeping are the valve's).
+    imperfections : RigImperfections, optional
+        The realistic rig (``data/realistic.toml``, :func:`realistic_rig`): spool dynamics,
+        control delay, noisy and quantised feedback, the measured responses' DAQ chain and the
+        oil warming up run after run (:attr:`oil_temperature`, :meth:`reset_oil`).  None (the
+        default) or everything switched off: the ideal rig, bit-identical to the model without
+        them.  ``actuator`` is then the rig at the oil's reference temperature, and the NLC
+        believes it (unless ``nlc_model`` says otherwise), not the warmer or colder oil.
+    seed : int, optional
+        Overrides the imperfections' seed; run ``r`` of this rig (since :meth:`reset_oil`) draws
+        its noise from ``numpy.random.default_rng([seed, r])``: reproducible, new every run.
     """
 
     def __init__(self, controller: Controller, *, bus: BusParameters | None = None,
                  actuator: ActuatorParameters | None = None, settings: RigSettings | None = None,
-                 substeps: int | None = None, nlc_model: ActuatorParameters | None = None) -> None:
+                 substeps: int | None = None, nlc_model: ActuatorParameters | None = None,
+                 imperfections: RigImperfections | None = None, seed: int | None = None) -> None:
         self.controller = controller
         self.bus = bus or default_bus()
         self.actuator = actuator or default_actuator()
+        self.imperfections = imperfections if imperfections is not None and imperfections.any else None
+        imp = self.imperfections
+        if imp is not None:
+            if imp.leakage:
+                self.actuator = self.actuator.replace(leakage_coefficient=imp.leakage_coefficient)
+            if imp.spool:
+                self.actuator = self.actuator.replace(
+                    spool_dynamics=True, spool_natural_frequency=imp.spool_natural_frequency,
+                    spool_damping_ratio=imp.spool_damping_ratio)
+        self.seed = None if imp is None else int(imp.seed if seed is None else seed)
         self.nlc_model = nlc_model
         if nlc_model is not None and (nlc_model.rated_current != self.actuator.rated_current
                                       or nlc_model.current_offset != self.actuator.current_offset):
@@ -173,6 +197,46 @@ class Rig:
         self._act = pack_actuator(self.actuator)
         self._model = pack_actuator(nlc_model) if nlc_model is not None else None
         self._eq: RigEquilibrium | None = None
+        self._nominal = self._act           # the actuator at the reference temperature
+        self._runs = 0
+        self._played = 0.0
+        self._temperature: float | None = None
+        if imp is not None:
+            self._eq_cache: dict[float, tuple] = {}
+            self._set_temperature(self.oil_temperature)
+
+    @property
+    def rig_name(self) -> str:
+        """``"ideal"`` or ``"realistic"``."""
+        return "ideal" if self.imperfections is None else "realistic"
+
+    @property
+    def oil_temperature(self) -> float | None:
+        """Oil temperature (degC) of the next run (None on the ideal rig or with oil off)."""
+        imp = self.imperfections
+        if imp is None or not imp.oil:
+            return None
+        return imp.temperature_after(self._played)
+
+    def reset_oil(self) -> None:
+        """Back to the cold start: the initial oil temperature and run counter 0 (noise seeds)."""
+        self._played = 0.0
+        self._runs = 0
+
+    def _set_temperature(self, temp: float | None) -> None:
+        """Plant parameters (and its equilibrium) at oil temperature ``temp``."""
+        if temp == self._temperature:
+            return
+        self._temperature = temp
+        if temp is None:
+            return
+        if temp not in self._eq_cache:
+            if len(self._eq_cache) > 64:
+                self._eq_cache.clear()
+            act = pack_actuator(actuator_at_temperature(self.actuator, self.imperfections, temp))
+            self._eq_cache[temp] = (act, None)
+        self._act, eq = self._eq_cache[temp]
+        self._eq = eq
 
     # -- equilibrium ---------------------------------------------------------------------------
     def _controller_residual(self, j: int, xp: float, pb: float, pt: float, i: float) -> float:
@@ -182,6 +246,8 @@ class Rig:
         """Static equilibrium of the loaded rig under this controller (cached)."""
         if self._eq is None:
             self._eq = rig_equilibrium(self._bus, self._act, self._controller_residual)
+            if self._temperature is not None:
+                self._eq_cache[self._temperature] = (self._act, self._eq)
         return self._eq
 
     def _initial_controller_state(self, eq: RigEquilibrium) -> np.ndarray:
@@ -231,6 +297,8 @@ class Rig:
 
     def _run(self, ref_t: np.ndarray) -> RigResult:
         """Run the compiled kernel on a time-major reference (n, 4, 4) from the equilibrium."""
+        if self.imperfections is not None:
+            return self._run_realistic(ref_t)
         eq = self.equilibrium()
         y = eq.y.copy()
         cs = self._initial_controller_state(eq)
@@ -247,6 +315,47 @@ class Rig:
             status = run_rig(*args)
         n_ok = n if status == ph.STATUS_OK else int(info[2])
         result = self._result(out[:n_ok].T, ref_t[:n_ok, :, 0].T, liftoff, y)
+        if status != ph.STATUS_OK:
+            raise self._limit_error(status, info, result)
+        return result
+
+    def _run_realistic(self, ref_t: np.ndarray) -> RigResult:
+        """The kernel with the imperfections: plant at the oil's temperature, feedback noise and
+        quantisation, control delay; the DAQ chain on the accelerometer channels afterwards."""
+        imp = self.imperfections
+        temp = self.oil_temperature
+        self._set_temperature(temp)
+        eq = self.equilibrium()
+        y = eq.y.copy()
+        cs = self._initial_controller_state(eq)
+        n = ref_t.shape[0]
+        rng = np.random.default_rng([self.seed, self._runs])
+        self._runs += 1
+        if imp.sensors:
+            noise = feedback_noise(imp, n, rng)
+            steps = np.array([imp.lvdt_step, imp.pressure_step, imp.pressure_step])
+        else:
+            noise = np.zeros((n, 4, 3))
+            steps = np.zeros(3)
+        n_delay = imp.delay_samples if imp.delay else 0
+        delay_buf = np.tile(cs[:, 0] + self._act.i_off, (n_delay, 1))
+        model = self._model if self._model is not None and isinstance(self.controller, NLC) else self._nominal
+        out = np.empty((n, len(RIG_CHANNELS)))
+        info = np.zeros(3)
+        liftoff = np.zeros(4)
+        status = run_rig(y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
+                         cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
+                         np.ascontiguousarray(eq.deflection), out, info, liftoff, model, noise, steps,
+                         delay_buf)
+        self._played += n / self.fs
+        n_ok = n if status == ph.STATUS_OK else int(info[2])
+        out = out[:n_ok].T
+        if imp.daq and n_ok > 0:
+            acc = [i for i, u in enumerate(RIG_UNITS) if u == ACC_CHANNEL_UNIT]
+            out[acc] = daq_chain(out[acc], self.fs, imp, rng)
+        result = self._result(out, ref_t[:n_ok, :, 0].T, liftoff, y)
+        result.meta.update(rig="realistic", oil_temperature_c=temp, seed=self.seed, run=self._runs - 1,
+                           imperfections=imp.summary())
         if status != ph.STATUS_OK:
             raise self._limit_error(status, info, result)
         return result
@@ -290,3 +399,17 @@ class Rig:
         cb, ct = ph.chamber_capacitances(y[b], self._act)
         phib, phit = ph.valve_port_functions(y[b + 2], y[b + 3], sign, self._act)
         return nlc_terms(y[b + 1], y[b + 2], y[b + 3], cb, ct, phib, phit, dfl, dff, self._act)
+
+
+def realistic_rig(controller: Controller, imperfections: RigImperfections | None = None, **kwargs) -> Rig:
+    """The realistic rig (``data/realistic.toml`` unless ``imperfections`` is given)."""
+    return Rig(controller, imperfections=imperfections or default_imperfections(), **kwargs)
+
+
+def make_rig(controller: Controller, rig: str = "ideal", **kwargs) -> Rig:
+    """``Rig`` by name: ``"ideal"`` (the model as the paper states it) or ``"realistic"``."""
+    if rig == "ideal":
+        return Rig(controller, **kwargs)
+    if rig == "realistic":
+        return realistic_rig(controller, **kwargs)
+    raise ParameterError(f"unknown rig {rig!r}; choose ideal or realistic")

@@ -1,0 +1,265 @@
+"""Imperfections of a real rig (issue 12), loaded from ``data/realistic.toml``.
+
+:class:`RigImperfections` is the frozen, SI view of the file: the servovalve spool, the control
+delay, the controller's feedback transducers (noise and ADC quantisation), the data-acquisition
+chain of the measured responses (accelerometer noise, anti-alias filter, ADC) and the oil
+temperature, which rises while the rig plays and moves the bulk modulus, the leakage and the
+viscous friction.  The helpers here are pure Python/numpy; :class:`innerloop.Rig` applies them.
+Every random quantity is drawn from a seeded ``numpy.random.Generator`` (reproducible).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .parameters import (ActuatorParameters, ParameterError, _boolean, _fraction, _is_number, _nonnegative,
+                         _number, _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
+
+__all__ = ["RigImperfections", "load_imperfections", "default_imperfections", "oil_viscosity",
+           "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "ACC_CHANNEL_UNIT"]
+
+ACC_CHANNEL_UNIT = "m/s^2"   # the DAQ chain acts on the accelerometer channels
+
+
+def _nonneg_int(v: Any) -> str | None:
+    return None if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else "must be an integer >= 0"
+
+
+def _bits(v: Any) -> str | None:
+    return None if isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 32 else \
+        "must be an integer in [1, 32]"
+
+
+def _slope(v: Any) -> str | None:
+    return None if _is_number(v) and -0.05 <= v <= 0.05 else "must be a number in [-0.05, 0.05] 1/K"
+
+
+def _exponent(v: Any) -> str | None:
+    return None if _is_number(v) and -3 <= v <= 3 else "must be a number in [-3, 3]"
+
+
+def _temperature(v: Any) -> str | None:
+    return None if _is_number(v) and -20 <= v <= 120 else "must be a temperature in [-20, 120] degC"
+
+
+_SPEC = {
+    "spool": {"enabled": ("", _boolean), "natural_frequency": ("Hz", _positive),
+              "damping_ratio": ("", _positive)},
+    "delay": {"enabled": ("", _boolean), "samples": ("", _positive_int)},
+    "sensors": {"enabled": ("", _boolean), "seed": ("", _nonneg_int), "noise_scale": ("", _nonnegative),
+                "lvdt_noise_rms": ("m", _nonnegative), "lvdt_range": ("m", _positive),
+                "lvdt_bits": ("", _bits), "pressure_noise_rms": ("Pa", _nonnegative),
+                "pressure_range": ("Pa", _positive), "pressure_bits": ("", _bits)},
+    "daq": {"enabled": ("", _boolean), "accelerometer_noise_rms": ("m/s^2", _nonnegative),
+            "accelerometer_range": ("m/s^2", _positive), "adc_bits": ("", _bits),
+            "antialias_order": ("", _nonneg_int), "antialias_cutoff": ("Hz", _positive)},
+    "oil": {"enabled": ("", _boolean), "reference_temperature": ("degC", _temperature),
+            "initial_temperature": ("degC", _temperature), "final_temperature": ("degC", _temperature),
+            "warmup_rate": ("K/s", _nonnegative), "viscosity_40": ("mm^2/s", _positive),
+            "viscosity_100": ("mm^2/s", _positive), "bulk_modulus_slope": ("1/K", _slope),
+            "viscous_friction_exponent": ("", _exponent), "leakage_exponent": ("", _exponent)},
+    "leakage": {"enabled": ("", _boolean), "coefficient": ("m^3/(s*Pa)", _nonnegative)},
+}
+
+
+@dataclass(frozen=True)
+class RigImperfections:
+    """The realistic rig's imperfections (``data/realistic.toml``), SI units, temperatures in degC.
+
+    Each group has its switch (``spool``, ``delay``, ``sensors``, ``daq``, ``oil``, ``leakage``);
+    :meth:`replace` changes any field, :meth:`none` switches everything off (the ideal rig).
+    """
+
+    spool: bool
+    spool_natural_frequency: float
+    spool_damping_ratio: float
+    delay: bool
+    delay_samples: int
+    sensors: bool
+    seed: int
+    noise_scale: float
+    lvdt_noise_rms: float
+    lvdt_range: float
+    lvdt_bits: int
+    pressure_noise_rms: float
+    pressure_range: float
+    pressure_bits: int
+    daq: bool
+    accelerometer_noise_rms: float
+    accelerometer_range: float
+    adc_bits: int
+    antialias_order: int
+    antialias_cutoff: float
+    oil: bool
+    reference_temperature: float
+    initial_temperature: float
+    final_temperature: float
+    warmup_rate: float
+    viscosity_40: float
+    viscosity_100: float
+    bulk_modulus_slope: float
+    viscous_friction_exponent: float
+    leakage_exponent: float
+    leakage: bool
+    leakage_coefficient: float
+    name: str = ""
+    source_file: str = ""
+    source_hash: str = ""
+
+    def replace(self, **changes: Any) -> "RigImperfections":
+        """A copy with some fields changed; an unknown field raises :class:`ParameterError`."""
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise ParameterError(f"unknown imperfection field(s) {sorted(unknown)}")
+        return replace(self, **changes)
+
+    def none(self) -> "RigImperfections":
+        """Every imperfection switched off (the rig then runs the ideal kernel path)."""
+        return self.replace(spool=False, delay=False, sensors=False, daq=False, oil=False, leakage=False)
+
+    @property
+    def any(self) -> bool:
+        return self.spool or self.delay or self.sensors or self.daq or self.oil or self.leakage
+
+    @property
+    def lvdt_step(self) -> float:
+        """Feedback ADC step of the position transducer (m): range / 2^bits."""
+        return self.lvdt_range / 2.0 ** self.lvdt_bits
+
+    @property
+    def pressure_step(self) -> float:
+        """Feedback ADC step of a pressure transducer (Pa)."""
+        return self.pressure_range / 2.0 ** self.pressure_bits
+
+    @property
+    def accelerometer_step(self) -> float:
+        """DAQ ADC step of an accelerometer channel (m/s^2)."""
+        return self.accelerometer_range / 2.0 ** self.adc_bits
+
+    def temperature_after(self, seconds_played: float) -> float:
+        """Oil temperature (degC) after ``seconds_played`` of running from the initial one."""
+        t = self.initial_temperature + self.warmup_rate * max(seconds_played, 0.0)
+        hi = max(self.final_temperature, self.initial_temperature)
+        return min(t, hi)
+
+    def summary(self) -> dict[str, Any]:
+        """Which imperfections are on (for JSON outputs and result metadata)."""
+        return {"spool_hz": self.spool_natural_frequency if self.spool else None,
+                "delay_samples": self.delay_samples if self.delay else 0,
+                "sensors": self.sensors, "seed": self.seed, "noise_scale": self.noise_scale,
+                "daq": self.daq, "oil": self.oil,
+                "leakage": self.leakage_coefficient if self.leakage else None,
+                "file": self.source_file, "sha256": self.source_hash}
+
+
+def load_imperfections(path: str | os.PathLike | None = None) -> RigImperfections:
+    """Load ``data/realistic.toml`` (or ``path``); unknown or missing keys are refused."""
+    path = Path(path) if path is not None else data_dir() / "realistic.toml"
+    v = _read(path, _SPEC)
+    sp, de, se, dq, oil, lk = (v[s] for s in ("spool", "delay", "sensors", "daq", "oil", "leakage"))
+    if oil["viscosity_100"] >= oil["viscosity_40"]:
+        raise ParameterError(f"{path}: [oil] viscosity_100 must be below viscosity_40")
+    return RigImperfections(
+        spool=sp["enabled"], spool_natural_frequency=float(sp["natural_frequency"]),
+        spool_damping_ratio=float(sp["damping_ratio"]),
+        delay=de["enabled"], delay_samples=int(de["samples"]),
+        sensors=se["enabled"], seed=int(se["seed"]), noise_scale=float(se["noise_scale"]),
+        lvdt_noise_rms=float(se["lvdt_noise_rms"]), lvdt_range=float(se["lvdt_range"]),
+        lvdt_bits=int(se["lvdt_bits"]), pressure_noise_rms=float(se["pressure_noise_rms"]),
+        pressure_range=float(se["pressure_range"]), pressure_bits=int(se["pressure_bits"]),
+        daq=dq["enabled"], accelerometer_noise_rms=float(dq["accelerometer_noise_rms"]),
+        accelerometer_range=float(dq["accelerometer_range"]), adc_bits=int(dq["adc_bits"]),
+        antialias_order=int(dq["antialias_order"]), antialias_cutoff=float(dq["antialias_cutoff"]),
+        oil=oil["enabled"], reference_temperature=float(oil["reference_temperature"]),
+        initial_temperature=float(oil["initial_temperature"]),
+        final_temperature=float(oil["final_temperature"]), warmup_rate=float(oil["warmup_rate"]),
+        viscosity_40=float(oil["viscosity_40"]), viscosity_100=float(oil["viscosity_100"]),
+        bulk_modulus_slope=float(oil["bulk_modulus_slope"]),
+        viscous_friction_exponent=float(oil["viscous_friction_exponent"]),
+        leakage_exponent=float(oil["leakage_exponent"]),
+        leakage=lk["enabled"], leakage_coefficient=float(lk["coefficient"]),
+        name=_meta_name(path), source_file=str(path), source_hash=file_hash(path))
+
+
+_CACHE: dict[str, RigImperfections] = {}
+
+
+def default_imperfections() -> RigImperfections:
+    """The shipped ``data/realistic.toml`` (loaded once)."""
+    if "imp" not in _CACHE:
+        _CACHE["imp"] = load_imperfections()
+    return _CACHE["imp"]
+
+
+# --------------------------------------------------------------------------------------------
+# Oil temperature
+# --------------------------------------------------------------------------------------------
+def oil_viscosity(temperature: float, imp: RigImperfections) -> float:
+    """Kinematic viscosity (mm^2/s) at ``temperature`` (degC): the Walther equation of ASTM D341,
+    ``log10 log10(nu + 0.7) = A - B log10(T_K)``, through the file's 40 and 100 degC points."""
+    def ww(nu: float) -> float:
+        return math.log10(math.log10(nu + 0.7))
+    t1, t2 = math.log10(313.15), math.log10(373.15)
+    b = (ww(imp.viscosity_40) - ww(imp.viscosity_100)) / (t2 - t1)
+    a = ww(imp.viscosity_40) + b * t1
+    return 10.0 ** (10.0 ** (a - b * math.log10(temperature + 273.15))) - 0.7
+
+
+def actuator_at_temperature(act: ActuatorParameters, imp: RigImperfections, temperature: float
+                            ) -> ActuatorParameters:
+    """``act`` (valid at the reference temperature) with bulk modulus, leakage and viscous friction
+    at ``temperature`` (degC), following the laws of ``[oil]``; ``act`` itself when oil is off."""
+    if not imp.oil:
+        return act
+    ratio = oil_viscosity(temperature, imp) / oil_viscosity(imp.reference_temperature, imp)
+    dt = temperature - imp.reference_temperature
+    return act.replace(
+        bulk_modulus=act.bulk_modulus * (1.0 + imp.bulk_modulus_slope * dt),
+        leakage_coefficient=act.leakage_coefficient * ratio ** imp.leakage_exponent,
+        viscous_friction=act.viscous_friction * ratio ** imp.viscous_friction_exponent,
+        name=f"{act.name} (oil at {temperature:.2f} degC)")
+
+
+# --------------------------------------------------------------------------------------------
+# Noise and quantisation
+# --------------------------------------------------------------------------------------------
+def quantise(x: np.ndarray | float, step: float) -> np.ndarray | float:
+    """Round to the ADC step (mid-tread quantiser); ``step`` 0 returns ``x``."""
+    if step <= 0.0:
+        return x
+    return np.round(np.asarray(x) / step) * step
+
+
+def feedback_noise(imp: RigImperfections, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Additive noise (n, 4, 3) on what each controller reads: x_p (m), p_b and p_t (Pa).
+
+    White Gaussian at the control rate, ``noise_scale`` x the stated rms; independent per
+    transducer.
+    """
+    s = imp.noise_scale
+    rms = np.array([imp.lvdt_noise_rms, imp.pressure_noise_rms, imp.pressure_noise_rms]) * s
+    return rng.standard_normal((n, 4, 3)) * rms
+
+
+def daq_chain(data: np.ndarray, fs: float, imp: RigImperfections, rng: np.random.Generator) -> np.ndarray:
+    """The measured-response chain on accelerometer records ``data`` (channels, n) at ``fs``:
+    accelerometer noise (white, ``noise_scale`` x rms), the causal Butterworth anti-alias filter
+    (as the conditioner's analogue filter does; its initial state is the record's first value, so
+    a signal at rest stays at rest), then clipping to the range and ADC quantisation."""
+    from scipy.signal import butter, sosfilt, sosfilt_zi
+
+    x = np.array(data, float, copy=True)
+    x += rng.standard_normal(x.shape) * imp.accelerometer_noise_rms * imp.noise_scale
+    if imp.antialias_order > 0 and imp.antialias_cutoff < 0.5 * fs:
+        sos = butter(imp.antialias_order, imp.antialias_cutoff, fs=fs, output="sos")
+        zi = sosfilt_zi(sos)
+        x = np.vstack([sosfilt(sos, row, zi=zi * row[0])[0] for row in x]) if x.size else x
+    half = 0.5 * imp.accelerometer_range
+    x = np.clip(x, -half, half)
+    return quantise(x, imp.accelerometer_step)
