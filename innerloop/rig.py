@@ -353,19 +353,22 @@ class Rig:
         if imp.daq and n_ok > 0:
             acc = [i for i, u in enumerate(RIG_UNITS) if u == ACC_CHANNEL_UNIT]
             out[acc] = daq_chain(out[acc], self.fs, imp, rng)
-        result = self._result(out, ref_t[:n_ok, :, 0].T, liftoff, y)
-        result.meta.update(rig="realistic", oil_temperature_c=temp, seed=self.seed, run=self._runs - 1,
-                           imperfections=imp.summary())
+        result = self._result(out, ref_t[:n_ok, :, 0].T, liftoff, y,
+                              dict(rig="realistic", oil_temperature_c=temp, seed=self.seed,
+                                   run=self._runs - 1, imperfections=imp.summary()))
         if status != ph.STATUS_OK:
             raise self._limit_error(status, info, result)
         return result
 
-    def _result(self, out: np.ndarray, ref: np.ndarray, liftoff: np.ndarray, y: np.ndarray) -> RigResult:
+    def _result(self, out: np.ndarray, ref: np.ndarray, liftoff: np.ndarray, y: np.ndarray,
+                extra: dict | None = None) -> RigResult:
         meta = {"controller": self.controller.describe(), "bus_file": self.bus.source_file,
                 "bus_sha256": self.bus.source_hash, "actuator_file": self.actuator.source_file,
                 "actuator_sha256": self.actuator.source_hash, "control_rate_hz": self.fs,
                 "substeps": self.substeps,
                 "nlc_model": None if self.nlc_model is None else self.nlc_model.name}
+        if extra:
+            meta.update(extra)
         outputs = TimeHistory(out, self.fs, RIG_CHANNELS, RIG_UNITS, meta=meta)
         names = drive_channels() if not isinstance(self.controller, OpenLoop) else \
             tuple(f"valve_{c}_command" for c in CORNERS)
