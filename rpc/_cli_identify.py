@@ -46,13 +46,15 @@ __all__ = ["identify_cmd"]
                    "DIR/excitation.drv and exits 5 naming it and DIR/excitation_response.rsp "
                    "(.h5/.csv accepted) to record; the same command run again reads the response "
                    "and writes the FRF.  --controller is not used.")
+@click.option("--rig", "rig_name", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
+              help="Simulated rig: 'ideal' (the model as the paper states it) or 'realistic' (data/realistic.toml).")
 @click.option("--no-plots", is_flag=True, help="Do not write the PNG plots.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file to write (HDF5 schema v1).")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def identify_cmd(controller, target, excitation, band, level, duration, realisations, periods,
-                 estimator, responses, seed, external, no_plots, output, force, as_json) -> None:
+                 estimator, responses, seed, external, rig_name, no_plots, output, force, as_json) -> None:
     """Identify the rig's MIMO FRF from the four drives to the responses; write it to OUTPUT.
 
     --controller (nlc, pid, both) identifies the simulated rig; --external DIR a lab's rig through
@@ -92,12 +94,15 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
     summaries = []
     for ctrl_name, out in zip(controllers, outputs):
         # toolkit errors (a malformed target, limits that cannot be met) are one line in the group
-        result = identify_rig(ctrl_name, target=target, excitation=excitation, band=band_hz,
+        from innerloop import controller_from_name, make_rig
+        sim = ctrl_name if rig_name == "ideal" else make_rig(controller_from_name(ctrl_name), rig_name)
+        result = identify_rig(sim, target=target, excitation=excitation, band=band_hz,
                               level=lv, duration=duration, seed=seed, responses=resp,
                               estimator=estimator, n_realisations=realisations, n_periods=periods,
                               progress=lambda m: click.echo(m, err=True))
         path, plots = write_identification(result, out, force=force, plots=not no_plots)
         summary = result.summary(output=str(path), plots=plots)
+        summary["rig"] = rig_name
         summaries.append(summary)
         if not as_json:
             _print_summary(result, summary, path, plots, band_hz)

@@ -49,12 +49,14 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "to record; the next call reads it.  Exit 0 converged (DIR/drive_final.drv), 4 "
                    "not converged or stopped at a limit.  The state lives in OUTPUT; the first call "
                    "needs --frf.")
+@click.option("--rig", "rig_name", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
+              help="Simulated rig: 'ideal' (the model as the paper states it) or 'realistic' (data/realistic.toml).")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
               help="Run file (HDF5 iteration_run), written after every iteration.")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
-                external, as_json, output, force) -> None:
+                external, rig_name, as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from plant.units import parse_band, parse_tolerance
 
@@ -99,11 +101,14 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         _iterate_external(tg, settings, frf, external, output, as_json, force)
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, target {tpath}", err=True)
-    res = iterate(tg.responses, settings, controller=controller.lower(), frf=frf, state_path=output,
+    from innerloop import controller_from_name, make_rig
+    sim = controller.lower() if rig_name == "ideal" else make_rig(controller_from_name(controller), rig_name)
+    res = iterate(tg.responses, settings, controller=sim, frf=frf, state_path=output,
                   resume=resume, identify_target=tg if tg.wheel_inputs is not None else None,
                   progress=lambda m: click.echo(m, err=True))
     summary = res.summary()
     summary["output"] = output if os.path.exists(output) else None
+    summary["rig"] = rig_name
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:

@@ -24,9 +24,9 @@ __all__ = ["play_cmd"]
                    ".h5 HDF5, .csv).")
 @click.option("--controller", default="nlc", show_default=True,
               type=click.Choice(["nlc", "pid"], case_sensitive=False), help="Inner loop of the rig.")
-@click.option("--rig", default="ideal", show_default=True, type=click.Choice(["ideal"]),
-              help="Rig model.  Only 'ideal' exists today (the simulated rig as modelled, no noise, "
-                   "deterministic); a 'realistic' rig (noise, drift) is another issue.")
+@click.option("--rig", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
+              help="Rig model: 'ideal' (the simulated rig as modelled, no noise, deterministic) or "
+                   "'realistic' (data/realistic.toml: spool, delay, noisy sensors, DAQ, oil warm-up).")
 @click.option("--seed", default=None, type=click.IntRange(min=0),
               help="Seed of the rig's randomness; recorded in the output (the ideal rig is deterministic).")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")

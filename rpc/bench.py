@@ -40,6 +40,7 @@ class BenchResult:
     speedup_vs_reference: float
     peak_memory_mb: float
     extra: dict[str, Any] = field(default_factory=dict)
+    rig: str = "ideal"
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -72,9 +73,9 @@ def _best(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats: int = 3,
-              progress: Callable[[str], None] | None = None) -> BenchResult:
+              rig: str = "ideal", progress: Callable[[str], None] | None = None) -> BenchResult:
     """Run the benchmark (see module docstring).  ``progress`` receives one line per stage."""
-    from innerloop import NLC, PID, Rig
+    from innerloop import NLC, PID, Rig, RigLimitError, make_rig
     from innerloop.reference import simulate_reference
     from innerloop.references import reference_time_major
     from plant.on_road import simulate_road
@@ -83,16 +84,24 @@ def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats
     drive = bench_drive(duration)
     rtf: dict[str, float] = {}
     rtf_e2e: dict[str, float] = {}
+    failed: dict[str, str] = {}
+    rig_name = rig
     prep = float("nan")
     kernel_per_s = float("nan")
     for name, ctrl in (("nlc", NLC.paper_road()), ("pid", PID.paper_road())):
-        rig = Rig(ctrl)
+        rig = Rig(ctrl) if rig_name == "ideal" else make_rig(ctrl, rig_name)
         ref_t = reference_time_major(drive.data, drive.fs, rig.fs)
         ref = ref_t.transpose(1, 2, 0)
         rig.simulate(reference=ref[:, :, :200])        # compile (or load cache) and equilibrium
         prep = _best(lambda: reference_time_major(drive.data, drive.fs, rig.fs), repeats)
-        t_sim = _best(lambda: rig._run(ref_t), repeats)
-        t_e2e = _best(lambda: rig.simulate(drive), repeats)
+        try:
+            t_sim = _best(lambda: rig._run(ref_t), repeats)
+            t_e2e = _best(lambda: rig.simulate(drive), repeats)
+        except RigLimitError as exc:     # the realistic rig can leave its envelope (docs/realistic.md)
+            say(f"{name}: {exc}")
+            rtf[name] = rtf_e2e[name] = None
+            failed[name] = str(exc)
+            continue
         rtf[name] = duration / t_sim
         rtf_e2e[name] = duration / t_e2e
         if name == "nlc":
@@ -110,16 +119,18 @@ def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats
     simulate_reference(rig, ref_short[:, :, :5])     # compile the functions it calls from Python
     t_ref = _best(lambda: simulate_reference(rig, ref_short), 1)
     ref_per_s = t_ref / reference_seconds
-    speedup = ref_per_s / kernel_per_s
-    say(f"reference (solve_ivp): {ref_per_s:.2f} s per simulated s; kernel {speedup:.0f}x faster")
+    speedup = ref_per_s / kernel_per_s if np.isfinite(kernel_per_s) else None
+    say(f"reference (solve_ivp): {ref_per_s:.2f} s per simulated s"
+        + (f"; kernel {speedup:.0f}x faster" if speedup is not None else ""))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return BenchResult(duration_s=duration, control_rate_hz=rig.fs, realtime_factor=rtf,
                        realtime_factor_end_to_end=rtf_e2e, drive_preparation_ms=prep * 1e3,
                        reference_seconds=reference_seconds,
                        reference_seconds_per_simulated_s=ref_per_s,
-                       kernel_seconds_per_simulated_s=kernel_per_s, speedup_vs_reference=speedup,
+                       kernel_seconds_per_simulated_s=kernel_per_s if speedup is not None else None,
+                       speedup_vs_reference=speedup, rig=rig_name,
                        peak_memory_mb=peak_mb,
                        extra={"drive": "default road (IRI 170 in/mile) at 55 mph",
                               "timing": f"best of {repeats} after a warm-up run",
                               "n_samples_at_control_rate": int(round(duration * rig.fs)) + 1,
-                              "numpy": np.__version__})
+                              "numpy": np.__version__, **({"stopped": failed} if failed else {})})

@@ -40,27 +40,33 @@ def main() -> None:
               help="Simulated seconds for the slow solve_ivp reference implementation.")
 @click.option("--repeats", default=3, show_default=True, type=click.IntRange(min=1),
               help="Timings are the best of this many runs.")
+@click.option("--rig", "rig_name", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
+              help="Simulated rig: 'ideal' (the model as the paper states it) or 'realistic' (data/realistic.toml).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
-def bench_cmd(duration: float, reference_seconds: float, repeats: int, as_json: bool) -> None:
+def bench_cmd(duration: float, reference_seconds: float, repeats: int, rig_name: str, as_json: bool) -> None:
     """Real-time factor of the rig (NLC, PID + dp, on the road), speed-up, peak memory."""
     from ._guard import check_sim_seconds
     from .bench import run_bench
 
     check_sim_seconds(duration, f"--duration {duration:g}", "shorten --duration", factor=2.0)
-    res = run_bench(duration, reference_seconds=reference_seconds, repeats=repeats,
+    res = run_bench(duration, reference_seconds=reference_seconds, repeats=repeats, rig=rig_name,
                     progress=lambda m: click.echo(m, err=True))
     if as_json:
         click.echo(json.dumps(res.to_json(), indent=2))
         return
     r, e = res.realtime_factor, res.realtime_factor_end_to_end
-    click.echo(f"rig benchmark, {res.duration_s:g} s road drive at {res.control_rate_hz:g} Hz control "
+    click.echo(f"{res.rig} rig benchmark, {res.duration_s:g} s road drive at {res.control_rate_hz:g} Hz control "
                f"rate, one core:")
     for key, label in (("nlc", "rig with NLC"), ("pid", "rig with PID + dp"), ("road", "on the road")):
         tail = f" ({e[key]:.0f}x including drive preparation)" if key != "road" else ""
+        if r[key] is None:
+            click.echo(f"  {label:<18} stopped: {res.extra['stopped'][key]}")
+            continue
         click.echo(f"  {label:<18} {r[key]:7.0f}x real time{tail}")
-    click.echo(f"  speed-up over the solve_ivp reference: {res.speedup_vs_reference:.0f}x "
-               f"({res.reference_seconds_per_simulated_s:.1f} s vs "
-               f"{res.kernel_seconds_per_simulated_s * 1e3:.2f} ms per simulated second)")
+    if res.speedup_vs_reference is not None:
+        click.echo(f"  speed-up over the solve_ivp reference: {res.speedup_vs_reference:.0f}x "
+                   f"({res.reference_seconds_per_simulated_s:.1f} s vs "
+                   f"{res.kernel_seconds_per_simulated_s * 1e3:.2f} ms per simulated second)")
     click.echo(f"  peak memory: {res.peak_memory_mb:.0f} MB")
 
 

@@ -41,7 +41,7 @@ __all__ = ["ExternalError", "ExternalExistsError", "RIGS", "RESPONSE_SUFFIXES", 
            "ExternalIdentification", "ExternalStep", "iterate_external", "drive_name",
            "response_stem"]
 
-RIGS = ("ideal",)                  # "realistic" is another issue
+RIGS = ("ideal", "realistic")     # data/realistic.toml (docs/realistic.md)
 RESPONSE_SUFFIXES = (".rsp", ".h5", ".csv")
 EXCITATION_DRIVE = "excitation.drv"
 EXCITATION_RESPONSE = "excitation_response"
@@ -84,7 +84,7 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal
     valve current).  ``rig``: only ``"ideal"`` today (the model as identified, deterministic);
     ``seed`` is recorded.  A drive over the limits (:func:`rpc.iteration.check_drive`) is refused
     unless ``check_limits=False``."""
-    from innerloop import Rig, controller_from_name
+    from innerloop import Rig, controller_from_name, make_rig
 
     from .iteration import LIMITS, check_drive
     from .targets import TARGET_CHANNELS
@@ -104,7 +104,7 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal
         ctrl = controller_from_name(controller)
     except ValueError as exc:
         raise ExternalError(str(exc)) from None
-    r = Rig(ctrl)
+    r = Rig(ctrl) if rig == "ideal" else make_rig(ctrl, rig, seed=seed)
     chk = check_drive(d.data, d.fs, r.actuator.half_stroke, LIMITS)
     if check_limits and not chk["ok"]:
         raise ExternalError("drive over the limit, not played: " + "; ".join(chk["over"]))

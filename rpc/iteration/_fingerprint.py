@@ -74,6 +74,10 @@ def _rig_sha256(rig: Any, controller: str, half_stroke: float, rated_current: fl
                                "sha256": getattr(p, "source_hash", "")}
         parts["gains"] = _canon(getattr(rig, "controller", None))
         parts["substeps"] = getattr(rig, "substeps", None)
+        imp = getattr(rig, "imperfections", None)
+        if imp is not None:          # the realistic rig (the ideal rig's fingerprint is unchanged)
+            parts["imperfections"] = {"sha256": imp.source_hash, "summary": _canon(imp.summary()),
+                                      "seed": getattr(rig, "seed", None)}
     return _sha(parts)
 
 
