@@ -61,7 +61,7 @@ def test_play_round_trip(tmp_path, suffix):
 
 def test_play_refusals(tmp_path):
     drv = write_timehistory_any(tmp_path / "d.drv", small_drive())
-    assert rpc("play", drv, "-o", tmp_path / "r.rsp", "--rig", "realistic").exit_code == 2
+    assert rpc("play", drv, "-o", tmp_path / "r.rsp", "--rig", "lab").exit_code == 2   # realistic exists (docs/realistic.md)
     big = small_drive()
     big = TimeHistory(big.data * 200, big.fs, big.names, big.units)       # 200 mm peaks
     bad = write_timehistory_any(tmp_path / "big.drv", big)

@@ -15,7 +15,7 @@ import pytest
 import rpc
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA_FILES = ("bus_12m.toml", "actuator_fourposter.toml", "rig.toml", "paper_results.toml",
+DATA_FILES = ("bus_12m.toml", "actuator_fourposter.toml", "rig.toml", "paper_results.toml", "realistic.toml",
               "studies/example.toml")
 
 
