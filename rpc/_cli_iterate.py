@@ -49,12 +49,20 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "to record; the next call reads it.  Exit 0 converged (DIR/drive_final.drv), 4 "
                    "not converged or stopped at a limit.  The state lives in OUTPUT; the first call "
                    "needs --frf.")
+@click.option("--taper", "taper", default="1s", show_default=True,
+              help="Lead-in and lead-out added to the record, over which every drive and the "
+                   "target are tapered to rest (C2 smoothstep: position, velocity and "
+                   "acceleration zero at both ends); the error is measured on the target's span.  "
+                   "0 turns it off (the periodic drive, not at rest).")
+@click.option("--drive", "drive_path", default=None, type=click.Path(dir_okay=False, path_type=str),
+              help="Also write the final drive to FILE (RPC III .drv/.rsp, HDF5 .h5 or CSV by "
+                   "suffix), its limits and at-rest check in the file's metadata.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
               help="Run file (HDF5 iteration_run), written after every iteration.")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
-                external, as_json, output, force) -> None:
+                external, taper, drive_path, as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from plant.units import parse_band, parse_tolerance
 
@@ -76,11 +84,25 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     if resume and external is None and not os.path.exists(output):
         _fail(f"{output}: nothing to resume (no such file)")
     refuse_same_file(output, {"target": target, "FRF": frf_path})
+    if drive_path is not None:
+        from .io import format_of
+        try:
+            format_of(drive_path)
+        except ValueError as exc:
+            _fail(f"--drive {drive_path}: {exc}")
+        if os.path.abspath(drive_path) == os.path.abspath(output):
+            _fail(f"--drive {drive_path} is the run file")
+        refuse_same_file(drive_path, {"target": target, "FRF": frf_path})
+        if os.path.exists(drive_path) and not force:
+            _fail(f"{drive_path}: file exists; refusing to overwrite (use --force)", 3)
+        if external is not None:
+            _fail("--drive is for the simulated rig; the external loop writes DIR/drive_final.drv")
+    taper_s = _parse_seconds(taper, "--taper")
     tol_pct = parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
     settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
-                                 band=band_hz, channels=chans)
+                                 band=band_hz, channels=chans, taper_s=taper_s)
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     if frf_path is not None and not os.path.exists(frf_path):
@@ -98,12 +120,24 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     if external is not None:
         _iterate_external(tg, settings, frf, external, output, as_json, force)
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
-               f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, target {tpath}", err=True)
+               f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, taper {taper_s:g} s, target {tpath}", err=True)
     res = iterate(tg.responses, settings, controller=controller.lower(), frf=frf, state_path=output,
                   resume=resume, identify_target=tg if tg.wheel_inputs is not None else None,
                   progress=lambda m: click.echo(m, err=True))
     summary = res.summary()
     summary["output"] = output if os.path.exists(output) else None
+    if drive_path is not None:
+        summary["drive_file"] = None
+        if res.drive is not None:
+            from .drivefile import drive_check_record, write_drive_file
+            from plant.parameters import default_actuator
+
+            hs = default_actuator().half_stroke
+            check = drive_check_record(res.drive, hs, settings.limits, iteration=_best_iteration(res),
+                                       taper_s=settings.taper_s,
+                                       error_window_s=res.meta.get("error_window_s"))
+            summary["drive_file"] = str(write_drive_file(drive_path, res.drive, check, force=True))
+            summary["drive_check"] = check
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:
@@ -112,13 +146,43 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             h = res.history[-1]
             for ch, e in h["error_pct"].items():
                 d = h["damage_ratio"][ch]
-                click.echo(f"  {ch:<18} rms error {e:6.2f} %, PSD error {h['psd_error_pct'][ch]:6.2f} %, "
-                           f"peak {h['peak_error_pct'][ch]:+6.2f} %, damage ratio m3/5/8 "
-                           f"{d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}")
+                tr = (h.get("trac") or {}).get(ch)
+            click.echo(f"  {ch:<18} rms error {e:6.2f} %, PSD error {h['psd_error_pct'][ch]:6.2f} %, "
+                       f"peak {h['peak_error_pct'][ch]:+6.2f} %, "
+                       + ("TRAC n/a, " if tr is None else f"TRAC {tr:.5f}, ")
+                       + f"damage ratio m3/5/8 {d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}")
+            win = res.meta.get("error_window_s")
+            if win is not None:
+                click.echo(f"  error measured on {win[0]:.3f}-{win[1]:.3f} s of the drive played "
+                           f"(the target's span; taper {res.meta.get('taper_s', 0):g} s each side)")
+        if summary.get("drive_file"):
+            c = summary["drive_check"]
+            click.echo(f"wrote {summary['drive_file']} (limits {'ok' if c['limits_ok'] else 'OVER'}, "
+                       f"{'at rest' if c['at_rest'] else 'NOT at rest'} at both ends)")
         if summary["output"] and not res.message.startswith("nothing left to do"):
             click.echo(f"wrote {output}")
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 
+
+
+def _parse_seconds(text: str, option: str) -> float:
+    """``1s``, ``1.5 s`` or ``0`` -> seconds (refused: negative, not a number)."""
+    t = str(text).strip().lower()
+    t = t[:-1].strip() if t.endswith("s") else t
+    try:
+        v = float(t)
+    except ValueError:
+        _fail(f"{option} {text!r}: expected seconds, e.g. 1s or 0")
+    import math
+    if not math.isfinite(v) or v < 0:
+        _fail(f"{option} {text!r}: must be >= 0 s")
+    return v
+
+
+def _best_iteration(res) -> int | None:
+    """The iteration whose drive is the result (the last accepted one)."""
+    acc = [r.iteration for r in res.records if r.accepted]
+    return acc[-1] if acc else None
 
 
 def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> None:

@@ -161,6 +161,19 @@ def _why_not_half(rs: list[dict], gain: float) -> list[str]:
     return lines
 
 
+def _window_note(rs) -> str:
+    """Which part of the record the errors are measured on (the test part, issue 15)."""
+    tapers = {r.get("taper_s") for r in rs}
+    wins = {tuple(r["error_window_s"]) for r in rs if r.get("error_window_s")}
+    if tapers == {0.0} or not wins:
+        return "Taper off: the errors cover the whole record; the drives do not start at rest."
+    w = ", ".join(f"{a:.3f}-{b:.3f} s" for a, b in sorted(wins))
+    t = ", ".join(f"{v:g}" for v in sorted(v for v in tapers if v is not None))
+    return (f"Every drive starts and ends at rest: the record has a {t} s lead-in and lead-out over "
+            f"which the drives and the target are tapered (C2 smoothstep); the errors are measured "
+            f"on the test part, {w} of the drive played (the target's span).")
+
+
 def write_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc compare") -> Path:
     """Draw the figures and write ``out_dir/report.md``; returns its path."""
     out = Path(out_dir)
@@ -175,15 +188,19 @@ def write_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc
           f"{s['gain']:g}, at most {s['max_iter']} drives per run; each run continues below 2 % "
           f"until {s['floor_tol_pct']:g} % to find the error floor. Iterations count the drives "
           "played: playing u0 is iteration 1. Errors: rms error of each spindle acceleration in "
-          "the band, % of the band-limited target rms; *worst* is the worst of the four channels.", ""]
+          "the band, % of the band-limited target rms; *worst* is the worst of the four channels. "
+          "TRAC: time response assurance criterion |x.y|^2/((x.x)(y.y)) of the band-limited target "
+          "x and response y (1 = the same waveform up to a scale). " + _window_note(rs), ""]
     L += ["Targets: " + ", ".join(f"{k}: `{v}`" for k, v in s["targets"].items()), ""]
     L += ["## Iterations to 5 % and 2 %", "",
           "| controller | speed | method | to 5 % | to 2 % | final worst error % | floor % (at iter.) | "
-          "contraction (geom. mean) | stalled |", "|---|---|---|---|---|---|---|---|---|"]
+          "final TRAC (worst channel) | contraction (geom. mean) | stalled |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rs:
         L.append(f"| {r['controller'].upper()} | {r['speed']} | {r['method']} | {_n(r['iterations_to_5pct'])} | "
                  f"{_n(r['iterations_to_2pct'])} | {_fmt(r['final_error_pct'])} | {_fmt(r['floor_pct'])} "
-                 f"({r['floor_iteration']}) | {_fmt(r['contraction'], '.3f')} (iter. 1-{r['floor_reached_at']}) | "
+                 f"({r['floor_iteration']}) | {_fmt(r.get('final_trac_worst'), '.5f')} | "
+                 f"{_fmt(r['contraction'], '.3f')} (iter. 1-{r['floor_reached_at']}) | "
                  f"{'yes' if r['stalled'] else 'no (still falling or tol. reached)'} |")
     L += ["", "## Goals", ""]
     for row in g["tolerance_goals"]:

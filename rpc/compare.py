@@ -115,8 +115,10 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
                                "drive_vs_road_inner": run.drive_vs_road_inner}
         signals: dict[str, Any] = {}
         if res.drive is not None:
-            signals = {"drive": res.drive.data.astype(np.float32),
-                       "response_band": band_limit(res.responses.data, fs, band).astype(np.float32)}
+            pad = int(res.meta.get("pad_samples", 0))        # plots: the target's span only
+            resp = band_limit(res.responses.data, fs, band)[:, pad:res.responses.n_samples - pad]
+            signals = {"drive": res.test_part(res.drive).data.astype(np.float32),
+                       "response_band": resp.astype(np.float32)}
         rec["_signals"] = signals
         runs.append(rec)
     sig = {"target_band": band_limit(yt.data, fs, band).astype(np.float32), "channels": list(yt.names),

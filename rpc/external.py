@@ -197,8 +197,8 @@ def write_identification_drive(directory: str | Path, *, excitation: str = "mult
     scale = min(scale, LIMITS["acceleration_mps2"] / max(acc, 1e-300))
     drive = TimeHistory(ex.signal.data * scale, fs, ex.signal.names, ex.signal.units)
     chk = check_drive(drive.data, fs, hs, LIMITS)
-    if not chk["ok"]:                 # cannot happen after scaling; belt and braces
-        raise ExternalError("identification drive over the limit: " + "; ".join(chk["over"]))
+    if not chk["ok"]:                 # cannot happen after scaling and the fade; belt and braces
+        raise ExternalError("identification drive over the limit or not at rest: " + "; ".join(chk["over"]))
     header = {"RPCTK_EXCITATION": excitation, "RPCTK_BAND_HZ": f"{band[0]:g}-{band[1]:g}",
               "RPCTK_SEED": str(seed), "RPCTK_SCALE": repr(float(scale)),
               "RPCTK_LEVEL_RMS_M": ",".join(f"{v * scale:.6g}" for v in plan.rms),
@@ -446,7 +446,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
 
     def finish(status: str, drive_file=None, record=None, final=None) -> ExternalStep:
         res = _result(cfg, "external", records, drive_th, resp_th, converged, limits_ok, message,
-                      run.chans, t_start)
+                      run.chans, t_start, run)
         return ExternalStep(status, message, res, drive_file, record, files, final)
 
     def write_drive(k: int, u: np.ndarray) -> Path:
@@ -533,7 +533,12 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     if step.converged:
         converged = True
         message = converged_message(k, step.record, cfg)
-        final = Path(write_timehistory_any(directory / FINAL_DRIVE, drive_th, force=True))
+        from .drivefile import drive_check_record, write_drive_file
+
+        final = write_drive_file(directory / FINAL_DRIVE, drive_th,
+                                 drive_check_record(drive_th, hs, cfg.limits, iteration=k,
+                                                    taper_s=cfg.taper_s,
+                                                    error_window_s=run.error_window_s), force=True)
         files.append({"iteration": k, "role": "final_drive", "file": final.name,
                       "sha256": file_hash(final), "written_utc": _utc()})
         save(True, None)

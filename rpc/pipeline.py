@@ -142,6 +142,11 @@ def outer_loop_figures(result: "IterationResult") -> dict[str, Any]:
     final = returned_entry(result.history)
     out["final_error_pct"] = None if final is None else float(final["max_error_pct"])
     out["final_error_pct_per_channel"] = None if final is None else dict(final["error_pct"])
+    tr = None if final is None else final.get("trac")
+    out["final_trac_worst"] = None if not tr else float(min(tr.values()))
+    out["final_trac_per_channel"] = None if not tr else dict(tr)
+    out["taper_s"] = result.meta.get("taper_s")
+    out["error_window_s"] = result.meta.get("error_window_s")
     cur = [h.get("max_current_a") for h in result.history if h.get("max_current_a") is not None]
     out["max_current_ma"] = 1e3 * float(np.max(cur)) if cur else None
     return out
@@ -241,9 +246,10 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
             raise PointError("iteration", exc) from exc
         dvr = dvr2 = dvri = None
         if res.drive is not None and road is not None:
-            dvr = drive_vs_road(res.drive.data, road, fs, band)
-            dvr2 = drive_vs_road(res.drive.data, road, fs, (max(2.0, band[0]), band[1]))
-            dvri = drive_vs_road(res.drive.data, road, fs, band, trim_s=1.0)
+            drv = res.test_part(res.drive).data      # the target's span, where the road is
+            dvr = drive_vs_road(drv, road, fs, band)
+            dvr2 = drive_vs_road(drv, road, fs, (max(2.0, band[0]), band[1]))
+            dvri = drive_vs_road(drv, road, fs, band, trim_s=1.0)
         runs.append(PointRun(method=method, result=res, figures=outer_loop_figures(res),
                              drive_vs_road=dvr, drive_vs_road_above_2hz=dvr2, drive_vs_road_inner=dvri,
                              run_file=path, run_time_s=time.perf_counter() - t1))

@@ -74,8 +74,10 @@ def _target(rig: LinearRig, scale: float = 1.0) -> TimeHistory:
 
 def test_classic_converges_at_one_minus_beta_on_a_linear_rig():
     rig = LinearRig()
+    # the stand-in plays in periodic steady state and its target is periodic, not at rest: the
+    # exact 1 - beta contraction is a property of the periodic problem (taper off)
     res = iterate(_target(rig), frf=rig.frf(), simulate=rig, method="classic", gain=0.5,
-                  tol_pct=1e-9, max_iter=6, **STAND_IN)
+                  tol_pct=1e-9, max_iter=6, taper_s=0, **STAND_IN)
     err = np.array([h["max_error_pct"] for h in res.history])
     assert res.iterations == 6 and rig.calls == 6 and res.limits_ok
     ratio = err[2:] / err[1:-1]
@@ -97,7 +99,8 @@ def test_more_responses_than_drives_least_squares():
         y = rig.response(drive.data)
         return TimeHistory(np.vstack([y, 0.5 * y[:2]]), FS, extra.names, extra.units)
 
-    res = iterate(extra, channels=extra.names, frf=H6, simulate=sim6, gain=0.5, tol_pct=0.5, max_iter=6, **STAND_IN)
+    res = iterate(extra, channels=extra.names, frf=H6, simulate=sim6, gain=0.5, tol_pct=0.5, max_iter=6,
+                  taper_s=0, **STAND_IN)
     assert res.converged and set(res.history[-1]["error_pct"]) == set(extra.names)
 
 
@@ -138,8 +141,10 @@ def test_improved_needs_fewer_iterations_than_classic_on_linear():
     rig = LinearRig()
     tg = _target(rig)
     frf = rig.frf(phase_error_deg=20.0)       # an imperfect model
-    c = iterate(tg, frf=frf, simulate=LinearRig(), method="classic", tol_pct=0.5, max_iter=12, **STAND_IN)
-    i = iterate(tg, frf=frf, simulate=LinearRig(), method="improved", tol_pct=0.5, max_iter=12, **STAND_IN)
+    c = iterate(tg, frf=frf, simulate=LinearRig(), method="classic", tol_pct=0.5, max_iter=12, taper_s=0,
+                **STAND_IN)
+    i = iterate(tg, frf=frf, simulate=LinearRig(), method="improved", tol_pct=0.5, max_iter=12, taper_s=0,
+                **STAND_IN)
     assert i.converged and i.iterations < (c.iterations if c.converged else 13)
 
 
@@ -185,7 +190,7 @@ def test_target_at_other_rate_is_resampled():
     t = _target(rig)
     from plant.signals import resample_history
     t2 = resample_history(t, 2048.0)
-    res = iterate(t2, frf=rig.frf(), simulate=rig, tol_pct=1.0, max_iter=3, **STAND_IN)
+    res = iterate(t2, frf=rig.frf(), simulate=rig, tol_pct=1.0, max_iter=3, taper_s=0, **STAND_IN)
     assert res.converged and res.drive.fs == FS
 
 
@@ -256,11 +261,12 @@ def test_nlc_converged_drive_matches_target(short_road_target):
     assert res.converged and res.limits_ok, res.message
     # play the final drive again, independently: the responses match the target in band
     out = resample_history(Rig(controller_from_name("nlc")).simulate(res.drive).outputs, FS)
-    n = tg.n_samples
+    n, pad = tg.n_samples, res.meta["pad_samples"]         # the drive has a lead-in and lead-out
+    assert res.drive.n_samples == n + 2 * pad and pad == 1024
     f = np.fft.rfftfreq(n, 1 / FS)
     keep = (f >= 0.5) & (f <= 50.0)
     for ch in SPINDLE_CHANNELS:
-        Y = np.fft.rfft(out[ch][:n]) * keep
+        Y = np.fft.rfft(out[ch][pad:pad + n]) * keep
         T = np.fft.rfft(tg[ch]) * keep
         e = np.fft.irfft(Y - T, n=n)
         assert 100 * np.sqrt(np.mean(e ** 2)) / np.sqrt(np.mean(np.fft.irfft(T, n=n) ** 2)) <= 5.0
@@ -300,7 +306,7 @@ def test_settings_object_gives_the_same_run_and_records_round_trip():
     assert a.history == b.history and all(isinstance(r, IterationRecord) for r in b.records)
     assert [IterationRecord.from_dict(h) for h in b.history] == list(b.records)
     assert list(b.history[0]) == ["iteration", "error_pct", "psd_error_pct", "peak_error_pct",
-                                  "damage_ratio", "max_error_pct", "mean_error_pct", "step",
+                                  "trac", "damage_ratio", "max_error_pct", "mean_error_pct", "step",
                                   "accepted", "limits", "max_current_a", "current_saturated",
                                   "step_next"]
     with pytest.raises(IterationError, match="not both"):

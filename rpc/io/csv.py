@@ -30,7 +30,7 @@ import csv as _csv
 import io
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -194,7 +194,8 @@ def read_csv(path: PathLike, *, default_unit: str | None = None) -> TimeHistory:
     return make_timehistory(path, values[:, 1:].T.copy(), fs, names, ch_units, float(t[0]), meta)
 
 
-def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False) -> Path:
+def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False,
+              comments: Sequence[str] = ()) -> Path:
     """Write a time history as CSV (format in the module docstring).
 
     Values and times are written with Python's shortest round-trip
@@ -210,12 +211,18 @@ def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False) -> Path:
         called like the time column header ``time``.
     force : bool, keyword-only
         Replace an existing file.
+    comments : sequence of str, keyword-only
+        Lines written as ``# line`` after the first comment line (one line each, no newline);
+        :func:`read_csv` skips them, :func:`read_csv_comments` returns them.
 
     Returns
     -------
     pathlib.Path
     """
     check_signal(th, path)
+    for c in comments:
+        if "\n" in c or "\r" in c:
+            raise CSVError(path, "a comment line cannot hold a newline")
     if "time" in th.names:
         raise CSVError(path, "a channel is called 'time', the name of the time column")
     for label, items in (("channel name", th.names), ("unit", th.units)):
@@ -225,6 +232,7 @@ def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False) -> Path:
     out = io.StringIO()
     w = _csv.writer(out, lineterminator="\n")
     out.write(_MAGIC + "\n")
+    out.write("".join(f"# {c}\n" for c in comments))
     w.writerow(["time", *th.names])
     w.writerow(["[s]", *(f"[{u}]" for u in th.units)])
     t = th.time.tolist()
@@ -233,3 +241,16 @@ def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False) -> Path:
     with atomic_output(path, force=force) as tmp:
         tmp.write_text(out.getvalue(), encoding="utf-8")
     return Path(path)
+
+
+def read_csv_comments(path: PathLike) -> list[str]:
+    """The comment lines before the column names, without their ``#`` and one space (the
+    first, ``rpc-toolkit csv v1``, included)."""
+    out = []
+    with open(path, encoding="utf-8-sig") as fh:
+        for line in fh:
+            if not line.lstrip().startswith("#"):
+                break
+            text = line.lstrip()[1:].rstrip("\r\n")
+            out.append(text[1:] if text.startswith(" ") else text)
+    return out

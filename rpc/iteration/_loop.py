@@ -35,7 +35,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             progress: Progress | None = None, simulate: Simulate | None = None,
             identify_target: "str | Path | Target | None" = None, half_stroke: float | None = None,
             rated_current: float | None = None,
-            limits: Mapping[str, float] | None = None) -> IterationResult:
+            limits: Mapping[str, float] | None = None,
+            taper_s: float | None = None) -> IterationResult:
     """Iterate the four drives until the chosen responses match ``target`` (see the package doc).
 
     Parameters
@@ -77,12 +78,16 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         ``controller`` is a ``Rig``.
     limits : overrides of :data:`LIMITS` (keys stroke_fraction, velocity_mps,
         acceleration_mps2, current_fraction).
+    taper_s : lead-in/lead-out taper in s (default 1.0, 0 = off): every drive played starts and
+        ends at rest, the metrics are on the target's span (see :class:`IterationSettings`).
+        The result's drive and responses cover the whole record played;
+        :meth:`IterationResult.test_part` cuts them to the target's span.
     """
     say = progress or (lambda m: None)
     t_start = time.perf_counter()
     cfg = IterationSettings.from_options(settings, method=method, gain=gain, tol_pct=tol_pct,
                                          max_iter=max_iter, band=band, channels=channels,
-                                         weights=weights, limits=limits)
+                                         weights=weights, limits=limits, taper_s=taper_s)
     rig_obj = None
     if not isinstance(controller, str):
         from innerloop import Rig
@@ -134,7 +139,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             message = nothing_to_resume(st, k_done, cfg.max_iter)
             say(message)
             return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message,
-                           chans, t_start)
+                           chans, t_start, run)
     else:
         if frf is None:
             from ..identify import identify_rig
@@ -194,18 +199,21 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     if state_path is not None:
         save(done=True)
     return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message, chans,
-                   t_start)
+                   t_start, run)
 
 
-RESUME_KEYS = ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "n_samples")
+RESUME_KEYS = ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "taper_s", "n_samples")
+_RESUME_DEFAULTS = {"taper_s": 0.0}      # run files written before the taper had none
 
 
 def check_resumable(saved: Mapping[str, Any], settings_rec: Mapping[str, Any]) -> None:
     """Refuse to continue a run file whose settings differ in what changes the result."""
     for key in RESUME_KEYS:
-        if saved.get(key) != settings_rec[key]:
-            raise IterationError(f"cannot resume: the state file has {key}={saved.get(key)!r}, "
-                                 f"this run {settings_rec[key]!r}")
+        have = saved.get(key, _RESUME_DEFAULTS.get(key))
+        if have != settings_rec[key]:
+            hint = " (give the same --taper)" if key in ("taper_s", "n_samples") else ""
+            raise IterationError(f"cannot resume: the state file has {key}={have!r}, "
+                                 f"this run {settings_rec[key]!r}{hint}")
 
 
 def converged_message(k: int, record: IterationRecord, cfg: IterationSettings) -> str:
@@ -219,10 +227,14 @@ def not_converged_message(k_done: int, records: Sequence[IterationRecord], cfg: 
 
 
 def _result(cfg: IterationSettings, controller: str, records: list[IterationRecord], drive_th, resp_th,
-            converged: bool, limits_ok: bool, message: str, chans, t_start: float) -> IterationResult:
+            converged: bool, limits_ok: bool, message: str, chans, t_start: float,
+            run=None) -> IterationResult:
     meta = {"gain": cfg.gain, "tol_pct": cfg.tol_pct, "band_hz": list(cfg.band),
             "max_iter": int(cfg.max_iter), "limits": cfg.limits,
-            "run_time_s": time.perf_counter() - t_start}
+            "run_time_s": time.perf_counter() - t_start, "taper_s": cfg.taper_s}
+    if run is not None:
+        meta["error_window_s"] = run.error_window_s
+        meta["pad_samples"] = int(run.pad)
     return IterationResult(converged=bool(converged), iterations=len(records), method=cfg.method,
                            controller=controller, records=tuple(records), drive=drive_th,
                            responses=resp_th, limits_ok=bool(limits_ok), message=message,

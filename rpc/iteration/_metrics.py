@@ -10,16 +10,20 @@ from plant.channels import CORNERS
 
 from ._settings import LIMITS
 
-__all__ = ["check_drive", "metrics", "DAMAGE_EXPONENTS"]
+__all__ = ["check_drive", "metrics", "trac", "DAMAGE_EXPONENTS"]
 
 DAMAGE_EXPONENTS = (3, 5, 8)
 
 
 def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
-                limits: Mapping[str, float] | None = None) -> dict[str, Any]:
+                limits: Mapping[str, float] | None = None, *, require_rest: bool = True) -> dict[str, Any]:
     """Peak position, velocity and acceleration of a drive (4, n) against ``limits``
-    (default :data:`LIMITS`)."""
+    (default :data:`LIMITS`), and whether it starts and ends at rest (``at_rest``: |x|, |x'|,
+    |x''| at the first and last sample against :data:`AT_REST`).  ``ok`` is False when a peak is
+    over its limit or, with ``require_rest`` (the default), when the drive is not at rest."""
     from plant.drive import drive_peaks
+
+    from ._taper import at_rest
 
     L = dict(LIMITS, **(limits or {}))
     pos, vel, acc = drive_peaks(drive, fs)
@@ -30,8 +34,22 @@ def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
         for c, v in zip(CORNERS, val):
             if v > lim[key]:
                 over.append(f"{key.split('_')[0]} {c} {v:.4g} > {lim[key]:.4g} {key.split('_')[1]}")
+    rest = at_rest(drive, fs)
+    if require_rest:
+        over += rest["over"]
     return {"peak_position_m": pos.tolist(), "peak_velocity_mps": vel.tolist(),
-            "peak_acceleration_mps2": acc.tolist(), "limits": lim, "ok": not over, "over": over}
+            "peak_acceleration_mps2": acc.tolist(), "limits": lim, "at_rest": rest,
+            "ok": not over, "over": over}
+
+
+def trac(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Time response assurance criterion per channel (row) of target ``x`` and response ``y``:
+    ``|x.y|^2 / ((x.x)(y.y))`` in [0, 1]; 1 for identical or scaled signals, 0 for orthogonal
+    ones (0 when either is zero)."""
+    x, y = np.atleast_2d(np.asarray(x, float)), np.atleast_2d(np.asarray(y, float))
+    num = np.sum(x * y, axis=-1) ** 2
+    den = np.sum(x * x, axis=-1) * np.sum(y * y, axis=-1)
+    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
 
 
 def _damage(x: np.ndarray) -> np.ndarray:
@@ -54,7 +72,8 @@ def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: f
 
     rms error % of target rms (Eq 34 style), PSD error % (Euclidean norm over the band of the
     Welch PSD difference, relative to the target PSD's norm), peak error % (peak |y| minus peak
-    |yt|, relative), pseudo-damage ratio achieved/target (rainflow, D = sum n S^m, m = 3, 5, 8).
+    |yt|, relative), pseudo-damage ratio achieved/target (rainflow, D = sum n S^m, m = 3, 5, 8),
+    TRAC (:func:`trac`, 1 = the same waveform up to a scale).
     """
     tc = target_cache if target_cache is not None else {}
     if "rms" not in tc:
@@ -71,9 +90,11 @@ def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: f
     psd = 100 * np.linalg.norm(p - tc["psd"], axis=1) / np.maximum(np.linalg.norm(tc["psd"], axis=1), 1e-300)
     peak = 100 * (np.max(np.abs(y_band), axis=1) - tc["peak"]) / np.maximum(tc["peak"], 1e-300)
     dmg = np.array([_damage(row) for row in y_band]) / np.maximum(tc["damage"], 1e-300)
+    tr = trac(yt_band, y_band)
     return {"error_pct": {n: float(v) for n, v in zip(names, rms)},
             "psd_error_pct": {n: float(v) for n, v in zip(names, psd)},
             "peak_error_pct": {n: float(v) for n, v in zip(names, peak)},
             "damage_ratio": {n: {f"m{m}": float(d[j]) for j, m in enumerate(DAMAGE_EXPONENTS)}
                              for n, d in zip(names, dmg)},
+            "trac": {n: float(v) for n, v in zip(names, tr)},
             "max_error_pct": float(np.max(rms)), "mean_error_pct": float(np.mean(rms))}

@@ -16,7 +16,8 @@ class IterationRecord:
     """One drive played (iteration 1 is ``u0``).
 
     ``error_pct`` (channel -> rms error % of target rms, in band), ``psd_error_pct``,
-    ``peak_error_pct``, ``damage_ratio`` (channel -> {"m3", "m5", "m8"}: achieved/target),
+    ``peak_error_pct``, ``trac`` (channel -> time response assurance criterion, 1 = the target's
+    waveform up to a scale; None in run files written before it), ``damage_ratio`` (channel -> {"m3", "m5", "m8"}: achieved/target),
     ``max_error_pct``/``mean_error_pct`` over the channels, ``step`` the step the drive was made
     with, ``accepted`` (improved: False when the error grew), ``limits`` (peak position, velocity
     and acceleration per corner), ``max_current_a`` (per corner, None when the simulation does
@@ -36,22 +37,28 @@ class IterationRecord:
     max_current_a: list[float] | None
     current_saturated: bool
     step_next: float | None = None
+    trac: Mapping[str, float] | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
              "current_saturated")
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON/run-file form (these keys in this order; ``step_next`` only when set)."""
+        """The JSON/run-file form (these keys in this order, ``trac`` after ``peak_error_pct``
+        when set; ``step_next`` only when set)."""
         out = {k: getattr(self, k) for k in self._KEYS}
+        if self.trac is not None:
+            out = {**{k: out[k] for k in self._KEYS[:4]}, "trac": self.trac,
+                   **{k: out[k] for k in self._KEYS[4:]}}
         if self.step_next is not None:
             out["step_next"] = self.step_next
         return out
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "IterationRecord":
-        """Inverse of :meth:`to_dict` (a run file's history entry)."""
-        return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"))
+        """Inverse of :meth:`to_dict` (a run file's history entry; one without ``trac``, written
+        before it, gives ``trac=None``)."""
+        return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"))
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,17 @@ class IterationResult:
     channels: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
 
+    def test_part(self, th: TimeHistory | None) -> TimeHistory | None:
+        """``th`` (the drive or the responses, the whole record played) cut to the test part,
+        the target's span (``meta['error_window_s']``)."""
+        if th is None:
+            return None
+        pad = int(self.meta.get("pad_samples", 0))
+        if pad == 0:
+            return th
+        return TimeHistory(th.data[:, pad:th.n_samples - pad], th.fs, th.names, th.units,
+                           t0=th.t0 + pad / th.fs, meta=th.meta)
+
     @cached_property
     def history(self) -> list[dict[str, Any]]:
         """One dict per drive played (see :class:`IterationRecord`)."""
@@ -86,4 +104,5 @@ class IterationResult:
                 "controller": self.controller, "limits_ok": self.limits_ok, "message": self.message,
                 "channels": list(self.channels), "history": self.history,
                 **{k: v for k, v in self.meta.items() if k in ("gain", "tol_pct", "band_hz",
-                                                                "max_iter", "limits", "run_time_s")}}
+                                                                "max_iter", "limits", "run_time_s",
+                                                                "taper_s", "error_window_s")}}

@@ -12,7 +12,7 @@ from plant.channels import SPINDLE_CHANNELS
 from plant.errors import ToolkitError
 from plant.parameters import default_rig_settings
 
-__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "FS", "LIMITS", "METHODS", "response_channels"]
+__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "FS", "LIMITS", "METHODS", "response_channels"]
 
 FS = 1024.0                       # Hz: the rate the iteration works at
 METHODS = ("classic", "improved")
@@ -29,6 +29,7 @@ class IterationError(ToolkitError, ValueError):
     """Bad input to the iteration (target, channels, FRF, options, state file)."""
 
 
+MAX_TAPER_S = 10.0          # s: the longest lead-in/lead-out taper
 MIN_BAND_LINES = 3          # a control band with fewer lines of the record cannot be iterated
 
 
@@ -67,6 +68,11 @@ class IterationSettings:
     weights : per-channel least-squares weights (sequence, or name -> weight with 1 for the
         others), positive and finite; stored as one float per channel
     limits : overrides of :data:`LIMITS`; stored as the complete dict of floats
+    taper_s : >= 0 and <= :data:`MAX_TAPER_S` s (default 1.0; 0 = off): the lead-in and lead-out
+        added to the record, over which every drive and the target are tapered to rest (C2
+        smoothstep); the metrics are computed on the target's span (see
+        :mod:`rpc.iteration._taper`).  Off, the drive is the periodic inverse over the record and
+        does not start at rest.
 
     Raises :class:`IterationError` naming the bad value.
     """
@@ -79,6 +85,7 @@ class IterationSettings:
     channels: tuple[str, ...] | None = None
     weights: Sequence[float] | Mapping[str, float] | None = None
     limits: Mapping[str, float] | None = None
+    taper_s: float = 1.0
 
     def __post_init__(self) -> None:
         put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -118,6 +125,13 @@ class IterationSettings:
         if np.any(~np.isfinite(w)) or np.any(w <= 0):
             raise IterationError("weights must be positive and finite")
         put("weights", tuple(w.tolist()))
+        try:
+            taper = float(self.taper_s)
+        except (TypeError, ValueError):
+            raise IterationError(f"taper {self.taper_s!r} must be a number of seconds") from None
+        if not (0 <= taper <= MAX_TAPER_S):
+            raise IterationError(f"taper {taper:g} s must be >= 0 and <= {MAX_TAPER_S:g} s (0 = off)")
+        put("taper_s", taper)
 
     @classmethod
     def from_options(cls, settings: "IterationSettings | None" = None, **options: Any) -> "IterationSettings":

@@ -21,8 +21,10 @@ from ._laws import LAWS
 from ._metrics import check_drive, metrics
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
+from ._taper import pad_target, taper_window
 
-__all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "measure_step", "drive_history"]
+__all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "measure_step", "drive_history",
+           "played_drive"]
 
 
 @dataclass
@@ -31,7 +33,7 @@ class RunSetup:
 
     cfg: IterationSettings
     controller: str
-    target: TimeHistory                 # prepared (FS, chosen channels)
+    target: TimeHistory                 # prepared (FS, chosen channels), the test part's target
     half_stroke: float
     rated_current: float
     fs: float
@@ -39,8 +41,20 @@ class RunSetup:
     f: np.ndarray
     inb: np.ndarray
     Yt: np.ndarray
-    yt_band: np.ndarray
+    yt_band: np.ndarray                 # band-limited target on the test part
+    pad: int = 0                        # lead-in = lead-out samples (taper_s * fs)
+    window: np.ndarray | None = None    # the taper of every drive and of the target (None: off)
     tcache: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def test(self) -> slice:
+        """The test part of the record (the target's span): the samples the metrics use."""
+        return slice(self.pad, self.n - self.pad)
+
+    @property
+    def error_window_s(self) -> list[float]:
+        """The test part in s from the first sample of the drive played."""
+        return [self.pad / self.fs, (self.n - self.pad) / self.fs]
 
     @property
     def chans(self) -> tuple[str, ...]:
@@ -57,7 +71,8 @@ class RunSetup:
                 "tol_pct": cfg.tol_pct, "band_hz": list(cfg.band), "channels": list(self.chans),
                 "weights": list(cfg.weights), "n_samples": int(self.n), "fs": self.fs,
                 "limits": cfg.limits, "half_stroke_m": float(self.half_stroke),
-                "rated_current_a": float(self.rated_current)}
+                "rated_current_a": float(self.rated_current), "taper_s": cfg.taper_s,
+                "error_window_s": self.error_window_s}
 
 
 @dataclass(frozen=True)
@@ -77,16 +92,29 @@ class StepOutcome:
 def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half_stroke: float,
               rated_current: float) -> RunSetup:
     """The run's fixed problem for a prepared target (see :func:`prepare_target`)."""
-    fs, n = FS, target.n_samples
+    fs = FS
+    pad = int(round(cfg.taper_s * fs))
+    n = target.n_samples + 2 * pad
+    window = taper_window(n, pad) if pad else None
     f = np.fft.rfftfreq(n, 1 / fs)
     band = cfg.band
     inb = (f >= band[0]) & (f <= band[1])
-    Yt = np.fft.rfft(target.data, axis=1)
+    Yt = np.fft.rfft(pad_target(target.data, pad, window), axis=1)
     Yt[:, ~inb] = 0
-    yt_band = np.fft.irfft(Yt, n=n, axis=1)
+    yt_band = np.fft.irfft(Yt, n=n, axis=1)[:, pad:n - pad]
     return RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
                     rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
-                    yt_band=yt_band)
+                    yt_band=yt_band, pad=pad, window=window)
+
+
+def played_drive(run: RunSetup, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The drive played for the law's spectrum ``U``: in time, tapered (``run.window``), and its
+    spectrum (``U`` itself when the taper is off)."""
+    u = np.fft.irfft(U, n=run.n, axis=1)
+    if run.window is None:
+        return u, U
+    u = u * run.window[None, :]
+    return u, np.fft.rfft(u, axis=1)
 
 
 def drive_history(run: RunSetup, u: np.ndarray) -> TimeHistory:
@@ -95,20 +123,24 @@ def drive_history(run: RunSetup, u: np.ndarray) -> TimeHistory:
 
 
 def check_next(run: RunSetup, U: np.ndarray, k: int) -> tuple[np.ndarray, dict[str, Any], str]:
-    """Drive ``k`` (spectrum ``U``) in time and its limits check; the message is empty when the
-    drive may be played, else it names the limit (the drive is then neither played nor written)."""
-    u = np.fft.irfft(U, n=run.n, axis=1)
-    chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits)
+    """Drive ``k`` (the law's spectrum ``U``, tapered: :func:`played_drive`) in time and its limits
+    and at-rest check; the message is empty when the drive may be played, else it names the limit
+    (the drive is then neither played nor written).  With the taper off (``taper_s = 0``) the
+    at-rest check is reported in ``chk['at_rest']`` but does not stop the run."""
+    u, _ = played_drive(run, U)
+    chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits, require_rest=run.window is not None)
     msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
     return u, chk, msg
 
 
 def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
                  out: TimeHistory) -> StepOutcome:
-    """Iteration ``k`` played drive ``U`` (checked: ``chk``) and measured ``out`` (any rate;
-    the run's channels, at least; ``meta['max_current_a']`` is used when present): metrics,
-    the record, and the law's next drive."""
+    """Iteration ``k`` played drive ``U`` (the law's spectrum; the drive played is its taper,
+    :func:`played_drive`; checked: ``chk``) and measured ``out`` (any rate; the run's channels,
+    at least; ``meta['max_current_a']`` is used when present): metrics on the test part, the
+    record, and the law's next drive."""
     fs, n, chans, inb = run.fs, run.n, run.chans, run.inb
+    _, U = played_drive(run, U)
     lims, rated_current = run.cfg.limits, run.rated_current
     if out.fs != fs:
         out = resample_history(out, fs)
@@ -119,9 +151,9 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     imax = out.meta.get("max_current_a")
     Y = np.fft.rfft(y, axis=1)
     Y[:, ~inb] = 0
-    E = run.Yt - Y
+    E = run.Yt - Y          # over the whole record: the target's tapered pads count like its span
     y_band = np.fft.irfft(Y, n=n, axis=1)
-    m = metrics(y_band, run.yt_band, chans, fs, run.cfg.band, run.tcache)
+    m = metrics(y_band[:, run.test], run.yt_band, chans, fs, run.cfg.band, run.tcache)
     saturated = bool(imax is not None and max(imax) >= 0.999 * rated_current)
     cur_ok = imax is None or max(imax) <= lims["current_fraction"] * rated_current * (1 + 1e-9)
     step = float(law.step)

@@ -1,0 +1,74 @@
+"""Drives at rest: the record padded with a lead-in and a lead-out, the C2 taper of every drive
+and of the target, the test part the error is measured on, and the at-rest check.
+
+A line-by-line inverse over the record is circular: without this, the drive wraps around and
+starts (and ends) away from rest.  With ``taper_s = T > 0`` the record the iteration works on is
+the target's span with ``T`` seconds added before and after it.  The target is extended into
+the pads by holding its first and last sample and multiplied by the window; every drive is
+multiplied by the same window before it is played or written.  The window is the quintic
+"smoothstep" ``s(t) = 10 t^3 - 15 t^4 + 6 t^5`` over each pad (0 at the record's ends, 1 over
+the target's span): its value, first and second derivative vanish at both ends, so a drive
+``W v`` starts and ends with zero position, velocity and acceleration whatever ``v`` is.  The
+metrics are computed on the target's span only (the *test part*, ``error_window_s``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST"]
+
+# |x|, |x'| and |x''| (first and second differences times fs, fs^2) allowed at the first and
+# last sample of a drive: 10 um, 1 mm/s, 0.1 m/s^2 (the default road's untapered drive starts at
+# -4.5 mm, 0.47 m/s)
+AT_REST = {"position_m": 1e-5, "velocity_mps": 1e-3, "acceleration_mps2": 0.1}
+
+
+def smoothstep(t: np.ndarray) -> np.ndarray:
+    """The quintic ramp 0 -> 1 on [0, 1] with zero first and second derivative at both ends."""
+    t = np.clip(np.asarray(t, float), 0.0, 1.0)
+    return t ** 3 * (10.0 + t * (-15.0 + 6.0 * t))
+
+
+def taper_window(n: int, pad: int) -> np.ndarray:
+    """Window of ``n`` samples: smoothstep ramps over the first and last ``pad`` samples, 1 between."""
+    w = np.ones(n)
+    if pad > 0:
+        ramp = smoothstep(np.arange(pad) / pad)
+        w[:pad] = ramp
+        w[n - pad:] = ramp[::-1]
+    return w
+
+
+def pad_target(y: np.ndarray, pad: int, window: np.ndarray) -> np.ndarray:
+    """The target (o, n) held at its edge values over ``pad`` samples each side, times ``window``."""
+    if pad == 0:
+        return y
+    return np.pad(y, ((0, 0), (pad, pad)), mode="edge") * window[None, :]
+
+
+def at_rest(drive: np.ndarray, fs: float, limits: dict[str, float] | None = None) -> dict[str, Any]:
+    """|x|, |x'| and |x''| at the first and last sample of each drive (4, n) against ``AT_REST``.
+
+    Returns ``{"position_m": [...], "velocity_mps": [...], "acceleration_mps2": [...]}`` (per
+    corner, the larger of the two ends), ``ok`` and ``over`` (messages)."""
+    from plant.channels import CORNERS
+
+    lim = dict(AT_REST, **(limits or {}))
+    x = np.asarray(drive, float)
+    n = x.shape[1]
+    pos = np.maximum(np.abs(x[:, 0]), np.abs(x[:, -1]))
+    vel = (np.maximum(np.abs(x[:, 1] - x[:, 0]), np.abs(x[:, -1] - x[:, -2])) * fs if n > 1
+           else np.zeros(x.shape[0]))
+    acc = (np.maximum(np.abs(x[:, 2] - 2 * x[:, 1] + x[:, 0]), np.abs(x[:, -1] - 2 * x[:, -2] + x[:, -3]))
+           * fs * fs if n > 2 else np.zeros(x.shape[0]))
+    over = []
+    for key, val in (("position_m", pos), ("velocity_mps", vel), ("acceleration_mps2", acc)):
+        for c, v in zip(CORNERS, val):
+            if v > lim[key]:
+                over.append(f"not at rest: {key.split('_')[0]} {c} at an end {v:.4g} > {lim[key]:.4g} "
+                            f"{key.split('_')[1]}")
+    return {"position_m": pos.tolist(), "velocity_mps": vel.tolist(), "acceleration_mps2": acc.tolist(),
+            "limits": lim, "ok": not over, "over": over}
