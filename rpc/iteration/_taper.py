@@ -21,9 +21,11 @@ import numpy as np
 __all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST"]
 
 # |x|, |x'| and |x''| (first and second differences times fs, fs^2) allowed at the first and
-# last sample of a drive: 10 um, 1 mm/s, 0.1 m/s^2 (the default road's untapered drive starts at
-# -4.5 mm, 0.47 m/s)
-AT_REST = {"position_m": 1e-5, "velocity_mps": 1e-3, "acceleration_mps2": 0.1}
+# last sample of a drive: 10 um, 1 mm/s, 0.5 m/s^2.  The default road's untapered drive starts
+# at -4.5 mm, 0.47 m/s, 21 m/s^2; one step of a 16-bit RPC III file of 5 mm full scale is
+# 0.15 um, i.e. 0.16 m/s^2 in a second difference at 1024 Hz, so a drive read back from such a
+# file still passes.
+AT_REST = {"position_m": 1e-5, "velocity_mps": 1e-3, "acceleration_mps2": 0.5}
 
 
 def smoothstep(t: np.ndarray) -> np.ndarray:
