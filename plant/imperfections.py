@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .parameters import (ActuatorParameters, ParameterError, _boolean, _fraction, _is_number, _nonnegative,
-                         _number, _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
+from .parameters import (ActuatorParameters, ParameterError, _boolean, _is_number, _nonnegative,
+                         _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
 
 __all__ = ["RigImperfections", "load_imperfections", "default_imperfections", "oil_viscosity",
            "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "ACC_CHANNEL_UNIT"]
