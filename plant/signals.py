@@ -167,3 +167,91 @@ def resample_history(th: TimeHistory, fs: float) -> TimeHistory:
     meta = dict(th.meta)
     meta["resampled_from_hz"] = th.fs
     return TimeHistory(data, fs, th.names, th.units, th.t0, meta)
+
+
+class StreamResampler:
+    """:func:`resample_history`'s resampling fed block by block, at memory bounded by the block.
+
+    The input is fed in blocks (:meth:`feed`, shape (n_channels, m), any m); :meth:`finish`
+    returns the whole output at the new rate, equal to ``resample_poly(x, up, down, window=
+    ("kaiser", 8), padtype="line")`` of the whole input (bit-identical in the tests: each output
+    sample is computed by the same polyphase sum over the same input samples).  Internally the
+    input is cut into pieces starting on multiples of ``down`` samples (so that the output
+    phases are those of the whole record), each resampled with :attr:`context` input samples
+    each side, far beyond the filter's half length (10 ``down`` / ``up`` input samples), and
+    only its middle is kept.  The record's two ends are padded as ``padtype="line"`` pads the
+    whole record (the line through its first and last samples), so the first piece waits for
+    the last sample.  Only the output (at the new rate) and a few pieces of input are held.
+    """
+
+    def __init__(self, fs_in: float, fs_out: float, n_channels: int, *, piece: int = 50):
+        from fractions import Fraction
+
+        frac = Fraction(fs_out / fs_in).limit_denominator(1000)
+        if frac <= 0 or abs(float(frac) - fs_out / fs_in) > 1e-9:
+            raise SignalError(f"cannot resample {fs_in:g} Hz to {fs_out:g} Hz with a rational factor")
+        self.up, self.down = frac.numerator, frac.denominator
+        half = 10 * max(self.up, self.down) / self.up            # filter half length, input samples
+        self.context = self.down * int(np.ceil((2 * half + 8) / self.down))
+        self.piece = self.down * max(1, int(piece))               # input samples per piece
+        self.n_channels = int(n_channels)
+        self._buf: list[np.ndarray] = []      # input from self._buf_start on
+        self._buf_n = 0
+        self._buf_start = 0
+        self._done = 0                        # input samples whose outputs are in self._out
+        self._head: np.ndarray | None = None  # the first pieces, resampled at finish
+        self._out: list[np.ndarray] = []
+        self._n = 0
+
+    def _resample(self, x: np.ndarray) -> np.ndarray:
+        from scipy import signal
+
+        return signal.resample_poly(x, self.up, self.down, axis=1, window=("kaiser", 8.0),
+                                    padtype="line")
+
+    def _take(self, a: int, b: int) -> np.ndarray:
+        """Input samples [a, b) from the buffer."""
+        x = np.hstack(self._buf) if len(self._buf) > 1 else self._buf[0]
+        self._buf = [x]
+        return x[:, a - self._buf_start:b - self._buf_start]
+
+    def feed(self, block: np.ndarray) -> None:
+        block = np.asarray(block, float)
+        self._buf.append(block)
+        self._buf_n += block.shape[1]
+        self._n += block.shape[1]
+        c, p = self.context, self.piece
+        if self._head is None:
+            if self._n < 2 * c + p:
+                return
+            self._head = self._take(0, c + c).copy()      # outputs of [0, c) wait for the end
+            self._done = c
+        while self._n - self._done >= p + c:                # [done, done+p) has its context
+            a, b = self._done, self._done + p
+            y = self._resample(self._take(a - c, b + c))
+            k0 = c * self.up // self.down
+            self._out.append(y[:, k0:k0 + p * self.up // self.down])
+            self._done = b
+            drop = self._done - c - self._buf_start        # keep the context before done
+            if drop > 0:
+                x = self._take(self._buf_start + drop, self._buf_start + self._buf_n)
+                self._buf, self._buf_start, self._buf_n = [x.copy()], self._buf_start + drop, x.shape[1]
+
+    def finish(self) -> np.ndarray:
+        """The whole output, shape (n_channels, ceil(n_in * up / down))."""
+        n, c = self._n, self.context
+        if self._head is None:                               # short: one piece, as resample_poly
+            x = np.hstack(self._buf) if self._buf else np.zeros((self.n_channels, 0))
+            return self._resample(x)
+        x = self._take(self._done - c, n)
+        first, last = self._head[:, :1], x[:, -1:]
+        slope = (last - first) / (n - 1)
+        # the padding resample_poly(padtype="line") gives the whole record, made explicit
+        left = first + slope * np.arange(-c, 0)
+        right = last + slope * np.arange(1, c + 1)
+        k0 = c * self.up // self.down
+        head = self._resample(np.hstack([left, self._head]))[:, k0:k0 + c * self.up // self.down]
+        tail = self._resample(np.hstack([x, right]))
+        n_out = -(-n * self.up // self.down)
+        tail = tail[:, k0:k0 + n_out - (self._done * self.up // self.down)]
+        return np.hstack([head] + self._out + [tail])

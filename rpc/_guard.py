@@ -9,6 +9,10 @@ state of every sample; measured on ``rpc road``, a simulated second holds about 
 (:data:`BYTES_PER_SIM_SECOND`, about 80 float64 values per 5 kHz sample).  A run whose estimate is
 above half of the machine's available memory (:func:`available_memory`, ``/proc/meminfo``
 ``MemAvailable``; ``$RPC_MEMORY_BYTES`` overrides it) is refused with both numbers.
+
+``rpc road`` (making a target) no longer keeps the 5 kHz record: it simulates in segments and
+keeps the target at the file rate (:func:`road_target_bytes`, measured in ``docs/roads.md``:
+about 0.4 MB per simulated second above a base of ~330 MB, e.g. ~0.5 GB for a 10-minute road).
 """
 
 from __future__ import annotations
@@ -22,11 +26,18 @@ from plant.errors import InputError
 
 __all__ = ["SIM_RATE_HZ", "BYTES_PER_SIM_SECOND", "MEMORY_FRACTION", "available_memory",
            "format_bytes", "simulation_bytes", "check_memory", "check_sim_seconds",
+           "ROAD_TARGET_BASE_BYTES", "ROAD_TARGET_BYTES_PER_SIM_SECOND", "road_target_bytes",
+           "check_road_target_seconds",
            "refuse_same_file", "check_writable_folder"]
 
 SIM_RATE_HZ = 5000.0                       # the rig's control rate (data/rig.toml [simulation])
 BYTES_PER_SIM_SECOND = SIM_RATE_HZ * 80 * 8  # ~80 float64 per sample kept (measured: 2.9 MB/s)
 BASE_BYTES = 500e6                         # the process itself: numba, LLVM, numpy (~400 MB)
+#: ``rpc road`` in segments (rpc.targets.make_road_target): the process and one 30 s segment,
+#: then per simulated second the road profile, the 2048 Hz wheel inputs, the 1024 Hz target and
+#: the file written (measured 0.31 GB at 30 s, 0.52 GB at 10 min: docs/roads.md; with margin).
+ROAD_TARGET_BASE_BYTES = 350e6
+ROAD_TARGET_BYTES_PER_SIM_SECOND = 0.45e6
 MEMORY_FRACTION = 0.5                      # refuse above this share of the available memory
 
 
@@ -85,6 +96,19 @@ def check_sim_seconds(sim_seconds: float, what: str, hint: str = "", factor: flo
         raise InputError(f"{what}: the simulated time {s} s is not finite")
     check_memory(simulation_bytes(s, factor),
                  f"{what} ({s:.6g} s simulated at {SIM_RATE_HZ / 1e3:g} kHz)", hint)
+
+
+def road_target_bytes(sim_seconds: float) -> float:
+    """Estimated peak bytes of ``rpc road`` making a target of ``sim_seconds`` (in segments)."""
+    return ROAD_TARGET_BASE_BYTES + float(sim_seconds) * ROAD_TARGET_BYTES_PER_SIM_SECOND
+
+
+def check_road_target_seconds(sim_seconds: float, what: str, hint: str = "") -> None:
+    """:func:`check_memory` for making a road target of ``sim_seconds`` (:func:`road_target_bytes`)."""
+    s = float(sim_seconds)
+    if not (s == s) or s == float("inf"):
+        raise InputError(f"{what}: the simulated time {s} s is not finite")
+    check_memory(road_target_bytes(s), f"{what} ({s:.6g} s simulated in segments)", hint)
 
 
 def _same(a: str | os.PathLike, b: str | os.PathLike) -> bool:

@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from plant.channels import CORNERS
-from plant.on_road import simulate_road
+from plant.channels import CORNERS, ROAD_CHANNELS, ROAD_UNITS
+from plant.on_road import SEGMENT_S, simulate_road_segments
 from plant.parameters import BusParameters, default_bus, file_hash
 from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadProfile, paper_road, wheel_inputs
 
-from plant.signals import TimeHistory, resample_history
+from plant.signals import StreamResampler, TimeHistory
 
 from .io.profile import read_profile
 
@@ -138,8 +138,15 @@ def check_wheel_inputs(wheels: TimeHistory, path: str | os.PathLike = "") -> Non
 def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfile | None = None,
                      profile_file: str | os.PathLike | None = None, iri_m_per_km: float | None = None,
                      length_m: float = 500.0, seed: int | None = None, fs: float = 1024.0,
-                     bus: BusParameters | None = None) -> Target:
+                     bus: BusParameters | None = None, segment_s: float = SEGMENT_S) -> Target:
     """Drive the bus over a road and return the target responses.
+
+    The bus is simulated in segments of ``segment_s`` simulated seconds (state carried across;
+    :func:`plant.on_road.simulate_road_segments`), only the target channels are kept and each
+    segment is resampled to ``fs`` as it comes (:class:`plant.signals.StreamResampler`), so the
+    memory is the file-rate target plus one segment, not the 5 kHz record: a road up to one
+    segment long (the default 500 m at 55 mph) gives the one-shot simulation's target bit for
+    bit, a longer one equals it up to rounding.
 
     Parameters
     ----------
@@ -154,7 +161,7 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
     """
     from plant.units import check_road_iri
 
-    from ._guard import check_sim_seconds
+    from ._guard import check_road_target_seconds
 
     bus = bus or default_bus()
     source: dict[str, Any]
@@ -167,7 +174,7 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
     elif profile is not None:
         source = {"kind": "profile", "tracks": profile.n_tracks}
     else:
-        check_sim_seconds(float(length_m) / float(speed_mps),
+        check_road_target_seconds(float(length_m) / float(speed_mps),
                           f"a {float(length_m):g} m road at {float(speed_mps) * 3.6:.1f} km/h",
                           "shorten the road (--length)")
         kwargs: dict[str, Any] = {"length_m": float(length_m)}
@@ -179,7 +186,7 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
         source = {"kind": "ISO 8608 random profile scaled to IRI",
                   **{k: v for k, v in profile.meta.items() if isinstance(v, (int, float, str))}}
     if profile_file is not None or source["kind"] == "profile":
-        check_sim_seconds(float(profile.length_m) / float(speed_mps),
+        check_road_target_seconds(float(profile.length_m) / float(speed_mps),
                           f"the {float(profile.length_m):g} m profile at {float(speed_mps) * 3.6:.1f} km/h",
                           "cut the profile shorter")
     tracks = profile.iri_tracks()
@@ -188,8 +195,8 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
     for side, v in iri.items():
         check_road_iri(v, f"{name}: IRI ({side} track)")
     sim_in = wheel_inputs(profile, speed_mps, bus.wheelbase, fs=SIM_INPUT_RATE)
-    road = simulate_road(sim_in, bus=bus)
-    responses = resample_history(road.outputs.select(TARGET_CHANNELS), fs)
+    responses, liftoff_time, fs_sim = _simulate_target(sim_in, bus, fs, segment_s)
+    del sim_in
     inputs = wheel_inputs(profile, speed_mps, bus.wheelbase, fs=fs)
     n = min(responses.n_samples, inputs.n_samples)
     responses = TimeHistory(responses.data[:, :n], fs, responses.names, responses.units)
@@ -204,11 +211,37 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
         "profile_length_m": float(profile.length_m),
         "vehicle_file": bus.source_file,
         "vehicle_sha256": bus.source_hash,
-        "simulation_rate_hz": road.outputs.fs,
-        "liftoff_time_s": [float(x) for x in road.liftoff_time],
+        "simulation_rate_hz": fs_sim,
+        "liftoff_time_s": [float(x) for x in liftoff_time],
         "anti_alias": "scipy resample_poly, Kaiser window beta 8, from the simulation rate",
     }
     return Target(responses, inputs, meta)
+
+
+def _simulate_target(sim_in: TimeHistory, bus: BusParameters, fs: float,
+                     segment_s: float) -> tuple[TimeHistory, np.ndarray, float]:
+    """The target channels of the bus on ``sim_in``, at ``fs``: segment by segment."""
+    from plant.parameters import default_rig_settings
+
+    fs_sim = float(default_rig_settings().control_rate)
+    units = dict(zip(ROAD_CHANNELS, ROAD_UNITS))
+    rs = StreamResampler(fs_sim, fs, len(TARGET_CHANNELS))
+    gen = simulate_road_segments(sim_in, bus=bus, channels=TARGET_CHANNELS, fs_sim=fs_sim,
+                                 segment_s=segment_s)
+    while True:
+        try:
+            _, block = next(gen)
+        except StopIteration as stop:
+            liftoff = stop.value
+            break
+        rs.feed(block)
+        del block
+    responses = TimeHistory(rs.finish(), fs, TARGET_CHANNELS,
+                            tuple(units[c] for c in TARGET_CHANNELS),
+                            meta={"mode": "on the road", "bus_file": bus.source_file,
+                                  "bus_sha256": bus.source_hash, "simulation_rate_hz": fs_sim,
+                                  "resampled_from_hz": fs_sim})
+    return responses, liftoff, fs_sim
 
 
 def write_road_target(path: str | os.PathLike, target: Target, *, force: bool = False) -> Path:

@@ -189,7 +189,7 @@ def test_json_error_object_on_stdout(files, tmp_path):
 
 
 def test_memory_refusal_names_both_numbers(files, tmp_path):
-    res = _run(["road", "--length", "20km", "-o", "r.h5"], tmp_path, env={"RPC_MEMORY_BYTES": "1e9"})
+    res = _run(["road", "--length", "60km", "-o", "r.h5"], tmp_path, env={"RPC_MEMORY_BYTES": "1e9"})
     _assert_one_line(res, 1, "memory")
     line = _error_lines(res)[0]
     assert "GB" in line and "1 GB this machine has available" in line

@@ -1,0 +1,92 @@
+"""Long road targets at bounded memory (issue 15): the bus simulated in segments, the target
+channels resampled to the file rate as they come."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+from scipy import signal
+
+from plant.on_road import simulate_road, simulate_road_segments
+from plant.parameters import default_bus
+from plant.road import paper_road, wheel_inputs
+from plant.signals import StreamResampler, resample_history
+from rpc.targets import DEFAULT_SPEED_MPS, SIM_INPUT_RATE, TARGET_CHANNELS, make_road_target
+
+
+def _blocks(gen):
+    out = []
+    while True:
+        try:
+            out.append(next(gen)[1])
+        except StopIteration as stop:
+            return np.hstack(out), stop.value
+
+
+def test_segmented_simulation_equals_one_shot():
+    bus = default_bus()
+    wi = wheel_inputs(paper_road(length_m=120.0), DEFAULT_SPEED_MPS, bus.wheelbase, fs=SIM_INPUT_RATE)
+    ref = simulate_road(wi, bus=bus)
+    one = ref.outputs.select(TARGET_CHANNELS).data
+    whole, lift = _blocks(simulate_road_segments(wi, bus=bus, channels=TARGET_CHANNELS, segment_s=100.0))
+    assert np.array_equal(whole, one)                   # one segment: the same run, bit for bit
+    assert np.array_equal(lift, ref.liftoff_time)
+    for seg in (1.0, 0.375):                           # state carried over many segments
+        data, lift = _blocks(simulate_road_segments(wi, bus=bus, channels=TARGET_CHANNELS,
+                                                    segment_s=seg))
+        assert data.shape == one.shape
+        assert np.max(np.abs(data - one)) <= 1e-12 * np.max(np.abs(one))
+        np.testing.assert_allclose(lift, ref.liftoff_time, atol=1e-3)
+
+
+def test_stream_resampler_is_resample_poly_bit_for_bit():
+    rng = np.random.default_rng(3)
+    for n in (900, 31726, 80003):
+        x = np.cumsum(rng.standard_normal((3, n)), axis=1) + 2.0
+        ref = signal.resample_poly(x, 128, 625, axis=1, window=("kaiser", 8.0), padtype="line")
+        for blk in (777, 30000):
+            rs = StreamResampler(5000.0, 1024.0, 3, piece=3)
+            for i in range(0, n, blk):
+                rs.feed(x[:, i:i + blk])
+            assert np.array_equal(rs.finish(), ref)
+
+
+def test_default_road_target_unchanged():
+    """The default 500 m road at 55 mph gives the one-shot pipeline's target bit for bit (rpc
+    compare numbers stay); in short segments it equals it to rounding."""
+    bus = default_bus()
+    prof = paper_road()
+    wi = wheel_inputs(prof, DEFAULT_SPEED_MPS, bus.wheelbase, fs=SIM_INPUT_RATE)
+    old = resample_history(simulate_road(wi, bus=bus).outputs.select(TARGET_CHANNELS), 1024.0).data
+    t = make_road_target()
+    n = t.responses.n_samples
+    assert np.array_equal(t.responses.data, old[:, :n])
+    seg = make_road_target(segment_s=2.0)
+    assert np.max(np.abs(seg.responses.data - old[:, :n])) <= 1e-12 * np.max(np.abs(old))
+
+
+_PEAK = """
+import json, resource, sys
+from rpc.targets import make_road_target
+t = make_road_target(length_m=float(sys.argv[1]))
+print(json.dumps({"rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                  "s": t.responses.duration}))
+"""
+
+
+def _peak(length_m: float) -> dict:
+    res = subprocess.run([sys.executable, "-c", _PEAK, str(length_m)], capture_output=True,
+                         text=True, timeout=300, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_long_road_at_bounded_memory():
+    """5 km (203 s at 55 mph): the one-shot run held ~3 MB per simulated second (~0.6 GB more
+    than a short road); in segments the growth is a fraction of it."""
+    short, long = _peak(200.0), _peak(5000.0)
+    assert long["s"] > 200
+    growth_mb = (long["rss_kb"] - short["rss_kb"]) / 1e3
+    assert growth_mb < 0.35 * long["s"] * 3.2, (short, long)
