@@ -187,11 +187,13 @@ def wheel_inputs(profile: RoadProfile, speed_mps: float, wheelbase_m: float, *, 
     duration = (length + wb) / v
     # last sample at or just after the rear axle leaves the profile: exactly zero
     n = int(np.ceil(duration * fs - 1e-9)) + 1
-    t = np.arange(n) / fs
     data = np.empty((4, n))
-    for i, (_, track, axle) in enumerate(WHEEL_CHANNELS):
-        s = v * t - (wb if axle == "rear" else 0.0)
-        data[i] = tracks[track](s, derivative) * v ** derivative
+    chunk = 1 << 16      # evaluated in chunks (elementwise, so the same samples): bounded temporaries
+    for i0 in range(0, n, chunk):
+        t = np.arange(i0, min(n, i0 + chunk)) / fs
+        for i, (_, track, axle) in enumerate(WHEEL_CHANNELS):
+            s = v * t - (wb if axle == "rear" else 0.0)
+            data[i, i0:i0 + t.size] = tracks[track](s, derivative) * v ** derivative
     suffix, unit = _SUFFIX[derivative]
     names = tuple(f"road_{c}{suffix}" for c, _, _ in WHEEL_CHANNELS)
     meta = {
