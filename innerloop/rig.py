@@ -34,7 +34,7 @@ from .references import reference_time_major
 from plant.errors import ToolkitError
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
-           "realistic_rig"]
+           "realistic_rig", "deliverable_velocity", "rated_force", "actuator_force"]
 
 _STATUS_TEXT = {
     ph.STATUS_NAN: "the state became NaN/Inf",
@@ -54,6 +54,30 @@ class RigLimitError(ToolkitError, RuntimeError):
         self.kind = kind
         self.corner = corner
         self.time = time
+
+
+def deliverable_velocity(actuator: ActuatorParameters, load_pressure) -> np.ndarray:
+    """Piston velocity (m/s) the valve can deliver at full current against a load pressure.
+
+    ``v_max = Q(i_rated, dp_valve) / A`` with ``Q(i_rated, dp) = Q_rated sqrt(dp / dp_rated)``
+    (the actuator file's rated flow at its rated total drop) and ``dp_valve = p_s - p_r -
+    |p_L|``, ``p_L = p_b - p_t`` the load pressure (the static one for the check before a drive
+    is played); ``A`` the larger piston area (the slower direction).  0 where ``|p_L|`` takes
+    the whole supply."""
+    a = actuator
+    dp = a.supply_pressure - a.return_pressure - np.abs(np.asarray(load_pressure, float))
+    q = a.rated_flow * np.sqrt(np.maximum(dp, 0.0) / a.rated_pressure_drop)
+    return q / max(a.area_bottom, a.area_top)
+
+
+def rated_force(actuator: ActuatorParameters) -> float:
+    """The actuator's rated force (N): supply pressure times the larger piston area."""
+    return float(actuator.supply_pressure * max(actuator.area_bottom, actuator.area_top))
+
+
+def actuator_force(actuator: ActuatorParameters, pb, pt) -> np.ndarray:
+    """Hydraulic force ``A_b p_b - A_t p_t`` (N) of chamber pressures (Pa)."""
+    return actuator.area_bottom * np.asarray(pb, float) - actuator.area_top * np.asarray(pt, float)
 
 
 def controller_rest_residual(controller: Controller, j: int, xp: float, pb: float, pt: float,
@@ -249,6 +273,16 @@ class Rig:
             if self._temperature is not None:
                 self._eq_cache[self._temperature] = (self._act, self._eq)
         return self._eq
+
+    def static_load_pressure(self) -> np.ndarray:
+        """Load pressure ``p_b - p_t`` (Pa) of each actuator at the static equilibrium (4,)."""
+        y = self.equilibrium().y
+        return np.array([y[ph.ACT0 + ph.N_ACT * j + 2] - y[ph.ACT0 + ph.N_ACT * j + 3] for j in range(4)])
+
+    def deliverable_velocity(self) -> np.ndarray:
+        """Piston velocity (m/s, per corner) the valve can deliver at the static load
+        (:func:`deliverable_velocity` of the plant's actuator)."""
+        return deliverable_velocity(self.actuator, self.static_load_pressure())
 
     def _initial_controller_state(self, eq: RigEquilibrium) -> np.ndarray:
         acts = [eq.y[ph.ACT0 + ph.N_ACT * j: ph.ACT0 + ph.N_ACT * (j + 1)] for j in range(4)]

@@ -387,7 +387,9 @@ _RIG_SPEC: Spec = {
     "nlc": {"poles": ("rad/s", _four(lambda x: None if _is_number(x) and x < 0 else "must be negative"))},
     "pid": {"kp": ("mA/cm", _four(_nonnegative)), "ki": ("mA/(cm*s)", _four(_nonnegative)),
             "kd": ("mA*s/cm", _four(_nonnegative)), "kdp": ("mA/MPa", _four(_nonnegative))},
-    "drive_limits": {"stroke_fraction": ("", _fraction), "command_velocity": ("m/s", _positive),
+    "drive_limits": {"stroke_fraction": ("", _fraction), "velocity_margin": ("", _fraction),
+                     "force_fraction": ("", _fraction), "command_limits": ("", _boolean),
+                     "command_velocity": ("m/s", _positive),
                      "command_acceleration": ("m/s^2", _positive), "current_fraction": ("", _fraction),
                      "identification_velocity": ("m/s", _positive)},
 }
@@ -395,12 +397,18 @@ _RIG_SPEC: Spec = {
 
 @dataclass(frozen=True)
 class DriveLimits:
-    """Limits every drive is checked against before it is played (``[drive_limits]`` of
-    data/rig.toml): peak |x_d| <= ``stroke_fraction`` x half stroke; iterated drives' peak
-    command velocity (m/s) and acceleration (m/s^2); max valve current after a run as a fraction
-    of the rated current; identification excitations' peak command velocity (m/s)."""
+    """The rig's physical limits (``[drive_limits]`` of data/rig.toml).  Before a drive is
+    played: peak |x_d| <= ``stroke_fraction`` x half stroke and peak |dx_d/dt| <=
+    ``velocity_margin`` x the velocity the valve can deliver at the static load; the command
+    velocity (m/s) and acceleration (m/s^2) rules only when ``command_limits`` is true (off by
+    default).  After a run: max valve current as a fraction of the rated current and max
+    actuator force as a fraction of the rated force.  Identification excitations' peak command
+    velocity (m/s), the valve's linear range."""
 
     stroke_fraction: float
+    velocity_margin: float
+    force_fraction: float
+    command_limits: bool
     command_velocity: float
     command_acceleration: float
     current_fraction: float
@@ -439,7 +447,8 @@ def load_rig_settings(path: str | os.PathLike | None = None) -> RigSettings:
         nlc_poles=tuple(float(x) for x in v["nlc"]["poles"]),
         pid_kp=tuple(x * MA_PER_CM for x in pid["kp"]), pid_ki=tuple(x * MA_PER_CM for x in pid["ki"]),
         pid_kd=tuple(x * MA_PER_CM for x in pid["kd"]), pid_kdp=tuple(x * MA_PER_MPA for x in pid["kdp"]),
-        drive_limits=DriveLimits(**{k: float(x) for k, x in v["drive_limits"].items()}),
+        drive_limits=DriveLimits(**{k: (x if isinstance(x, bool) else float(x))
+                                    for k, x in v["drive_limits"].items()}),
         source_file=str(path))
 
 

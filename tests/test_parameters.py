@@ -101,7 +101,10 @@ def test_drive_limits_live_in_rig_toml_and_are_what_identification_and_iteration
     assert (lim.stroke_fraction, lim.command_velocity, lim.command_acceleration) == (0.8, 1.5, 400.0)
     assert LIMITS == {"stroke_fraction": lim.stroke_fraction, "velocity_mps": lim.command_velocity,
                       "acceleration_mps2": lim.command_acceleration,
-                      "current_fraction": lim.current_fraction}
+                      "current_fraction": lim.current_fraction,
+                      "velocity_margin": lim.velocity_margin, "force_fraction": lim.force_fraction,
+                      "command_limits": float(lim.command_limits)}
+    assert lim.command_limits is False            # the command rules are an option, off by default
     assert (STROKE_MARGIN, VELOCITY_LIMIT) == (lim.stroke_fraction, lim.identification_velocity)
     f = _edit(tmp_path, "rig.toml", "stroke_fraction = { value = 0.8,", "stroke_fraction = { value = 1.2,")
     with pytest.raises(ParameterError, match=r"stroke_fraction.*must be a number in \(0, 1\]"):

@@ -76,8 +76,9 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     half_stroke, rated_current : the actuator's half stroke (m) and rated valve current (A) for
         the limits: the rig's by default; required with a custom ``simulate`` unless
         ``controller`` is a ``Rig``.
-    limits : overrides of :data:`LIMITS` (keys stroke_fraction, velocity_mps,
-        acceleration_mps2, current_fraction).
+    limits : overrides of :data:`LIMITS` (keys stroke_fraction, velocity_margin,
+        force_fraction, current_fraction, command_limits, velocity_mps, acceleration_mps2; the
+        last two switch the command rules on unless command_limits is given).
     taper_s : lead-in/lead-out taper in s (default 1.0, 0 = off): every drive played starts and
         ends at rest, the metrics are on the target's span (see :class:`IterationSettings`).
         The result's drive and responses cover the whole record played;
@@ -113,7 +114,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         raise IterationError("with a custom simulate and no Rig, give half_stroke (m) and "
                              "rated_current (A): the limits depend on them")
 
-    run = setup_run(yt_th, cfg, controller, half_stroke, rated_current)
+    run = setup_run(yt_th, cfg, controller, half_stroke, rated_current, rig)
     f, inb = run.f, run.inb
     settings_rec = run.settings_record()
     Law = run.law_class

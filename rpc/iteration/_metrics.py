@@ -10,30 +10,71 @@ from plant.channels import CORNERS
 
 from ._settings import LIMITS
 
-__all__ = ["check_drive", "metrics", "trac", "DAMAGE_EXPONENTS"]
+__all__ = ["check_drive", "default_deliverable_velocity", "metrics", "trac", "DAMAGE_EXPONENTS"]
 
 DAMAGE_EXPONENTS = (3, 5, 8)
 
 
+_DEFAULT_VMAX: list[np.ndarray] = []
+
+
+def default_deliverable_velocity() -> np.ndarray:
+    """The shipped rig's deliverable velocity per corner (m/s, :meth:`innerloop.Rig.deliverable_velocity`:
+    the actuator file's valve at the 12 m bus's static loads), computed once."""
+    if not _DEFAULT_VMAX:
+        from innerloop import NLC, Rig
+
+        _DEFAULT_VMAX.append(Rig(NLC.paper_road()).deliverable_velocity())
+    return _DEFAULT_VMAX[0]
+
+
 def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
-                limits: Mapping[str, float] | None = None, *, require_rest: bool = True) -> dict[str, Any]:
-    """Peak position, velocity and acceleration of a drive (4, n) against ``limits``
-    (default :data:`LIMITS`), and whether it starts and ends at rest (``at_rest``: |x|, |x'|,
-    |x''| at the first and last sample against :data:`AT_REST`).  ``ok`` is False when a peak is
-    over its limit or, with ``require_rest`` (the default), when the drive is not at rest."""
+                limits: Mapping[str, float] | None = None, *, require_rest: bool = True,
+                deliverable_velocity: Sequence[float] | None = None) -> dict[str, Any]:
+    """The checks of a drive (4, n) before it is played, against ``limits`` (default
+    :data:`LIMITS`, :func:`full_limits`):
+
+    * peak |x_d| <= ``stroke_fraction`` x ``half_stroke``;
+    * peak |dx_d/dt| (first difference x fs) <= ``velocity_margin`` x ``deliverable_velocity``
+      (m/s per corner: what the valve delivers at full current at the static load,
+      :func:`innerloop.rig.deliverable_velocity`; default the shipped rig's,
+      :func:`default_deliverable_velocity`);
+    * with ``command_limits`` on (an option, off by default): the command's peak velocity and
+      acceleration against ``velocity_mps`` and ``acceleration_mps2``;
+    * whether it starts and ends at rest (``at_rest``: |x|, |x'|, |x''| at the first and last
+      sample against :data:`AT_REST`).
+
+    ``ok`` is False when a check fails (the rest check only with ``require_rest``, the default);
+    ``over`` names each failure: quantity, corner, value and limit."""
     from plant.drive import drive_peaks
 
+    from ._settings import full_limits
     from ._taper import at_rest
 
-    L = dict(LIMITS, **(limits or {}))
+    L = full_limits(limits)
     pos, vel, acc = drive_peaks(drive, fs)
+    vmax = np.asarray(default_deliverable_velocity() if deliverable_velocity is None
+                      else deliverable_velocity, float) * np.ones(4)
+    vlim = L["velocity_margin"] * vmax
+    command = bool(L["command_limits"])
     lim = {"position_m": L["stroke_fraction"] * half_stroke,
+           "plate_velocity_mps": vlim.tolist(), "deliverable_velocity_mps": vmax.tolist(),
+           "velocity_margin": L["velocity_margin"], "command_limits": command,
            "velocity_mps": L["velocity_mps"], "acceleration_mps2": L["acceleration_mps2"]}
     over = []
-    for key, val in (("position_m", pos), ("velocity_mps", vel), ("acceleration_mps2", acc)):
-        for c, v in zip(CORNERS, val):
-            if v > lim[key]:
-                over.append(f"{key.split('_')[0]} {c} {v:.4g} > {lim[key]:.4g} {key.split('_')[1]}")
+    for c, v in zip(CORNERS, pos):
+        if v > lim["position_m"]:
+            over.append(f"position {c} {v:.4g} > {lim['position_m']:.4g} m")
+    for c, v, vl, vm in zip(CORNERS, vel, vlim, vmax):
+        if v > vl:
+            over.append(f"plate velocity {c} {v:.4g} > {vl:.4g} m/s ({L['velocity_margin']:g} x "
+                        f"{vm:.4g} m/s the valve can deliver at the static load)")
+    if command:
+        for key, val in (("velocity_mps", vel), ("acceleration_mps2", acc)):
+            for c, v in zip(CORNERS, val):
+                if v > lim[key]:
+                    over.append(f"command {key.split('_')[0]} {c} {v:.4g} > {lim[key]:.4g} "
+                                f"{key.split('_')[1]} (command_limits on)")
     rest = at_rest(drive, fs)
     if require_rest:
         over += rest["over"]

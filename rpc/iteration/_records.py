@@ -21,7 +21,8 @@ class IterationRecord:
     ``max_error_pct``/``mean_error_pct`` over the channels, ``step`` the step the drive was made
     with, ``accepted`` (improved: False when the error grew), ``limits`` (peak position, velocity
     and acceleration per corner), ``max_current_a`` (per corner, None when the simulation does
-    not report it), ``current_saturated`` and, improved only, ``step_next``.
+    not report it), ``current_saturated``, ``max_force_n`` (per corner max |A_b p_b - A_t p_t|,
+    None when not reported) and, improved only, ``step_next``.
     """
 
     iteration: int
@@ -38,6 +39,7 @@ class IterationRecord:
     current_saturated: bool
     step_next: float | None = None
     trac: Mapping[str, float] | None = None
+    max_force_n: list[float] | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
@@ -52,13 +54,16 @@ class IterationRecord:
                    **{k: out[k] for k in self._KEYS[4:]}}
         if self.step_next is not None:
             out["step_next"] = self.step_next
+        if self.max_force_n is not None:
+            out["max_force_n"] = self.max_force_n
         return out
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "IterationRecord":
         """Inverse of :meth:`to_dict` (a run file's history entry; one without ``trac``, written
         before it, gives ``trac=None``)."""
-        return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"))
+        return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"),
+                   max_force_n=d.get("max_force_n"))
 
 
 @dataclass(frozen=True)

@@ -16,18 +16,29 @@ Simulate = Callable[[TimeHistory], TimeHistory]
 
 def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, Any]:
     """A ``simulate(drive) -> responses`` callable for the rig (responses at the drive's rate,
-    ``meta['max_current_a']`` the per-corner max |valve current| at 5 kHz) and the rig.
+    ``meta['max_current_a']`` the per-corner max |valve current| at 5 kHz, ``max_force_n`` the
+    per-corner max |A_b p_b - A_t p_t|, and the times of both maxima, ``max_current_time_s``,
+    ``max_force_time_s``, from the drive's first sample) and the rig.
 
     ``controller``: ``"nlc"``/``"pid"`` (the shipped rig, paper gains) or an
     :class:`innerloop.Rig` (used as built)."""
     from innerloop import Rig, controller_from_name
+
+    from innerloop.rig import actuator_force
 
     rig = controller if isinstance(controller, Rig) else Rig(controller_from_name(controller))
     cur = [f"valve_{c}_current" for c in CORNERS]
 
     def simulate(drive: TimeHistory) -> TimeHistory:
         res = rig.simulate(drive)
-        imax = [float(np.max(np.abs(res.outputs[n]))) for n in cur]
-        return res.responses(channels, drive.fs, drive.n_samples).with_meta(max_current_a=imax)
+        o = res.outputs
+        i_abs = [np.abs(o[n]) for n in cur]
+        f_abs = [np.abs(actuator_force(rig.actuator, o[f"chamber_{c}_pb"], o[f"chamber_{c}_pt"]))
+                 for c in CORNERS]
+        return res.responses(channels, drive.fs, drive.n_samples).with_meta(
+            max_current_a=[float(np.max(a)) for a in i_abs],
+            max_current_time_s=[float(np.argmax(a)) / o.fs for a in i_abs],
+            max_force_n=[float(np.max(a)) for a in f_abs],
+            max_force_time_s=[float(np.argmax(a)) / o.fs for a in f_abs])
 
     return simulate, rig

@@ -12,17 +12,33 @@ from plant.channels import SPINDLE_CHANNELS
 from plant.errors import ToolkitError
 from plant.parameters import default_rig_settings
 
-__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "FS", "LIMITS", "METHODS", "response_channels"]
+__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "FS", "LIMITS", "COMMAND_KEYS", "full_limits", "METHODS", "response_channels"]
 
 FS = 1024.0                       # Hz: the rate the iteration works at
 METHODS = ("classic", "improved")
 _L = default_rig_settings().drive_limits       # data/rig.toml [drive_limits], reasons there
 LIMITS = {
     "stroke_fraction": _L.stroke_fraction,          # peak |x_d| / half stroke
-    "velocity_mps": _L.command_velocity,            # peak |dx_d/dt| of the command
-    "acceleration_mps2": _L.command_acceleration,   # peak |d2x_d/dt2| of the command
+    "velocity_margin": _L.velocity_margin,          # peak |dx_d/dt| / the valve's deliverable velocity
+    "force_fraction": _L.force_fraction,            # max |A_b p_b - A_t p_t| / rated force, after the run
+    "command_limits": float(_L.command_limits),     # 1: the two command rules below apply (option)
+    "velocity_mps": _L.command_velocity,            # peak |dx_d/dt| of the command (command_limits)
+    "acceleration_mps2": _L.command_acceleration,   # peak |d2x_d/dt2| of the command (command_limits)
     "current_fraction": _L.current_fraction,        # max |valve current| / rated, after the run
 }
+COMMAND_KEYS = ("velocity_mps", "acceleration_mps2")
+
+
+def full_limits(limits: Mapping[str, float] | None) -> dict[str, float]:
+    """:data:`LIMITS` with the overrides ``limits``: giving ``velocity_mps`` or
+    ``acceleration_mps2`` without ``command_limits`` switches the command rules on (so the keys
+    keep their old meaning); ``command_limits`` is stored as 1.0 (on) or 0.0 (off)."""
+    over = dict(limits or {})
+    if "command_limits" not in over and any(k in over for k in COMMAND_KEYS):
+        over["command_limits"] = 1.0
+    out = {k: float(v) for k, v in dict(LIMITS, **over).items()}
+    out["command_limits"] = 1.0 if out["command_limits"] else 0.0
+    return out
 
 
 class IterationError(ToolkitError, ValueError):
@@ -68,6 +84,8 @@ class IterationSettings:
     weights : per-channel least-squares weights (sequence, or name -> weight with 1 for the
         others), positive and finite; stored as one float per channel
     limits : overrides of :data:`LIMITS`; stored as the complete dict of floats
+        (:func:`full_limits`: ``velocity_mps``/``acceleration_mps2`` given alone switch the
+        command rules on)
     taper_s : >= 0 and <= :data:`MAX_TAPER_S` s (default 1.0; 0 = off): the lead-in and lead-out
         added to the record, over which every drive and the target are tapered to rest (C2
         smoothstep); the metrics are computed on the target's span (see
@@ -92,7 +110,7 @@ class IterationSettings:
         bad_keys = set(self.limits or {}) - set(LIMITS)
         if bad_keys:
             raise IterationError(f"unknown limit(s) {', '.join(sorted(bad_keys))}; known: {', '.join(LIMITS)}")
-        put("limits", {k: float(v) for k, v in dict(LIMITS, **(self.limits or {})).items()})
+        put("limits", full_limits(self.limits))
         method = str(self.method).strip().lower()
         if method not in METHODS:
             raise IterationError(f"unknown method {method!r}; choose classic or improved")

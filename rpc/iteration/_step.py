@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from plant.channels import drive_channels
+from plant.channels import CORNERS, drive_channels
 from plant.signals import TimeHistory, resample_history
 
 from ._laws import LAWS
@@ -42,6 +42,8 @@ class RunSetup:
     inb: np.ndarray
     Yt: np.ndarray
     yt_band: np.ndarray                 # band-limited target on the test part
+    deliverable_velocity: np.ndarray | None = None   # m/s per corner, the valve at the static load
+    rated_force: float | None = None    # N: p_s x A (the actuator file)
     pad: int = 0                        # lead-in = lead-out samples (taper_s * fs)
     window: np.ndarray | None = None    # the taper of every drive and of the target (None: off)
     tcache: dict[str, Any] = field(default_factory=dict)
@@ -90,8 +92,20 @@ class StepOutcome:
 
 
 def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half_stroke: float,
-              rated_current: float) -> RunSetup:
-    """The run's fixed problem for a prepared target (see :func:`prepare_target`)."""
+              rated_current: float, rig: Any = None) -> RunSetup:
+    """The run's fixed problem for a prepared target (see :func:`prepare_target`); the physical
+    limits (deliverable velocity per corner, rated force) are ``rig``'s (an
+    :class:`innerloop.Rig`), or the shipped rig's when it is None."""
+    from innerloop.rig import rated_force
+
+    from ._metrics import default_deliverable_velocity
+
+    if rig is None:
+        from plant.parameters import default_actuator
+
+        vmax, fmax = default_deliverable_velocity(), rated_force(default_actuator())
+    else:
+        vmax, fmax = rig.deliverable_velocity(), rated_force(rig.actuator)
     fs = FS
     pad = int(round(cfg.taper_s * fs))
     n = target.n_samples + 2 * pad
@@ -104,7 +118,8 @@ def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half
     yt_band = np.fft.irfft(Yt, n=n, axis=1)[:, pad:n - pad]
     return RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
                     rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
-                    yt_band=yt_band, pad=pad, window=window)
+                    yt_band=yt_band, deliverable_velocity=np.asarray(vmax, float),
+                    rated_force=float(fmax), pad=pad, window=window)
 
 
 def played_drive(run: RunSetup, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -128,7 +143,8 @@ def check_next(run: RunSetup, U: np.ndarray, k: int) -> tuple[np.ndarray, dict[s
     (the drive is then neither played nor written).  With the taper off (``taper_s = 0``) the
     at-rest check is reported in ``chk['at_rest']`` but does not stop the run."""
     u, _ = played_drive(run, U)
-    chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits, require_rest=run.window is not None)
+    chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits, require_rest=run.window is not None,
+                      deliverable_velocity=run.deliverable_velocity)
     msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
     return u, chk, msg
 
@@ -156,20 +172,40 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     m = metrics(y_band[:, run.test], run.yt_band, chans, fs, run.cfg.band, run.tcache)
     saturated = bool(imax is not None and max(imax) >= 0.999 * rated_current)
     cur_ok = imax is None or max(imax) <= lims["current_fraction"] * rated_current * (1 + 1e-9)
+    fmax = out.meta.get("max_force_n")
+    f_lim = lims["force_fraction"] * run.rated_force if run.rated_force else None
+    force_ok = fmax is None or f_lim is None or max(fmax) <= f_lim * (1 + 1e-9)
     step = float(law.step)
     nxt = law.update(k, U, Y, E, m["mean_error_pct"])
     record = IterationRecord(
         iteration=k, **m, step=step, accepted=nxt.accepted,
         limits={kk: chk[kk] for kk in ("peak_position_m", "peak_velocity_mps", "peak_acceleration_mps2")},
         max_current_a=None if imax is None else [float(v) for v in imax],
-        current_saturated=saturated, step_next=nxt.step_next)
+        current_saturated=saturated, step_next=nxt.step_next,
+        max_force_n=None if fmax is None else [float(v) for v in fmax])
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
         line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
     line = f"iteration {k}: {line}{nxt.note}"
-    cur_msg = "" if cur_ok else (f"iteration {k}: valve current {max(imax) * 1e3:.2f} mA reached the rated "
-                                 f"{rated_current * 1e3:g} mA (saturated); stopped")
+    msgs = []
+    if not cur_ok:
+        j = int(np.argmax(imax))
+        msgs.append(f"iteration {k}: valve current {imax[j] * 1e3:.2f} mA at {CORNERS[j]}"
+                    f"{_at(out, 'max_current_time_s', j)} reached the rated {rated_current * 1e3:g} mA "
+                    f"(saturated); stopped")
+    if not force_ok:
+        j = int(np.argmax(fmax))
+        msgs.append(f"iteration {k}: actuator force {fmax[j] / 1e3:.1f} kN at {CORNERS[j]}"
+                    f"{_at(out, 'max_force_time_s', j)} beyond the rated "
+                    f"{lims['force_fraction']:g} x {run.rated_force / 1e3:.1f} kN; stopped")
+    cur_msg = "; ".join(msgs)
     return StepOutcome(record=record, U_next=nxt.U_next, accepted=nxt.accepted,
                        response=TimeHistory(y, fs, chans, run.target.units), line=line,
                        current_message=cur_msg,
-                       converged=bool(cur_ok and m["max_error_pct"] <= run.cfg.tol_pct))
+                       converged=bool(cur_ok and force_ok and m["max_error_pct"] <= run.cfg.tol_pct))
+
+
+def _at(out: TimeHistory, key: str, j: int) -> str:
+    """`` at t = ... s`` from ``out.meta[key][j]`` when the simulator gave it, else empty."""
+    t = out.meta.get(key)
+    return "" if t is None else f" at t = {float(t[j]):.4f} s"
