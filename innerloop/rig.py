@@ -34,7 +34,7 @@ from .references import reference_time_major
 from plant.errors import ToolkitError
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
-           "realistic_rig", "deliverable_velocity", "rated_force", "actuator_force"]
+           "realistic_rig", "deliverable_velocity", "default_deliverable_velocity", "rated_force", "actuator_force"]
 
 _STATUS_TEXT = {
     ph.STATUS_NAN: "the state became NaN/Inf",
@@ -68,6 +68,17 @@ def deliverable_velocity(actuator: ActuatorParameters, load_pressure) -> np.ndar
     dp = a.supply_pressure - a.return_pressure - np.abs(np.asarray(load_pressure, float))
     q = a.rated_flow * np.sqrt(np.maximum(dp, 0.0) / a.rated_pressure_drop)
     return q / max(a.area_bottom, a.area_top)
+
+
+_DEFAULT_VMAX: list[np.ndarray] = []
+
+
+def default_deliverable_velocity() -> np.ndarray:
+    """The shipped rig's deliverable velocity per corner (m/s, :meth:`Rig.deliverable_velocity`:
+    the shipped actuator's valve at the 12 m bus's static loads), computed once."""
+    if not _DEFAULT_VMAX:
+        _DEFAULT_VMAX.append(Rig(NLC.paper_road()).deliverable_velocity())
+    return _DEFAULT_VMAX[0]
 
 
 def rated_force(actuator: ActuatorParameters) -> float:

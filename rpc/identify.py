@@ -44,6 +44,8 @@ DEFAULT_RANDOM_DURATION = 60.0    # s
 DEFAULT_PERIOD = 4.0              # s, one multisine period (0.25 Hz resolution)
 STROKE_MARGIN = default_rig_settings().drive_limits.stroke_fraction   # data/rig.toml [drive_limits]
 VELOCITY_LIMIT = default_rig_settings().drive_limits.identification_velocity   # m/s, same place
+PLATE_VELOCITY_MARGIN = default_rig_settings().drive_limits.velocity_margin   # x deliverable velocity
+FORCE_FRACTION = default_rig_settings().drive_limits.force_fraction           # x rated force p_s A
 CURRENT_MARGIN = 0.95             # max |i| below 95 % of the rated 9 mA, or the drive is scaled
 SCALE_STEP = 0.7                  # factor applied per retry when a run hits a limit
 MAX_RETRIES = 4
@@ -161,21 +163,34 @@ def _make_excitation(kind: str, plan: ExcitationPlan, band, fs, seed, *, duratio
     raise IdentificationError(f"unknown excitation {kind!r}; choose 'random' or 'multisine'")
 
 
-def check_drive_limits(drive: TimeHistory, half_stroke: float) -> dict[str, Any]:
+def check_drive_limits(drive: TimeHistory, half_stroke: float,
+                       deliverable_velocity: Sequence[float] | None = None) -> dict[str, Any]:
     """Peak position and velocity of each drive against the limits (before playing).
 
     Velocity is the drive's first difference times ``fs`` (the quintic spline the rig plays is
-    within a few % of it below 50 Hz).  Returns the figures and ``scale`` (<= 1), the factor that
-    brings both within ``STROKE_MARGIN * half_stroke`` and ``VELOCITY_LIMIT``.
+    within a few % of it below 50 Hz).  The physical limits are the iteration's
+    (:func:`rpc.iteration.check_drive`): ``STROKE_MARGIN * half_stroke`` and ``velocity_margin``
+    x the velocity the valve can deliver at the static load (``deliverable_velocity``, m/s per
+    corner; default the shipped rig's).  On top, ``VELOCITY_LIMIT`` (0.5 m/s), the
+    identification's own rule: half the rated-flow velocity, so that the excitation stays in the
+    valve's linear range.  Returns the figures and ``scale`` (<= 1), the factor that brings the
+    drive within all of them.
     """
     from plant.drive import drive_peaks
+
+    from innerloop.rig import default_deliverable_velocity
 
     x = drive.data
     peak, vel, _ = drive_peaks(x, drive.fs)
     pos_lim = STROKE_MARGIN * half_stroke
-    scale = min(1.0, pos_lim / max(peak.max(), 1e-300), VELOCITY_LIMIT / max(vel.max(), 1e-300))
+    vmax = np.asarray(default_deliverable_velocity() if deliverable_velocity is None
+                      else deliverable_velocity, float) * np.ones(4)
+    plate_lim = PLATE_VELOCITY_MARGIN * vmax
+    scale = min(1.0, pos_lim / max(peak.max(), 1e-300), VELOCITY_LIMIT / max(vel.max(), 1e-300),
+                float(np.min(plate_lim / np.maximum(vel, 1e-300))))
     return {"peak_position_m": peak.tolist(), "peak_velocity_mps": vel.tolist(),
             "position_limit_m": pos_lim, "velocity_limit_mps": VELOCITY_LIMIT,
+            "plate_velocity_limit_mps": plate_lim.tolist(),
             "rms_m": np.sqrt(np.mean(x ** 2, axis=1)).tolist(), "scale": float(scale)}
 
 
@@ -346,7 +361,11 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
     ex = _make_excitation(excitation, plan, band, fs, seed, duration=duration if excitation == "random" else None,
                           period=duration if excitation == "multisine" else None,
                           n_realisations=n_realisations, n_periods=n_periods, n_transient=n_transient)
-    limits = check_drive_limits(ex.signal, act.half_stroke)
+    vmax = rig.deliverable_velocity()
+    from innerloop.rig import actuator_force, rated_force
+
+    f_rated = rated_force(act) * FORCE_FRACTION
+    limits = check_drive_limits(ex.signal, act.half_stroke, vmax)
     scale = limits["scale"]
     history: list[dict[str, Any]] = []
     if scale < 1.0:
@@ -372,6 +391,19 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
             say(f"{exc}; scaling the drive down to {scale:.3f}")
             continue
         imax = {n: float(np.max(np.abs(res.outputs[n]))) for n in i_names}
+        force = {c: np.abs(actuator_force(act, res.outputs[f"chamber_{c}_pb"], res.outputs[f"chamber_{c}_pt"]))
+                 for c in ("FL", "FR", "RR", "RL")}
+        c_f = max(force, key=lambda c: float(np.max(force[c])))
+        if float(np.max(force[c_f])) > f_rated:
+            t_f = float(np.argmax(force[c_f])) / res.outputs.fs
+            why = (f"actuator force {float(np.max(force[c_f])) / 1e3:.1f} kN at {c_f} at t = {t_f:.4f} s "
+                   f"beyond the rated {f_rated / 1e3:.1f} kN")
+            if attempt == MAX_RETRIES:
+                raise IdentificationError(f"rig limit even at scale {scale:.3g}: {why}")
+            scale *= SCALE_STEP
+            history.append({"scale": scale, "reason": why})
+            say(f"{why}; scaling the drive down to {scale:.3f}")
+            continue
         if max(imax.values()) > CURRENT_MARGIN * act.rated_current and attempt < MAX_RETRIES:
             scale *= SCALE_STEP
             history.append({"scale": scale, "reason": f"valve current {max(imax.values()) * 1e3:.2f} mA "
@@ -379,7 +411,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
             say(f"valve current near saturation; scaling the drive down to {scale:.3f}")
             continue
         break
-    final_limits = check_drive_limits(drive, act.half_stroke)
+    final_limits = check_drive_limits(drive, act.half_stroke, vmax)
     final_limits["scale"] = float(scale)
 
     out = res.responses(responses, fs, drive.n_samples)

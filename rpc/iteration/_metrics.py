@@ -10,22 +10,9 @@ from plant.channels import CORNERS
 
 from ._settings import LIMITS
 
-__all__ = ["check_drive", "default_deliverable_velocity", "metrics", "trac", "DAMAGE_EXPONENTS"]
+__all__ = ["check_drive", "metrics", "trac", "DAMAGE_EXPONENTS"]
 
 DAMAGE_EXPONENTS = (3, 5, 8)
-
-
-_DEFAULT_VMAX: list[np.ndarray] = []
-
-
-def default_deliverable_velocity() -> np.ndarray:
-    """The shipped rig's deliverable velocity per corner (m/s, :meth:`innerloop.Rig.deliverable_velocity`:
-    the actuator file's valve at the 12 m bus's static loads), computed once."""
-    if not _DEFAULT_VMAX:
-        from innerloop import NLC, Rig
-
-        _DEFAULT_VMAX.append(Rig(NLC.paper_road()).deliverable_velocity())
-    return _DEFAULT_VMAX[0]
 
 
 def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
@@ -46,6 +33,7 @@ def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
 
     ``ok`` is False when a check fails (the rest check only with ``require_rest``, the default);
     ``over`` names each failure: quantity, corner, value and limit."""
+    from innerloop.rig import default_deliverable_velocity
     from plant.drive import drive_peaks
 
     from ._settings import full_limits

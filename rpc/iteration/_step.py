@@ -96,9 +96,7 @@ def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half
     """The run's fixed problem for a prepared target (see :func:`prepare_target`); the physical
     limits (deliverable velocity per corner, rated force) are ``rig``'s (an
     :class:`innerloop.Rig`), or the shipped rig's when it is None."""
-    from innerloop.rig import rated_force
-
-    from ._metrics import default_deliverable_velocity
+    from innerloop.rig import default_deliverable_velocity, rated_force
 
     if rig is None:
         from plant.parameters import default_actuator
