@@ -295,6 +295,28 @@ class Rig:
         (:func:`deliverable_velocity` of the plant's actuator)."""
         return deliverable_velocity(self.actuator, self.static_load_pressure())
 
+    def plate_transfer(self, f: np.ndarray) -> np.ndarray | None:
+        """The inner loop's command -> plate transfer x_p/x_d (4, len(f)) as the check before
+        play estimates it, or None where the plate follows its command (NLC: the law feeds the
+        reference's derivatives forward, Eq 15-19, and tracks it).
+
+        PID + dp: the valve as a velocity source at the static load, ``v_p = K_v i`` with
+        ``K_v = v_max / i_rated`` (:meth:`deliverable_velocity`), under ``i = k_p e + k_i int e +
+        k_d de/dt``: ``x_p/x_d = K_v (k_d s^2 + k_p s + k_i) / ((1 + K_v k_d) s^2 + K_v k_p s +
+        K_v k_i)``.  The dp feedback and the load only lower the loop gain, so the estimate
+        overstates the plate's velocity above the loop's crossover (K_v k_p: 8 Hz rear, 47 Hz
+        front with the paper's gains)."""
+        if not isinstance(self.controller, PID):
+            return None
+        kv = self.deliverable_velocity() / self.actuator.rated_current
+        s = 2j * np.pi * np.asarray(f, float)[None, :]
+        c = self.controller
+        kp, ki, kd = (np.asarray(getattr(c, n), float)[:, None] for n in ("kp", "ki", "kd"))
+        k = kv[:, None]
+        num = k * (kd * s ** 2 + kp * s + ki)
+        den = (1 + k * kd) * s ** 2 + k * kp * s + k * ki
+        return np.where(np.abs(den) > 0, num / np.where(np.abs(den) > 0, den, 1.0), 1.0)
+
     def _initial_controller_state(self, eq: RigEquilibrium) -> np.ndarray:
         acts = [eq.y[ph.ACT0 + ph.N_ACT * j: ph.ACT0 + ph.N_ACT * (j + 1)] for j in range(4)]
         return initial_controller_state(self.controller, eq.current, acts, self._act.i_off)

@@ -113,3 +113,23 @@ def test_simulator_stops_name_quantity_corner_and_time(status, code, value, word
     stand_in = LinearRig()
     res = iterate(_sine_target(stand_in, 0, 1e-3), frf=stand_in.frf(), simulate=stops, **STAND_IN)
     assert not res.limits_ok and all(w in res.message for w in words)
+
+
+def test_pid_plate_velocity_is_the_drive_through_the_loop():
+    """PID + dp: the plate lags its command above the loop's crossover (8 Hz rear), so a 20 Hz
+    command of 1.7 m/s at RR asks the valve for far less plate velocity: it is played."""
+    from innerloop import PID
+
+    pid = Rig(PID.paper_road())
+    H = np.abs(pid.plate_transfer(np.array([1.0, 20.0])))
+    assert H[2, 0] == pytest.approx(1.0, abs=0.05) and H[2, 1] < 0.45
+    assert Rig(NLC.paper_road()).plate_transfer(np.array([1.0])) is None
+    rig = LinearRig()
+    target = _sine_target(rig, 2, 0.0135, freq=20.0)
+    res = iterate(target, frf=rig.frf(), simulate=rig, controller=pid, max_iter=1)
+    assert rig.calls == 1 and res.limits_ok, res.message
+    lim = res.records[0].limits
+    assert lim["peak_velocity_mps"][2] > 1.6 and lim["peak_plate_velocity_mps"][2] < 0.8
+    rig = LinearRig()
+    nlc = iterate(target, frf=rig.frf(), simulate=rig, controller=Rig(NLC.paper_road()), max_iter=1)
+    assert rig.calls == 0 and "plate velocity RR 1.7" in nlc.message

@@ -17,15 +17,18 @@ DAMAGE_EXPONENTS = (3, 5, 8)
 
 def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
                 limits: Mapping[str, float] | None = None, *, require_rest: bool = True,
-                deliverable_velocity: Sequence[float] | None = None) -> dict[str, Any]:
+                deliverable_velocity: Sequence[float] | None = None,
+                plate_transfer: Any = None) -> dict[str, Any]:
     """The checks of a drive (4, n) before it is played, against ``limits`` (default
     :data:`LIMITS`, :func:`full_limits`):
 
     * peak |x_d| <= ``stroke_fraction`` x ``half_stroke``;
-    * peak |dx_d/dt| (first difference x fs) <= ``velocity_margin`` x ``deliverable_velocity``
-      (m/s per corner: what the valve delivers at full current at the static load,
-      :func:`innerloop.rig.deliverable_velocity`; default the shipped rig's,
-      :func:`default_deliverable_velocity`);
+    * the plate's peak velocity (first difference x fs of the plate motion the drive asks for)
+      <= ``velocity_margin`` x ``deliverable_velocity`` (m/s per corner: what the valve delivers
+      at full current at the static load, :func:`innerloop.rig.deliverable_velocity`; default
+      the shipped rig's).  The plate motion is the drive itself, or the drive through
+      ``plate_transfer(f) -> (4, nf)`` x_p/x_d (:meth:`innerloop.Rig.plate_transfer`, PID + dp)
+      when it is given and not None;
     * with ``command_limits`` on (an option, off by default): the command's peak velocity and
       acceleration against ``velocity_mps`` and ``acceleration_mps2``;
     * whether it starts and ends at rest (``at_rest``: |x|, |x'|, |x''| at the first and last
@@ -44,6 +47,12 @@ def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
     vmax = np.asarray(default_deliverable_velocity() if deliverable_velocity is None
                       else deliverable_velocity, float) * np.ones(4)
     vlim = L["velocity_margin"] * vmax
+    H = None if plate_transfer is None else plate_transfer(np.fft.rfftfreq(drive.shape[1], 1 / fs))
+    if H is None:
+        vplate = vel
+    else:
+        xp = np.fft.irfft(np.fft.rfft(drive, axis=1) * H, n=drive.shape[1], axis=1)
+        vplate = drive_peaks(xp, fs)[1]
     command = bool(L["command_limits"])
     lim = {"position_m": L["stroke_fraction"] * half_stroke,
            "plate_velocity_mps": vlim.tolist(), "deliverable_velocity_mps": vmax.tolist(),
@@ -53,7 +62,7 @@ def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
     for c, v in zip(CORNERS, pos):
         if v > lim["position_m"]:
             over.append(f"position {c} {v:.4g} > {lim['position_m']:.4g} m")
-    for c, v, vl, vm in zip(CORNERS, vel, vlim, vmax):
+    for c, v, vl, vm in zip(CORNERS, vplate, vlim, vmax):
         if v > vl:
             over.append(f"plate velocity {c} {v:.4g} > {vl:.4g} m/s ({L['velocity_margin']:g} x "
                         f"{vm:.4g} m/s the valve can deliver at the static load)")
@@ -67,7 +76,8 @@ def check_drive(drive: np.ndarray, fs: float, half_stroke: float,
     if require_rest:
         over += rest["over"]
     return {"peak_position_m": pos.tolist(), "peak_velocity_mps": vel.tolist(),
-            "peak_acceleration_mps2": acc.tolist(), "limits": lim, "at_rest": rest,
+            "peak_acceleration_mps2": acc.tolist(), "peak_plate_velocity_mps": np.asarray(vplate).tolist(),
+            "limits": lim, "at_rest": rest,
             "ok": not over, "over": over}
 
 

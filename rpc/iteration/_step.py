@@ -44,6 +44,7 @@ class RunSetup:
     yt_band: np.ndarray                 # band-limited target on the test part
     deliverable_velocity: np.ndarray | None = None   # m/s per corner, the valve at the static load
     rated_force: float | None = None    # N: p_s x A (the actuator file)
+    plate_transfer: Any = None          # f -> (4, nf) x_p/x_d of the inner loop, or None (plate = drive)
     pad: int = 0                        # lead-in = lead-out samples (taper_s * fs)
     window: np.ndarray | None = None    # the taper of every drive and of the target (None: off)
     tcache: dict[str, Any] = field(default_factory=dict)
@@ -101,9 +102,9 @@ def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half
     if rig is None:
         from plant.parameters import default_actuator
 
-        vmax, fmax = default_deliverable_velocity(), rated_force(default_actuator())
+        vmax, fmax, transfer = default_deliverable_velocity(), rated_force(default_actuator()), None
     else:
-        vmax, fmax = rig.deliverable_velocity(), rated_force(rig.actuator)
+        vmax, fmax, transfer = rig.deliverable_velocity(), rated_force(rig.actuator), rig.plate_transfer
     fs = FS
     pad = int(round(cfg.taper_s * fs))
     n = target.n_samples + 2 * pad
@@ -117,7 +118,7 @@ def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half
     return RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
                     rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
                     yt_band=yt_band, deliverable_velocity=np.asarray(vmax, float),
-                    rated_force=float(fmax), pad=pad, window=window)
+                    rated_force=float(fmax), plate_transfer=transfer, pad=pad, window=window)
 
 
 def played_drive(run: RunSetup, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,7 +143,7 @@ def check_next(run: RunSetup, U: np.ndarray, k: int) -> tuple[np.ndarray, dict[s
     at-rest check is reported in ``chk['at_rest']`` but does not stop the run."""
     u, _ = played_drive(run, U)
     chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits, require_rest=run.window is not None,
-                      deliverable_velocity=run.deliverable_velocity)
+                      deliverable_velocity=run.deliverable_velocity, plate_transfer=run.plate_transfer)
     msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
     return u, chk, msg
 
@@ -177,7 +178,8 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     nxt = law.update(k, U, Y, E, m["mean_error_pct"])
     record = IterationRecord(
         iteration=k, **m, step=step, accepted=nxt.accepted,
-        limits={kk: chk[kk] for kk in ("peak_position_m", "peak_velocity_mps", "peak_acceleration_mps2")},
+        limits={kk: chk[kk] for kk in ("peak_position_m", "peak_velocity_mps", "peak_acceleration_mps2",
+                                        "peak_plate_velocity_mps")},
         max_current_a=None if imax is None else [float(v) for v in imax],
         current_saturated=saturated, step_next=nxt.step_next,
         max_force_n=None if fmax is None else [float(v) for v in fmax])
