@@ -8,7 +8,6 @@ import numpy as np
 
 from plant.channels import CORNERS
 
-from ._settings import LIMITS
 
 __all__ = ["check_drive", "metrics", "trac", "DAMAGE_EXPONENTS"]
 
