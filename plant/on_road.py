@@ -43,6 +43,16 @@ class RoadResult:
     liftoff_time: np.ndarray
 
 
+
+def _check_wheel_data(data: np.ndarray) -> None:
+    """Refuse wheel inputs that are not (4, n >= 6) finite heights (SignalError)."""
+    if data.ndim != 2 or data.shape[0] != 4:
+        raise SignalError(f"wheel inputs must have shape (4, n_samples), got {data.shape}")
+    if data.shape[1] < 6:
+        raise SignalError(f"wheel inputs have {data.shape[1]} samples; at least 6 are needed")
+    if not np.all(np.isfinite(data)):
+        raise SignalError("wheel inputs hold NaN or Inf samples")
+
 def simulate_road(wheel_inputs: TimeHistory | np.ndarray, *, fs: float | None = None,
                   bus: BusParameters | None = None, fs_sim: float | None = None) -> RoadResult:
     """Run the bus on four wheel-input profiles.
@@ -68,12 +78,7 @@ def simulate_road(wheel_inputs: TimeHistory | np.ndarray, *, fs: float | None = 
         if fs is None:
             raise SignalError("an array of wheel inputs needs fs")
         data, fs_in, meta = np.asarray(wheel_inputs, float), float(fs), {}
-    if data.ndim != 2 or data.shape[0] != 4:
-        raise SignalError(f"wheel inputs must have shape (4, n_samples), got {data.shape}")
-    if data.shape[1] < 6:
-        raise SignalError(f"wheel inputs have {data.shape[1]} samples; at least 6 are needed")
-    if not np.all(np.isfinite(data)):
-        raise SignalError("wheel inputs hold NaN or Inf samples")
+    _check_wheel_data(data)
     bus = bus or default_bus()
     fs_sim = float(fs_sim or default_rig_settings().control_rate)
     h = 1.0 / fs_sim
@@ -129,12 +134,7 @@ def simulate_road_segments(wheel_inputs: TimeHistory, *, bus: BusParameters | No
     from .drive import _eval_taylor, quintic_taylor
 
     data, fs_in = wheel_inputs.data, wheel_inputs.fs
-    if data.ndim != 2 or data.shape[0] != 4:
-        raise SignalError(f"wheel inputs must have shape (4, n_samples), got {data.shape}")
-    if data.shape[1] < 6:
-        raise SignalError(f"wheel inputs have {data.shape[1]} samples; at least 6 are needed")
-    if not np.all(np.isfinite(data)):
-        raise SignalError("wheel inputs hold NaN or Inf samples")
+    _check_wheel_data(data)
     bus = bus or default_bus()
     fs_sim = float(fs_sim or default_rig_settings().control_rate)
     h = 1.0 / fs_sim
