@@ -378,8 +378,8 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     from .io import read_run, write_timehistory_any
     from .iteration import IterationRecord, IterationSettings, prepare_target
     from .iteration._lines import record_frf
-    from .iteration._loop import (_result, check_resumable, converged_message,
-                                  not_converged_message)
+    from .iteration._fingerprint import check_resume_settings
+    from .iteration._loop import _result, converged_message, not_converged_message
     from .iteration._state import load_state, save_state
     from .iteration._step import check_next, drive_history, measure_step, setup_run
 
@@ -428,7 +428,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
         # SHA-256 below makes sure it is the same campaign
         ext["directory"] = str(directory)
         st, saved, hist, drive_th, resp_th = load_state(state_path)
-        check_resumable(saved, settings_rec)
+        check_resume_settings(saved, settings_rec, state_path)
         saved_t = run_file.signals.get("target")
         if saved_t is None or saved_t.data.shape != yt.data.shape or not np.array_equal(saved_t.data, yt.data):
             raise ExternalError(f"the target differs from the one {state_path} was started with")

@@ -19,11 +19,13 @@ import numpy as np
 
 from ._settings import IterationError
 
-__all__ = ["input_fingerprint", "frf_sha256", "check_resume", "nothing_to_resume"]
+__all__ = ["input_fingerprint", "frf_sha256", "check_resume", "check_resume_settings",
+           "nothing_to_resume", "RESUME_KEYS"]
 
 # the settings a resumed run must share with the saved one (max_iter may grow)
 RESUME_KEYS = ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "weights",
-               "n_samples", "fs", "limits", "half_stroke_m", "rated_current_a")
+               "taper_s", "n_samples", "fs", "limits", "half_stroke_m", "rated_current_a")
+_RESUME_DEFAULTS = {"taper_s": 0.0}      # run files written before the taper had none
 
 
 def _sha(*parts: Any) -> str:
@@ -89,18 +91,28 @@ def input_fingerprint(target: Any, frf: Any, rig: Any, controller: str, half_str
             "rig_sha256": _rig_sha256(rig, controller, half_stroke, rated_current)}
 
 
-def check_resume(saved: Mapping[str, Any], current: Mapping[str, Any], path: str | Path | None) -> None:
-    """Refuse to resume ``path`` with inputs or settings other than those it was made from."""
-    where = f"cannot resume {path}"
+def check_resume_settings(saved: Mapping[str, Any], current: Mapping[str, Any],
+                          path: str | Path | None) -> None:
+    """Refuse to continue the run file ``path`` whose settings (:data:`RESUME_KEYS`) differ from
+    this run's; the one check the simulated and the external loop share."""
     for key in RESUME_KEYS:
-        a, b = saved.get(key), current.get(key)
+        a, b = saved.get(key, _RESUME_DEFAULTS.get(key)), current.get(key)
         if key in ("weights", "limits", "band_hz") and a is not None and b is not None:
             same = json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
         else:
             same = a == b
         if not same:
-            raise IterationError(f"{where}: it was made with {key}={a!r}, this run has {b!r}; use "
-                                 f"the same options, or start a new run (another -o, or --force)")
+            hint = " (give the same --taper)" if key in ("taper_s", "n_samples") else ""
+            raise IterationError(f"cannot resume {path}: it was made with {key}={a!r}, this run has "
+                                 f"{b!r}{hint}; use the same options, or start a new run (another -o, "
+                                 f"or --force)")
+
+
+def check_resume(saved: Mapping[str, Any], current: Mapping[str, Any], path: str | Path | None) -> None:
+    """Refuse to resume ``path`` with settings or inputs (target, FRF, rig) other than those it
+    was made from."""
+    check_resume_settings(saved, current, path)
+    where = f"cannot resume {path}"
     rec, cur = saved.get("inputs"), current.get("inputs") or {}
     if not isinstance(rec, Mapping):
         raise IterationError(f"{where}: the file records no fingerprint of its target, FRF and rig "

@@ -21,7 +21,7 @@ from ._target import prepare_target
 if TYPE_CHECKING:
     from ..targets import Target
 
-__all__ = ["iterate", "check_resumable", "converged_message", "not_converged_message", "RESUME_KEYS"]
+__all__ = ["iterate", "converged_message", "not_converged_message"]
 
 Progress = Callable[[str], None]
 
@@ -128,7 +128,6 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         if state_path is None or not Path(state_path).exists():
             raise IterationError(f"nothing to resume: {state_path} does not exist")
         st, saved, hist, drive_th, resp_th = load_state(state_path)
-        check_resumable(saved, settings_rec)
         check_resume(saved, settings_rec, state_path)
         records = [IterationRecord.from_dict(h) for h in hist]
         law = Law.from_state(st, weights=w, band_lines=inb)
@@ -201,20 +200,6 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         save(done=True)
     return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message, chans,
                    t_start, run)
-
-
-RESUME_KEYS = ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "taper_s", "n_samples")
-_RESUME_DEFAULTS = {"taper_s": 0.0}      # run files written before the taper had none
-
-
-def check_resumable(saved: Mapping[str, Any], settings_rec: Mapping[str, Any]) -> None:
-    """Refuse to continue a run file whose settings differ in what changes the result."""
-    for key in RESUME_KEYS:
-        have = saved.get(key, _RESUME_DEFAULTS.get(key))
-        if have != settings_rec[key]:
-            hint = " (give the same --taper)" if key in ("taper_s", "n_samples") else ""
-            raise IterationError(f"cannot resume: the state file has {key}={have!r}, "
-                                 f"this run {settings_rec[key]!r}{hint}")
 
 
 def converged_message(k: int, record: IterationRecord, cfg: IterationSettings) -> str:
