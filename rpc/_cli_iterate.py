@@ -135,10 +135,10 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         summary["drive_file"] = None
         if res.drive is not None:
             from .drivefile import drive_check_record, write_drive_file
-            from plant.parameters import default_actuator
 
-            hs = default_actuator().half_stroke
-            check = drive_check_record(res.drive, hs, settings.limits, iteration=_best_iteration(res),
+            # checked against the stroke of the rig that played it (the iteration's own)
+            check = drive_check_record(res.drive, res.meta["half_stroke_m"], settings.limits,
+                                       iteration=_best_iteration(res),
                                        taper_s=settings.taper_s,
                                        error_window_s=res.meta.get("error_window_s"))
             summary["drive_file"] = str(write_drive_file(drive_path, res.drive, check, force=True))
@@ -152,10 +152,10 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             for ch, e in h["error_pct"].items():
                 d = h["damage_ratio"][ch]
                 tr = (h.get("trac") or {}).get(ch)
-            click.echo(f"  {ch:<18} rms error {e:6.2f} %, PSD error {h['psd_error_pct'][ch]:6.2f} %, "
-                       f"peak {h['peak_error_pct'][ch]:+6.2f} %, "
-                       + ("TRAC n/a, " if tr is None else f"TRAC {tr:.5f}, ")
-                       + f"damage ratio m3/5/8 {d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}")
+                click.echo(f"  {ch:<18} rms error {e:6.2f} %, PSD error {h['psd_error_pct'][ch]:6.2f} %, "
+                           f"peak {h['peak_error_pct'][ch]:+6.2f} %, "
+                           + ("TRAC n/a, " if tr is None else f"TRAC {tr:.5f}, ")
+                           + f"damage ratio m3/5/8 {d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}")
             win = res.meta.get("error_window_s")
             if win is not None:
                 click.echo(f"  error measured on {win[0]:.3f}-{win[1]:.3f} s of the drive played "

@@ -141,6 +141,8 @@ def test_iterate_cli_drive_option(tmp_path):
                                     str(tmp_path / "d.drv"), "-o", str(tmp_path / "run.h5"), "--tol", "5%"])
     assert res.exit_code == 0, res.output
     assert "TRAC" in res.output and "error measured on 1.000-" in res.output and "at rest" in res.output
+    for ch in SPINDLE_CHANNELS:                      # the summary has a line per channel
+        assert sum(line.startswith(f"  {ch} ") for line in res.output.splitlines()) == 1, ch
     d = read_timehistory_any(tmp_path / "d.drv")
     assert at_rest(d.data, d.fs)["ok"]
     chk = read_drive_check(tmp_path / "d.drv")
