@@ -148,6 +148,24 @@ class TimeHistory:
                            sum((h.units for h in histories), ()), histories[0].t0, meta)
 
 
+def _rational_factor(fs_in: float, fs_out: float) -> tuple[int, int]:
+    """(up, down) with fs_out / fs_in = up / down, down <= 1000; SignalError otherwise."""
+    from fractions import Fraction
+
+    frac = Fraction(fs_out / fs_in).limit_denominator(1000)
+    if frac <= 0 or abs(float(frac) - fs_out / fs_in) > 1e-9:
+        raise SignalError(f"cannot resample {fs_in:g} Hz to {fs_out:g} Hz with a rational factor")
+    return frac.numerator, frac.denominator
+
+
+def _resample_poly(x: np.ndarray, up: int, down: int) -> np.ndarray:
+    """The toolkit's resampling of (n_channels, n) along time: scipy's polyphase FIR, Kaiser
+    window beta 8, the record's ends padded with the line through them."""
+    from scipy import signal
+
+    return signal.resample_poly(x, up, down, axis=1, window=("kaiser", 8.0), padtype="line")
+
+
 def resample_history(th: TimeHistory, fs: float) -> TimeHistory:
     """``th`` resampled to ``fs`` Hz by a zero-phase polyphase FIR (scipy ``resample_poly``).
 
@@ -155,15 +173,8 @@ def resample_history(th: TimeHistory, fs: float) -> TimeHistory:
     cut-off at the lower Nyquist frequency; e.g. 5000 Hz -> 1024 Hz (factor 128/625).  The ratio must
     be rational with a denominator up to 1000.
     """
-    from fractions import Fraction
-
-    from scipy import signal
-
-    frac = Fraction(fs / th.fs).limit_denominator(1000)
-    if frac <= 0 or abs(float(frac) - fs / th.fs) > 1e-9:
-        raise SignalError(f"cannot resample {th.fs:g} Hz to {fs:g} Hz with a rational factor")
-    data = signal.resample_poly(th.data, frac.numerator, frac.denominator, axis=1,
-                                window=("kaiser", 8.0), padtype="line")
+    up, down = _rational_factor(th.fs, fs)
+    data = _resample_poly(th.data, up, down)
     meta = dict(th.meta)
     meta["resampled_from_hz"] = th.fs
     return TimeHistory(data, fs, th.names, th.units, th.t0, meta)
@@ -185,12 +196,7 @@ class StreamResampler:
     """
 
     def __init__(self, fs_in: float, fs_out: float, n_channels: int, *, piece: int = 50):
-        from fractions import Fraction
-
-        frac = Fraction(fs_out / fs_in).limit_denominator(1000)
-        if frac <= 0 or abs(float(frac) - fs_out / fs_in) > 1e-9:
-            raise SignalError(f"cannot resample {fs_in:g} Hz to {fs_out:g} Hz with a rational factor")
-        self.up, self.down = frac.numerator, frac.denominator
+        self.up, self.down = _rational_factor(fs_in, fs_out)
         half = 10 * max(self.up, self.down) / self.up            # filter half length, input samples
         self.context = self.down * int(np.ceil((2 * half + 8) / self.down))
         self.piece = self.down * max(1, int(piece))               # input samples per piece
@@ -204,10 +210,7 @@ class StreamResampler:
         self._n = 0
 
     def _resample(self, x: np.ndarray) -> np.ndarray:
-        from scipy import signal
-
-        return signal.resample_poly(x, self.up, self.down, axis=1, window=("kaiser", 8.0),
-                                    padtype="line")
+        return _resample_poly(x, self.up, self.down)
 
     def _take(self, a: int, b: int) -> np.ndarray:
         """Input samples [a, b) from the buffer."""
