@@ -13,6 +13,7 @@ the samples recorded up to then.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -70,15 +71,15 @@ def deliverable_velocity(actuator: ActuatorParameters, load_pressure) -> np.ndar
     return q / max(a.area_bottom, a.area_top)
 
 
-_DEFAULT_VMAX: list[np.ndarray] = []
+@functools.lru_cache(maxsize=1)
+def _default_deliverable_velocity() -> tuple[float, ...]:
+    return tuple(Rig(NLC.paper_road()).deliverable_velocity().tolist())
 
 
 def default_deliverable_velocity() -> np.ndarray:
     """The shipped rig's deliverable velocity per corner (m/s, :meth:`Rig.deliverable_velocity`:
     the shipped actuator's valve at the 12 m bus's static loads), computed once."""
-    if not _DEFAULT_VMAX:
-        _DEFAULT_VMAX.append(Rig(NLC.paper_road()).deliverable_velocity())
-    return _DEFAULT_VMAX[0]
+    return np.array(_default_deliverable_velocity())     # a fresh array: the cache stays intact
 
 
 def rated_force(actuator: ActuatorParameters) -> float:
