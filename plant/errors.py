@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import pickle
 
-__all__ = ["ToolkitError", "InputError"]
+__all__ = ["ToolkitError", "InputError", "one_line"]
 
 
 def _rebuild(cls: type, args: tuple, state: dict) -> "ToolkitError":
@@ -34,6 +34,12 @@ def _picklable(value: object) -> object:
         if isinstance(value, BaseException):
             return RuntimeError(f"{type(value).__name__}: {value}")
         return repr(value)
+
+
+def one_line(text: object) -> str:
+    """``text`` with every run of whitespace (newlines included) collapsed to one space: how an
+    error is shown, on one line."""
+    return " ".join(str(text).split())
 
 
 class ToolkitError(Exception):

@@ -10,6 +10,8 @@ from typing import NoReturn
 
 import click
 
+from plant.errors import one_line
+
 __all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED", "EXIT_WAITING",
            "EXIT_INTERRUPTED"]
 
@@ -32,13 +34,11 @@ _RESUME_HINT = {
 _TMP_NAME = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{6,}\.(tmp|old)$")
 
 
-def _one_line(message: object) -> str:
-    return " ".join(str(message).split())
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
     """One clear line on stderr (``rpc: error: ...``) and exit ``code``; never a traceback."""
-    line = _one_line(message)
+    line = one_line(message)
     ctx = click.get_current_context(silent=True)
     if ctx is not None:
         ctx.meta[_META_ERROR] = line
@@ -107,9 +107,7 @@ class ToolkitGroup(click.Group):
             logging.disable(level)
             warnings.filters[:] = filters
         ctx.call_on_close(restore)
-        ctx.meta[_META_ERROR] = _one_line(message)
-        click.echo("rpc: error: " + _one_line(message), err=True)
-        raise SystemExit(code)
+        fail(message, code)
 
     def _wants_json(self, ctx: click.Context) -> bool:
         _, rest = ctx.meta.get(_META_ARGS, (None, []))
@@ -126,7 +124,7 @@ class ToolkitGroup(click.Group):
             raise
         except click.ClickException as exc:       # usage errors: click prints them (exit 2)
             if self._wants_json(ctx):
-                click.echo(json.dumps({"error": _one_line(exc.format_message()),
+                click.echo(json.dumps({"error": one_line(exc.format_message()),
                                        "exit_code": exc.exit_code}))
             raise
 
@@ -157,10 +155,10 @@ class ToolkitGroup(click.Group):
             self._fail(ctx, "out of memory: the run is too large for this machine (shorten the "
                             "road, target or record)", EXIT_ERROR)
         except BrokenProcessPool as exc:
-            self._fail(ctx, f"a worker process died ({_one_line(exc) or 'killed'}); the machine may "
+            self._fail(ctx, f"a worker process died ({one_line(exc) or 'killed'}); the machine may "
                             f"be out of memory: run with --jobs 1 to see the error", EXIT_ERROR)
         except Exception as exc:  # noqa: BLE001 - never a traceback on the command line
             if os.environ.get("RPC_TRACEBACK"):
                 raise
-            self._fail(ctx, f"internal error: {type(exc).__name__}: {_one_line(exc)} (set "
+            self._fail(ctx, f"internal error: {type(exc).__name__}: {one_line(exc)} (set "
                             f"RPC_TRACEBACK=1 to see where)", EXIT_ERROR)

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 
 from plant.channels import CORNERS
-from plant.errors import ToolkitError
+from plant.errors import ToolkitError, one_line
 
 if TYPE_CHECKING:
     from innerloop import Rig
@@ -54,7 +54,7 @@ class PointError(ToolkitError, RuntimeError):
     def __init__(self, stage: str, cause: BaseException):
         self.stage = stage
         self.cause = cause
-        super().__init__(f"{stage}: {' '.join(str(cause).split())}")
+        super().__init__(f"{stage}: {one_line(cause)}")
 
 
 # -- figures of merit (pure functions of a run's numbers) --------------------------------------

@@ -40,7 +40,7 @@ from plant.units import IN_PER_MILE_PER_M_PER_KM
 from .iteration import IterationError, IterationSettings
 
 from ._json import jsonable
-from plant.errors import ToolkitError
+from plant.errors import ToolkitError, one_line
 
 __all__ = ["StudyError", "StudySpec", "StudyResult", "load_study", "parse_study", "run_point",
            "run_study", "read_results", "point_key", "RESULTS_FILE", "RESULTS_KIND"]
@@ -426,7 +426,7 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
         row["message"] = str(exc)
     except (RigLimitError, EquilibriumError, RoadSimulationError) as exc:
         row["status"] = "failed"
-        row["message"] = f"{stage}: {' '.join(str(exc).split())}"
+        row["message"] = f"{stage}: {one_line(exc)}"
     row["run_time_s"] = time.perf_counter() - t0
     return jsonable(row)
 
@@ -447,7 +447,7 @@ def read_results(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
     try:
         run = read_run(p)
     except (ValueError, OSError) as exc:
-        raise StudyError(f"{p}: cannot read the results table: {' '.join(str(exc).split())}") from None
+        raise StudyError(f"{p}: cannot read the results table: {one_line(exc)}") from None
     if run.meta.get("kind") != RESULTS_KIND:
         raise StudyError(f"{p}: not a study results table (kind {run.meta.get('kind')!r})")
     return {r["key"]: r for r in run.meta.get("rows", [])}

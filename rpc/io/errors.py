@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import os
 from typing import Union
-from plant.errors import ToolkitError
+from plant.errors import ToolkitError, one_line
 
 __all__ = [
     "FileFormatError",
@@ -42,9 +42,7 @@ __all__ = [
 PathLike = Union[str, "os.PathLike[str]"]
 
 
-def _one_line(text: str) -> str:
-    """Collapse whitespace runs containing newlines so a message stays on one line."""
-    return " ".join(str(text).split())
+_one_line = one_line     # every whitespace run, newlines included, becomes one space
 
 
 class FileFormatError(ToolkitError, ValueError):
