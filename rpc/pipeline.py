@@ -213,7 +213,7 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
     from dataclasses import replace
 
     from .identify import identify_rig, write_identification
-    from .iteration import iterate, prepare_target
+    from .iteration import FS, iterate
 
     say = progress or (lambda m: None)
     band = settings.band
@@ -230,7 +230,7 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
     frf_path = None
     if frf_file is not None:
         frf_path, _ = write_identification(ident, frf_file, force=True, plots=False)
-    fs = prepare_target(target.responses).fs
+    fs = FS                       # the iteration's rate: it brings every target to it
     road = None
     if target.wheel_inputs is not None and target.wheel_inputs.fs == fs:
         road = target.wheel_inputs.data
