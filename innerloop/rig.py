@@ -14,7 +14,7 @@ the samples recorded up to then.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -30,12 +30,12 @@ from plant.imperfections import (ACC_CHANNEL_UNIT, RigImperfections, actuator_at
 
 from ._kernel import run_rig
 from ._laws import N_CTRL_STATE, nlc_terms
-from .controllers import NLC, PID, Controller, OpenLoop
+from .controllers import NLC, PID, Controller, OpenLoop, controller_from_name
 from .references import reference_time_major
 from plant.errors import ToolkitError
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
-           "realistic_rig", "deliverable_velocity", "default_deliverable_velocity", "rated_force", "actuator_force"]
+           "realistic_rig", "rig_controller", "RIG_NAMES", "deliverable_velocity", "default_deliverable_velocity", "rated_force", "actuator_force"]
 
 _STATUS_TEXT = {
     ph.STATUS_NAN: "the state became NaN/Inf",
@@ -215,6 +215,8 @@ class Rig:
         if imp is not None:
             if imp.leakage:
                 self.actuator = self.actuator.replace(leakage_coefficient=imp.leakage_coefficient)
+            if imp.null_leakage:
+                self.actuator = self.actuator.replace(valve_underlap=imp.valve_underlap(self.actuator))
             if imp.spool:
                 self.actuator = self.actuator.replace(
                     spool_dynamics=True, spool_natural_frequency=imp.spool_natural_frequency,
@@ -472,15 +474,49 @@ class Rig:
         return nlc_terms(y[b + 1], y[b + 2], y[b + 3], cb, ct, phib, phit, dfl, dff, self._act)
 
 
-def realistic_rig(controller: Controller, imperfections: RigImperfections | None = None, **kwargs) -> Rig:
-    """The realistic rig (``data/realistic.toml`` unless ``imperfections`` is given)."""
-    return Rig(controller, imperfections=imperfections or default_imperfections(), **kwargs)
+def realistic_rig(controller: Controller | str, imperfections: RigImperfections | None = None,
+                  **kwargs) -> Rig:
+    """The realistic rig (``data/realistic.toml`` unless ``imperfections`` is given).
+
+    ``controller`` by name (``"nlc"``, ``"pid"``) takes the realistic rig's tuning
+    (:func:`rig_controller`).  An NLC believes the ``[nlc_model]`` actuator (nameplate errors)
+    unless ``nlc_model`` is passed.
+    """
+    imp = imperfections or default_imperfections()
+    if isinstance(controller, str):
+        controller = rig_controller(controller, "realistic", imp)
+    if isinstance(controller, NLC) and "nlc_model" not in kwargs:
+        kwargs["nlc_model"] = imp.nlc_model_actuator(kwargs.get("actuator") or default_actuator())
+    return Rig(controller, imperfections=imp, **kwargs)
 
 
-def make_rig(controller: Controller, rig: str = "ideal", **kwargs) -> Rig:
-    """``Rig`` by name: ``"ideal"`` (the model as the paper states it) or ``"realistic"``."""
+RIG_NAMES = ("ideal", "realistic")
+
+
+def rig_controller(name: str, rig: str = "ideal", imperfections: RigImperfections | None = None
+                   ) -> Controller:
+    """The inner loop ``name`` (``"nlc"`` or ``"pid"``) as rig ``rig`` runs it.
+
+    ``"ideal"``: the paper's road-test tuning (data/rig.toml).  ``"realistic"``: the NLC with the
+    poles designed for the valve and the delay (``[nlc] poles``, :mod:`innerloop.nlc_design`), the
+    PID + Delta-p with the paper's gains and K_dp read in ``[pid] kdp_unit`` (data/realistic.toml).
+    """
+    ctrl = controller_from_name(name)
     if rig == "ideal":
-        return Rig(controller, **kwargs)
+        return ctrl
+    if rig != "realistic":
+        raise ParameterError(f"unknown rig {rig!r}; choose ideal or realistic")
+    imp = imperfections or default_imperfections()
+    if isinstance(ctrl, NLC):
+        return NLC(imp.nlc_poles)
+    return replace(ctrl, kdp=tuple(k * imp.pid_kdp_factor for k in ctrl.kdp))
+
+
+def make_rig(controller: Controller | str, rig: str = "ideal", **kwargs) -> Rig:
+    """``Rig`` by name: ``"ideal"`` (the model as the paper states it) or ``"realistic"``;
+    ``controller`` an object or a name (then tuned for that rig, :func:`rig_controller`)."""
+    if rig == "ideal":
+        return Rig(controller_from_name(controller) if isinstance(controller, str) else controller, **kwargs)
     if rig == "realistic":
         return realistic_rig(controller, **kwargs)
     raise ParameterError(f"unknown rig {rig!r}; choose ideal or realistic")

@@ -78,6 +78,25 @@ def signed_sqrt(dp, dp_lam):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def underlapped_flows(pb, pt, inet, act):
+    """Flows (q_b into the bottom chamber, q_t out of the top one; m^3/s) of a spool with the
+    symmetric underlap ``act.u0`` (A of net current): each metering edge opens by
+    ``max(u0 + i, 0)`` (supply -> bottom, top -> return) or ``max(u0 - i, 0)`` (bottom -> return,
+    supply -> top), so that near null all four edges pass the valve's null leakage (Merritt,
+    Hydraulic Control Systems, sec 5.3, the underlapped four-way valve).  With ``u0 = 0`` these are
+    Eq 11-12 of the critically centred valve."""
+    a_p = inet + act.u0
+    a_m = act.u0 - inet
+    if a_p < 0.0:
+        a_p = 0.0
+    if a_m < 0.0:
+        a_m = 0.0
+    qb = act.cv * (a_p * signed_sqrt(act.ps - pb, act.dp_lam) - a_m * signed_sqrt(pb - act.pr, act.dp_lam))
+    qt = act.cv * (a_p * signed_sqrt(pt - act.pr, act.dp_lam) - a_m * signed_sqrt(act.ps - pt, act.dp_lam))
+    return qb, qt
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def valve_port_functions(pb, pt, current_sign, act):
     """Per-unit-current flows (phi_b, phi_t) of Eq 11-12 for the given sign of the net current.
 
@@ -249,8 +268,11 @@ def _actuator(b, y, i_cmd_j, f_tyre, act, dy):
         dy[b + 5] = 0.0
     inet = iv - act.i_off                 # Eq 10
     phib, phit = valve_port_functions(pb, pt, inet, act)
-    qb = act.cv * inet * phib             # Eq 11: flow into the bottom chamber
-    qt = act.cv * inet * phit             # Eq 12: flow out of the top chamber
+    if act.u0 > 0.0:                      # underlapped spool: all four edges open near null
+        qb, qt = underlapped_flows(pb, pt, inet, act)
+    else:
+        qb = act.cv * inet * phib         # Eq 11: flow into the bottom chamber
+        qt = act.cv * inet * phit         # Eq 12: flow out of the top chamber
     qi = act.cl * (pt - pb)               # Eq 3: internal leakage, top -> bottom
     cb, ct = chamber_capacitances(xp, act)
     shape, shape_slope = coulomb_shape(vp, act)

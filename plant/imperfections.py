@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .parameters import (ActuatorParameters, ParameterError, _boolean, _is_number, _nonnegative,
-                         _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
+from .parameters import (ActuatorParameters, ParameterError, _boolean, _four, _fraction, _is_number,
+                         _nonnegative, _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
 
 __all__ = ["RigImperfections", "load_imperfections", "default_imperfections", "oil_viscosity",
            "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "ACC_CHANNEL_UNIT"]
@@ -44,6 +44,22 @@ def _exponent(v: Any) -> str | None:
     return None if _is_number(v) and -3 <= v <= 3 else "must be a number in [-3, 3]"
 
 
+def _negative(v: Any) -> str | None:
+    return None if _is_number(v) and v < 0 else "must be a negative number"
+
+
+def _spread(v: Any) -> str | None:
+    return None if _is_number(v) and 0 <= v < 0.9 else "must be a relative spread in [0, 0.9)"
+
+
+def _error(v: Any) -> str | None:
+    return None if _is_number(v) and -0.9 < v < 0.9 else "must be a relative error in (-0.9, 0.9)"
+
+
+def _kdp_unit(v: Any) -> str | None:
+    return None if v in KDP_READINGS else f"must be one of {sorted(KDP_READINGS)}"
+
+
 def _temperature(v: Any) -> str | None:
     return None if _is_number(v) and -20 <= v <= 120 else "must be a temperature in [-20, 120] degC"
 
@@ -65,7 +81,20 @@ _SPEC = {
             "viscosity_100": ("mm^2/s", _positive), "bulk_modulus_slope": ("1/K", _slope),
             "viscous_friction_exponent": ("", _exponent), "leakage_exponent": ("", _exponent)},
     "leakage": {"enabled": ("", _boolean), "coefficient": ("m^3/(s*Pa)", _nonnegative)},
+    "valve": {"enabled": ("", _boolean), "null_leakage": ("m^3/s", _nonnegative)},
+    "nlc": {"poles": ("rad/s", _four(_negative)), "design_min_damping": ("", _fraction),
+            "design_min_frequency": ("Hz", _positive), "design_spool_spread": ("", _spread),
+            "design_spool_damping_low": ("", _positive), "design_extra_delay": ("", _nonneg_int),
+            "design_scale_step": ("", _fraction)},
+    "nlc_model": {"enabled": ("", _boolean), "bulk_modulus_error": ("", _error),
+                  "rated_flow_error": ("", _error), "moving_mass_error": ("", _error),
+                  "viscous_friction_error": ("", _error), "coulomb_friction_error": ("", _error)},
+    "pid": {"kdp_unit": ("", _kdp_unit)},
 }
+
+# The paper's K_dp (0.004 / 0.005) is printed as "mA/MPa"; these are the readings docs/realistic.md
+# compares, as factors from the number in rig.toml (mA/MPa) to mA/MPa.
+KDP_READINGS = {"mA/MPa": 1.0, "mA/bar": 10.0, "mA/psi": 1e6 / 6894.757}
 
 
 @dataclass(frozen=True)
@@ -108,6 +137,18 @@ class RigImperfections:
     leakage_exponent: float
     leakage: bool
     leakage_coefficient: float
+    null_leakage: bool = False
+    null_leakage_flow: float = 0.0
+    nlc_poles: tuple[float, float, float, float] = (-1000.0, -1000.0, -900.0, -900.0)
+    nlc_min_damping: float = 0.1
+    nlc_min_frequency: float = 50.0
+    nlc_spool_spread: float = 0.2
+    nlc_spool_damping_low: float = 0.5
+    nlc_extra_delay: int = 1
+    nlc_scale_step: float = 0.05
+    nlc_model: bool = False
+    nlc_model_errors: tuple[tuple[str, float], ...] = ()
+    pid_kdp_unit: str = "mA/MPa"
     name: str = ""
     source_file: str = ""
     source_hash: str = ""
@@ -121,11 +162,37 @@ class RigImperfections:
 
     def none(self) -> "RigImperfections":
         """Every imperfection switched off (the rig then runs the ideal kernel path)."""
-        return self.replace(spool=False, delay=False, sensors=False, daq=False, oil=False, leakage=False)
+        return self.replace(spool=False, delay=False, sensors=False, daq=False, oil=False, leakage=False,
+                            null_leakage=False)
 
     @property
     def any(self) -> bool:
-        return self.spool or self.delay or self.sensors or self.daq or self.oil or self.leakage
+        return (self.spool or self.delay or self.sensors or self.daq or self.oil or self.leakage
+                or self.null_leakage)
+
+    def valve_underlap(self, act: ActuatorParameters) -> float:
+        """Spool underlap (A of net current) giving ``null_leakage_flow`` (m^3/s, supply to return
+        through the four edges at null, unloaded: p_b = p_t = (p_s + p_r)/2):
+        ``u0 = Q_null / (2 C_v sqrt((p_s - p_r)/2))``; 0 when off."""
+        if not self.null_leakage:
+            return 0.0
+        return self.null_leakage_flow / (2.0 * act.valve_coefficient
+                                         * math.sqrt((act.supply_pressure - act.return_pressure) / 2.0))
+
+    @property
+    def pid_kdp_factor(self) -> float:
+        """Factor from the paper's K_dp number (rig.toml, mA/MPa) to the reading ``pid_kdp_unit``."""
+        return KDP_READINGS[self.pid_kdp_unit]
+
+    def nlc_model_actuator(self, act: ActuatorParameters) -> ActuatorParameters | None:
+        """The actuator the realistic rig's NLC believes: ``act`` (the plant at the oil's reference
+        temperature) with the ``[nlc_model]`` relative errors (model / plant - 1); None when off."""
+        if not self.nlc_model:
+            return None
+        errors = dict(self.nlc_model_errors)
+        return act.replace(**{k: getattr(act, k) * (1.0 + e) for k, e in errors.items()},
+                           name=f"{act.name} (NLC model: " + ", ".join(
+                               f"{k} {e:+.0%}" for k, e in errors.items()) + ")")
 
     @property
     def lvdt_step(self) -> float:
@@ -155,6 +222,9 @@ class RigImperfections:
                 "sensors": self.sensors, "seed": self.seed, "noise_scale": self.noise_scale,
                 "daq": self.daq, "oil": self.oil,
                 "leakage": self.leakage_coefficient if self.leakage else None,
+                "null_leakage": self.null_leakage_flow if self.null_leakage else None,
+                "nlc_poles": list(self.nlc_poles), "nlc_model": dict(self.nlc_model_errors) if self.nlc_model else None,
+                "pid_kdp_unit": self.pid_kdp_unit,
                 "file": self.source_file, "sha256": self.source_hash}
 
 
@@ -162,7 +232,9 @@ def load_imperfections(path: str | os.PathLike | None = None) -> RigImperfection
     """Load ``data/realistic.toml`` (or ``path``); unknown or missing keys are refused."""
     path = Path(path) if path is not None else data_dir() / "realistic.toml"
     v = _read(path, _SPEC)
-    sp, de, se, dq, oil, lk = (v[s] for s in ("spool", "delay", "sensors", "daq", "oil", "leakage"))
+    sp, de, se, dq, oil, lk, nlc, nm = (v[s] for s in ("spool", "delay", "sensors", "daq", "oil", "leakage",
+                                                        "nlc", "nlc_model"))
+    va = v["valve"]
     if oil["viscosity_100"] >= oil["viscosity_40"]:
         raise ParameterError(f"{path}: [oil] viscosity_100 must be below viscosity_40")
     return RigImperfections(
@@ -184,6 +256,15 @@ def load_imperfections(path: str | os.PathLike | None = None) -> RigImperfection
         viscous_friction_exponent=float(oil["viscous_friction_exponent"]),
         leakage_exponent=float(oil["leakage_exponent"]),
         leakage=lk["enabled"], leakage_coefficient=float(lk["coefficient"]),
+        null_leakage=va["enabled"], null_leakage_flow=float(va["null_leakage"]),
+        nlc_poles=tuple(float(x) for x in nlc["poles"]), nlc_min_damping=float(nlc["design_min_damping"]),
+        nlc_min_frequency=float(nlc["design_min_frequency"]),
+        nlc_spool_spread=float(nlc["design_spool_spread"]),
+        nlc_spool_damping_low=float(nlc["design_spool_damping_low"]),
+        nlc_extra_delay=int(nlc["design_extra_delay"]), nlc_scale_step=float(nlc["design_scale_step"]),
+        nlc_model=nm["enabled"],
+        nlc_model_errors=tuple((k[:-len("_error")], float(x)) for k, x in nm.items() if k != "enabled"),
+        pid_kdp_unit=str(v["pid"]["kdp_unit"]),
         name=_meta_name(path), source_file=str(path), source_hash=file_hash(path))
 
 

@@ -344,6 +344,7 @@ class ActuatorParameters:
     spool_dynamics: bool
     spool_natural_frequency: float
     spool_damping_ratio: float
+    valve_underlap: float = 0.0
     name: str = ""
     source_file: str = ""
     source_hash: str = ""
@@ -565,7 +566,7 @@ BusPacked.__doc__ = "Bus parameters as the compiled kernel reads them (see BusPa
 ActuatorPacked = namedtuple("ActuatorPacked", [
     "ps", "pr", "beta", "cl", "p_cav", "p_max", "Ab", "At", "half_stroke", "Vb", "Vt", "mp",
     "b_visc", "f_coul", "v_coul", "i_max", "cv", "i_off", "dp_lam", "spool", "w_v", "z_v", "g",
-    "inv_mp", "inv_v_coul"])
+    "inv_mp", "inv_v_coul", "u0"])
 ActuatorPacked.__doc__ = "Actuator parameters as the compiled kernel reads them (spool: 1.0 or 0.0)."
 
 GRAVITY = 9.81  # m/s^2
@@ -630,4 +631,4 @@ def pack_actuator(p: ActuatorParameters) -> ActuatorPacked:
         float(p.coulomb_smoothing_velocity), float(p.rated_current), float(p.valve_coefficient),
         float(p.current_offset), float(p.laminar_pressure_drop), 1.0 if p.spool_dynamics else 0.0,
         2.0 * math.pi * float(p.spool_natural_frequency), float(p.spool_damping_ratio), GRAVITY,
-        1.0 / float(p.moving_mass), 1.0 / float(p.coulomb_smoothing_velocity))
+        1.0 / float(p.moving_mass), 1.0 / float(p.coulomb_smoothing_velocity), float(p.valve_underlap))
