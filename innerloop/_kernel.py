@@ -113,9 +113,8 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
                 if stage == 0:
                     if sub == 0:    # the control sample: measure, control, record
                         rig_measurements(y, bus, act, aux)
-                        if fb_noise is None:
-                            control_currents(kind, y, aux, ref, k, gains, cs, dt_ctrl, act, i_ctl, model)
-                        else:
+                        yc = y          # what the controllers read: the state, or the transducers
+                        if fb_noise is not None:
                             for s in range(m):
                                 ym[s] = y[s]
                             for j in range(4):
@@ -123,9 +122,11 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
                                     idx = ACT0 + N_ACT * j + (0 if q == 0 else q + 1)
                                     v = y[idx] + fb_noise[k, j, q]
                                     if fb_step[q] > 0.0:
-                                        v = np.round(v / fb_step[q]) * fb_step[q]
+                                        v = np.rint(v / fb_step[q]) * fb_step[q]   # = np.round
                                     ym[idx] = v
-                            control_currents(kind, ym, aux, ref, k, gains, cs, dt_ctrl, act, i_ctl, model)
+                            yc = ym
+                        # one call site of the inlined control laws (instruction cache, as above)
+                        control_currents(kind, yc, aux, ref, k, gains, cs, dt_ctrl, act, i_ctl, model)
                         if delay_buf is not None:
                             nd = delay_buf.shape[0]
                             if nd == 0:

@@ -325,7 +325,9 @@ def feedback_noise(imp: RigImperfections, n: int, rng: np.random.Generator) -> n
     """
     s = imp.noise_scale
     rms = np.array([imp.lvdt_noise_rms, imp.pressure_noise_rms, imp.pressure_noise_rms]) * s
-    return rng.standard_normal((n, 4, 3)) * rms
+    noise = rng.standard_normal((n, 4, 3))
+    noise *= rms
+    return noise
 
 
 def daq_chain(data: np.ndarray, fs: float, imp: RigImperfections, rng: np.random.Generator) -> np.ndarray:
@@ -336,11 +338,19 @@ def daq_chain(data: np.ndarray, fs: float, imp: RigImperfections, rng: np.random
     from scipy.signal import butter, sosfilt, sosfilt_zi
 
     x = np.array(data, float, copy=True)
-    x += rng.standard_normal(x.shape) * imp.accelerometer_noise_rms * imp.noise_scale
-    if imp.antialias_order > 0 and imp.antialias_cutoff < 0.5 * fs:
+    noise = rng.standard_normal(x.shape)
+    noise *= imp.accelerometer_noise_rms * imp.noise_scale
+    x += noise
+    del noise
+    if imp.antialias_order > 0 and imp.antialias_cutoff < 0.5 * fs and x.size:
         sos = butter(imp.antialias_order, imp.antialias_cutoff, fs=fs, output="sos")
-        zi = sosfilt_zi(sos)
-        x = np.vstack([sosfilt(sos, row, zi=zi * row[0])[0] for row in x]) if x.size else x
+        zi = sosfilt_zi(sos)[:, None, :] * x[None, :, 0, None]      # (sections, channels, 2)
+        x = sosfilt(sos, x, axis=-1, zi=zi)[0]
     half = 0.5 * imp.accelerometer_range
-    x = np.clip(x, -half, half)
-    return quantise(x, imp.accelerometer_step)
+    np.clip(x, -half, half, out=x)
+    step = imp.accelerometer_step           # quantise() in place: the same operations
+    if step > 0.0:
+        x /= step
+        np.round(x, out=x)
+        x *= step
+    return x
