@@ -7,8 +7,8 @@
 
 from .controllers import NLC, PID, Controller, OpenLoop, controller_from_name, nlc_gains_from_poles
 from .references import reference_from_drive, step_reference, tanh_step
-from .rig import RIG_NAMES, Rig, RigLimitError, RigResult, make_rig, realistic_rig, rig_controller
+from .rig import DEFAULT_RIG, RIG_NAMES, Rig, RigLimitError, RigResult, make_rig, realistic_rig, rig_controller
 
 __all__ = ["NLC", "PID", "OpenLoop", "Controller", "controller_from_name", "nlc_gains_from_poles",
-           "Rig", "RigResult", "RigLimitError", "realistic_rig", "make_rig", "rig_controller", "RIG_NAMES", "reference_from_drive",
+           "Rig", "RigResult", "RigLimitError", "realistic_rig", "make_rig", "rig_controller", "RIG_NAMES", "DEFAULT_RIG", "reference_from_drive",
            "step_reference", "tanh_step"]

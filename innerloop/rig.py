@@ -25,7 +25,7 @@ from plant.equilibrium import RigEquilibrium, rig_equilibrium
 from plant.parameters import (ActuatorParameters, ParameterError, BusParameters, RigSettings, default_actuator,
                               default_bus, default_rig_settings, pack_actuator, pack_bus)
 from plant.signals import SignalError, TimeHistory, resample_history
-from plant.imperfections import (ACC_CHANNEL_UNIT, RigImperfections, actuator_at_temperature, daq_chain,
+from plant.imperfections import (ACC_CHANNEL_UNIT, DEFAULT_RIG, RIG_NAMES, RigImperfections, actuator_at_temperature, daq_chain,
                                  default_imperfections, feedback_noise)
 
 from ._kernel import run_rig
@@ -35,7 +35,7 @@ from .references import reference_time_major
 from plant.errors import ToolkitError
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
-           "realistic_rig", "rig_controller", "RIG_NAMES", "deliverable_velocity", "default_deliverable_velocity", "rated_force", "actuator_force"]
+           "realistic_rig", "rig_controller", "RIG_NAMES", "DEFAULT_RIG", "deliverable_velocity", "default_deliverable_velocity", "rated_force", "actuator_force"]
 
 _STATUS_TEXT = {
     ph.STATUS_NAN: "the state became NaN/Inf",
@@ -490,10 +490,7 @@ def realistic_rig(controller: Controller | str, imperfections: RigImperfections 
     return Rig(controller, imperfections=imp, **kwargs)
 
 
-RIG_NAMES = ("ideal", "realistic")
-
-
-def rig_controller(name: str, rig: str = "ideal", imperfections: RigImperfections | None = None
+def rig_controller(name: str, rig: str = DEFAULT_RIG, imperfections: RigImperfections | None = None
                    ) -> Controller:
     """The inner loop ``name`` (``"nlc"`` or ``"pid"``) as rig ``rig`` runs it.
 
@@ -512,7 +509,7 @@ def rig_controller(name: str, rig: str = "ideal", imperfections: RigImperfection
     return replace(ctrl, kdp=tuple(k * imp.pid_kdp_factor for k in ctrl.kdp))
 
 
-def make_rig(controller: Controller | str, rig: str = "ideal", **kwargs) -> Rig:
+def make_rig(controller: Controller | str, rig: str = DEFAULT_RIG, **kwargs) -> Rig:
     """``Rig`` by name: ``"ideal"`` (the model as the paper states it) or ``"realistic"``;
     ``controller`` an object or a name (then tuned for that rig, :func:`rig_controller`)."""
     if rig == "ideal":

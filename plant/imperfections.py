@@ -21,10 +21,13 @@ import numpy as np
 from .parameters import (ActuatorParameters, ParameterError, _boolean, _four, _fraction, _is_number,
                          _nonnegative, _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
 
-__all__ = ["RigImperfections", "load_imperfections", "default_imperfections", "oil_viscosity",
+__all__ = ["RIG_NAMES", "DEFAULT_RIG", "RigImperfections", "load_imperfections", "default_imperfections", "oil_viscosity",
            "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "ACC_CHANNEL_UNIT"]
 
 ACC_CHANNEL_UNIT = "m/s^2"   # the DAQ chain acts on the accelerometer channels
+
+RIG_NAMES = ("realistic", "ideal")   # the simulated rigs every command offers (--rig)
+DEFAULT_RIG = "realistic"            # the rig a command runs unless told otherwise
 
 
 def _nonneg_int(v: Any) -> str | None:

@@ -11,8 +11,9 @@ from typing import NoReturn
 import click
 
 from plant.errors import one_line
+from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 
-__all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED", "EXIT_WAITING",
+__all__ = ["fail", "rig_option", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED", "EXIT_WAITING",
            "EXIT_INTERRUPTED"]
 
 EXIT_ERROR = 1       # bad input: one line on stderr, nothing written
@@ -34,6 +35,16 @@ _RESUME_HINT = {
 _TMP_NAME = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{6,}\.(tmp|old)$")
 
 
+
+
+def rig_option(f):
+    """``--rig realistic|ideal`` (parameter ``rig_name``), the same on every command that runs the
+    simulated rig."""
+    return click.option(
+        "--rig", "rig_name", default=DEFAULT_RIG, show_default=True, type=click.Choice(RIG_NAMES),
+        help="Simulated rig: 'realistic' (data/realistic.toml: valve spool, control delay, noisy "
+             "sensors, DAQ chain, oil warm-up, the inner loops tuned for it; docs/realistic.md) or "
+             "'ideal' (the model as the paper states it, deterministic).")(f)
 
 
 def fail(message: str, code: int = 1) -> NoReturn:

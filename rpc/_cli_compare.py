@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from ._cli_common import fail as _fail
+from ._cli_common import fail as _fail, rig_option
 
 __all__ = ["compare_cmd"]
 
@@ -51,10 +51,11 @@ def _list(text: str) -> list[str]:
               help="Worker processes (one task per controller and speed).")
 @click.option("-o", "--output", "out_dir", default="compare_out", show_default=True,
               type=click.Path(file_okay=False, path_type=str), help="Report folder.")
+@rig_option
 @click.option("--force", is_flag=True, help="Overwrite an existing report.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout.")
-def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs, out_dir, force,
-                as_json) -> None:
+def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs, out_dir, rig_name,
+                force, as_json) -> None:
     """Identify and iterate each inner controller with each law; write DIR/report.md."""
     import shlex
 
@@ -88,7 +89,7 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
         res = run_compare(controllers=_list(controllers), methods=_list(methods),
                           speeds=sp if sp is not None else ([] if target else ["55mph"]),
                           target=target, out_dir=stage.path, max_iter=max_iter, floor_tol=ftol,
-                          jobs=jobs, progress=say)
+                          jobs=jobs, rig=rig_name, progress=say)
         _relocate(res.tasks, str(stage.path), out_dir.rstrip(os.sep) or out_dir)
         command = "rpc compare" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
             if len(sys.argv) > 1 and sys.argv[1] == "compare" else "rpc compare"

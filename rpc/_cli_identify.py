@@ -12,7 +12,7 @@ import os
 
 import click
 
-from ._cli_common import fail as _fail
+from ._cli_common import fail as _fail, rig_option
 
 __all__ = ["identify_cmd"]
 
@@ -46,8 +46,7 @@ __all__ = ["identify_cmd"]
                    "DIR/excitation.drv and exits 5 naming it and DIR/excitation_response.rsp "
                    "(.h5/.csv accepted) to record; the same command run again reads the response "
                    "and writes the FRF.  --controller is not used.")
-@click.option("--rig", "rig_name", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
-              help="Simulated rig: 'ideal' (the model as the paper states it) or 'realistic' (data/realistic.toml).")
+@rig_option
 @click.option("--no-plots", is_flag=True, help="Do not write the PNG plots.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file to write (HDF5 schema v1).")
@@ -94,8 +93,8 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
     summaries = []
     for ctrl_name, out in zip(controllers, outputs):
         # toolkit errors (a malformed target, limits that cannot be met) are one line in the group
-        from innerloop import controller_from_name, make_rig
-        sim = ctrl_name if rig_name == "ideal" else make_rig(controller_from_name(ctrl_name), rig_name)
+        from innerloop import make_rig
+        sim = ctrl_name if rig_name == "ideal" else make_rig(ctrl_name, rig_name)
         result = identify_rig(sim, target=target, excitation=excitation, band=band_hz,
                               level=lv, duration=duration, seed=seed, responses=resp,
                               estimator=estimator, n_realisations=realisations, n_periods=periods,

@@ -14,7 +14,7 @@ import sys
 import click
 import numpy as np
 
-from ._cli_common import EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail
+from ._cli_common import EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, rig_option
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 
@@ -49,8 +49,7 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "to record; the next call reads it.  Exit 0 converged (DIR/drive_final.drv), 4 "
                    "not converged or stopped at a limit.  The state lives in OUTPUT; the first call "
                    "needs --frf.")
-@click.option("--rig", "rig_name", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
-              help="Simulated rig: 'ideal' (the model as the paper states it) or 'realistic' (data/realistic.toml).")
+@rig_option
 @click.option("--taper", "taper", default="1s", show_default=True,
               help="Lead-in and lead-out added to the record, over which every drive and the "
                    "target are tapered to rest (C2 smoothstep: position, velocity and "
@@ -123,8 +122,13 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         _iterate_external(tg, settings, frf, external, output, as_json, force)
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, taper {taper_s:g} s, target {tpath}", err=True)
-    from innerloop import controller_from_name, make_rig
-    sim = controller.lower() if rig_name == "ideal" else make_rig(controller_from_name(controller), rig_name)
+    from innerloop import make_rig
+    sim = controller.lower() if rig_name == "ideal" else make_rig(controller.lower(), rig_name)
+    frf_rig = getattr(frf, "meta", {}).get("rig") if frf is not None else None
+    if frf_rig is not None and frf_rig != rig_name:
+        click.echo(f"rpc iterate: warning: the FRF was identified on the {frf_rig} rig, the drives play on "
+                   f"the {rig_name} rig (--rig); a model of another rig can make the iteration diverge",
+                   err=True)
     res = iterate(tg.responses, settings, controller=sim, frf=frf, state_path=output,
                   resume=resume, identify_target=tg if tg.wheel_inputs is not None else None,
                   progress=lambda m: click.echo(m, err=True))

@@ -13,7 +13,7 @@ import sys
 
 import click
 
-from ._cli_common import fail as _fail
+from ._cli_common import fail as _fail, rig_option
 
 __all__ = ["paper_cmd"]
 
@@ -27,9 +27,10 @@ __all__ = ["paper_cmd"]
               help="Parts to run, comma-separated.")
 @click.option("-o", "--output", "out_dir", default="paper_out", show_default=True,
               type=click.Path(file_okay=False, path_type=str), help="Report folder.")
+@rig_option
 @click.option("--force", is_flag=True, help="Overwrite an existing report.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout.")
-def paper_cmd(speeds, length, parts, out_dir, force, as_json) -> None:
+def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
     """Reproduce the paper: quarter-bus tuning (Fig 5), loop interaction and the time-domain RGA
     (Fig 6-7), road tracking (Tables 1-3, Fig 8-9); write DIR/report.md and DIR/results.json."""
     import shlex
@@ -68,7 +69,7 @@ def paper_cmd(speeds, length, parts, out_dir, force, as_json) -> None:
     # built in a sibling folder (created now: an unwritable place fails before any work) and put
     # in place at the end; an interrupted or failed run leaves DIR as it was
     with StagedFolder(out_dir) as stage:
-        res = run_paper(speeds=sp, length_m=length_m, parts=[p.strip() for p in parts.split(",") if p.strip()],
+        res = run_paper(speeds=sp, length_m=length_m, rig=rig_name, parts=[p.strip() for p in parts.split(",") if p.strip()],
                         progress=say)
         from ._paper_report import write_report
 

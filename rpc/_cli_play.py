@@ -12,7 +12,7 @@ import os
 
 import click
 
-from ._cli_common import fail as _fail
+from ._cli_common import fail as _fail, rig_option
 
 __all__ = ["play_cmd"]
 
@@ -24,16 +24,15 @@ __all__ = ["play_cmd"]
                    ".h5 HDF5, .csv).")
 @click.option("--controller", default="nlc", show_default=True,
               type=click.Choice(["nlc", "pid"], case_sensitive=False), help="Inner loop of the rig.")
-@click.option("--rig", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
-              help="Rig model: 'ideal' (the simulated rig as modelled, no noise, deterministic) or "
-                   "'realistic' (data/realistic.toml: spool, delay, noisy sensors, DAQ, oil warm-up).")
+@rig_option
 @click.option("--seed", default=None, type=click.IntRange(min=0),
               help="Seed of the rig's randomness; recorded in the output (the ideal rig is deterministic).")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
-def play_cmd(drive, output, controller, rig, seed, force, as_json) -> None:
+def play_cmd(drive, output, controller, rig_name, seed, force, as_json) -> None:
     """Play DRIVE (RPC III, HDF5 or CSV; the four drive_*_pos channels in m) on the simulated rig
     and write every measured response channel (the road target's names and units) to OUTPUT."""
+    rig = rig_name
     from plant.parameters import file_hash
 
     from .external import play_drive

@@ -322,7 +322,14 @@ def write_report(res: PaperResult, out_dir: str | Path, *, command: str = "rpc p
          f"Written by `{command}` in {res.wall_time_s:.1f} s.  Every number in our columns was computed by this "
          "run; the paper's columns are quoted from its Tables 1-3 (`data/paper_results.toml`).  Our bus, "
          "actuators and road are our own (docs/model.md, docs/roads.md), so compare directions and ratios, "
-         "not digits.", "", "## Findings", "",
+         "not digits.", "",
+         f"Rig of the interaction and road parts: **{res.settings.get('rig', 'ideal')}**"
+         + (" (data/realistic.toml: valve spool, control delay, noisy sensors, DAQ chain, oil warm-up; "
+            "the NLC's poles designed for the valve and the delay and its model built from nameplate "
+            "values, docs/realistic.md)" if res.settings.get("rig") == "realistic"
+            else " (the model as the paper states it)")
+         + ".  The tuning part runs the paper's quarter-bus model, the sensitivity part the ideal rig.",
+         "", "## Findings", "",
          "| the paper says | on our rig | evidence |", "|---|---|---|"]
     for f in res.findings():
         L.append(f"| {f['claim']} | {'holds' if f['holds'] else '**does not hold**'} | {f['evidence']} |")

@@ -115,7 +115,7 @@ def write_report(res: StudyResult, out_dir: str | Path, *, command: str = "rpc s
              f"Made by `{command}` from `{res.spec.source}`: {len(res.spec.points)} grid point(s), "
              f"{len(res.executed)} run now, {len(res.skipped)} taken from the table, "
              f"{len(res.lost)} lost; {res.wall_time_s:.1f} s wall. Table: `{Path(res.results_file).name}`.", "",
-             f"Settings: {s['method']} law, β {s['gain']:g}, at most {s['max_iter']} iterations (down to "
+             f"Settings: the **{s.get('rig', 'ideal')}** rig, {s['method']} law, β {s['gain']:g}, at most {s['max_iter']} iterations (down to "
              f"{s['floor_tol_pct']:g} % to see the floor), band {s['band_hz'][0]:g}-{s['band_hz'][1]:g} Hz; "
              f"identification: multisine BLA, {s['ident_realisations']} realisations of "
              f"{s['ident_period_s']:g} s, seed {s['ident_seed']}.", "",

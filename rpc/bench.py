@@ -23,6 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 from plant.errors import InputError
+from plant.imperfections import DEFAULT_RIG
 
 __all__ = ["BenchResult", "run_bench", "bench_drive"]
 
@@ -40,7 +41,7 @@ class BenchResult:
     speedup_vs_reference: float
     peak_memory_mb: float
     extra: dict[str, Any] = field(default_factory=dict)
-    rig: str = "ideal"
+    rig: str = DEFAULT_RIG
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -73,7 +74,7 @@ def _best(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats: int = 3,
-              rig: str = "ideal", progress: Callable[[str], None] | None = None) -> BenchResult:
+              rig: str = DEFAULT_RIG, progress: Callable[[str], None] | None = None) -> BenchResult:
     """Run the benchmark (see module docstring).  ``progress`` receives one line per stage."""
     from innerloop import NLC, PID, Rig, RigLimitError, make_rig
     from innerloop.reference import simulate_reference
@@ -88,8 +89,8 @@ def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats
     rig_name = rig
     prep = float("nan")
     kernel_per_s = float("nan")
-    for name, ctrl in (("nlc", NLC.paper_road()), ("pid", PID.paper_road())):
-        rig = Rig(ctrl) if rig_name == "ideal" else make_rig(ctrl, rig_name)
+    for name in ("nlc", "pid"):
+        rig = make_rig(name, rig_name)          # the inner loop as this rig tunes it
         ref_t = reference_time_major(drive.data, drive.fs, rig.fs)
         ref = ref_t.transpose(1, 2, 0)
         rig.simulate(reference=ref[:, :, :200])        # compile (or load cache) and equilibrium

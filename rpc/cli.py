@@ -12,7 +12,7 @@ import sys
 import click
 
 from . import __version__
-from ._cli_common import ToolkitGroup, fail as _fail
+from ._cli_common import ToolkitGroup, fail as _fail, rig_option
 from ._cli_data import convert_cmd, validate_cmd
 from plant.units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
 
@@ -40,8 +40,7 @@ def main() -> None:
               help="Simulated seconds for the slow solve_ivp reference implementation.")
 @click.option("--repeats", default=3, show_default=True, type=click.IntRange(min=1),
               help="Timings are the best of this many runs.")
-@click.option("--rig", "rig_name", default="ideal", show_default=True, type=click.Choice(["ideal", "realistic"]),
-              help="Simulated rig: 'ideal' (the model as the paper states it) or 'realistic' (data/realistic.toml).")
+@rig_option
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
 def bench_cmd(duration: float, reference_seconds: float, repeats: int, rig_name: str, as_json: bool) -> None:
     """Real-time factor of the rig (NLC, PID + dp, on the road), speed-up, peak memory."""

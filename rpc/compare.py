@@ -28,6 +28,7 @@ from ._json import jsonable
 from .pipeline import TOLERANCES, band_limit, drive_vs_road, iterations_to, run_metrics
 from plant.signals import TimeHistory
 from plant.errors import ToolkitError
+from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 
 __all__ = ["CompareError", "CompareResult", "run_compare", "speed_label", "speed_target",
            "DEFAULT_MAX_ITER", "DEFAULT_FLOOR_TOL",
@@ -97,14 +98,20 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     target = read_target(tpath)
-    point = run_point(target, ctrl, job["settings"], methods=job["methods"], frf_file=out / f"frf_{ctrl}_{lab}.h5",
+    rig_name = job.get("rig", DEFAULT_RIG)
+    if rig_name == "ideal":
+        sim: Any = ctrl
+    else:       # one rig for the identification and every run: its oil warms over the task
+        from innerloop import make_rig
+        sim = make_rig(ctrl, rig_name)
+    point = run_point(target, sim, job["settings"], methods=job["methods"], frf_file=out / f"frf_{ctrl}_{lab}.h5",
                       run_file=lambda method: out / f"run_{ctrl}_{method}_{lab}.h5", progress=say)
     yt = prepare_target(target.responses)
     fs, band = yt.fs, point.band
     runs = []
     for run in point.runs:
         res = run.result
-        rec: dict[str, Any] = {"controller": ctrl, "speed": lab, "method": run.method,
+        rec: dict[str, Any] = {"controller": ctrl, "rig": rig_name, "speed": lab, "method": run.method,
                                "converged_to_floor_tol": res.converged, "limits_ok": res.limits_ok,
                                "message": res.message, "run_file": str(run.run_file),
                                "frf_file": str(point.frf_file), "target": tpath,
@@ -124,7 +131,7 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
     sig = {"target_band": band_limit(yt.data, fs, band).astype(np.float32), "channels": list(yt.names),
            "fs": fs, "road": None if point.road is None else point.road.astype(np.float32)}
     ident = point.identification
-    return {"controller": ctrl, "speed": lab, "distortion_db": ident.distortion_db(),
+    return {"controller": ctrl, "rig": rig_name, "speed": lab, "distortion_db": ident.distortion_db(),
             "multiple_coherence_min": ident.multiple_coherence_min(),
             "identify_time_s": point.identify_time_s, "frf_file": str(point.frf_file), "runs": runs,
             "signals": sig, "task_time_s": time.perf_counter() - t0}
@@ -148,15 +155,15 @@ def check_target(path: str | os.PathLike, band: tuple[float, float] = (0.5, 50.0
     check_band_lines(band, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
 
 
-def _warm_kernels() -> None:
+def _warm_kernels(rig: str = DEFAULT_RIG) -> None:
     """Load (or compile once) the rig kernels in this process before the workers fork."""
-    from innerloop import Rig, controller_from_name
+    from innerloop import make_rig
 
     from plant.channels import drive_channels
 
     z = TimeHistory(np.zeros((4, 64)), 1024.0, drive_channels(), ("m",) * 4)
     for c in ("nlc", "pid"):
-        Rig(controller_from_name(c)).simulate(z)
+        make_rig(c, rig).simulate(z)
 
 
 @dataclass(frozen=True)
@@ -212,13 +219,14 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
                 speeds: Sequence[str] = ("55mph",), target: str | None = None,
                 out_dir: str | os.PathLike = "compare_out", max_iter: int = DEFAULT_MAX_ITER,
                 floor_tol: float = DEFAULT_FLOOR_TOL, gain: float = 0.5,
-                band: tuple[float, float] = (0.5, 50.0), jobs: int = 2,
+                band: tuple[float, float] = (0.5, 50.0), jobs: int = 2, rig: str = DEFAULT_RIG,
                 progress: Progress | None = None, verbose: bool = True) -> CompareResult:
     """Identify and iterate every (controller, speed) with every method; see the module doc.
 
     With ``target`` (a file) ``speeds`` must hold at most one label (used in the file names).
     Without it each speed's default-road target is used (:func:`speed_target`, cached in the
-    toolkit's cache folder).  ``jobs`` worker processes (1: in this process).
+    toolkit's cache folder).  ``jobs`` worker processes (1: in this process).  ``rig``: the
+    simulated rig (``"realistic"`` or ``"ideal"``), one per task for its identification and runs.
     """
     from plant.units import parse_speed
 
@@ -229,6 +237,8 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
     for c in controllers:
         if c not in ("nlc", "pid"):
             raise CompareError(f"unknown controller {c!r}; choose nlc or pid")
+    if rig not in RIG_NAMES:
+        raise CompareError(f"unknown rig {rig!r}; choose {' or '.join(RIG_NAMES)}")
     from .iteration import IterationError, IterationSettings
 
     try:        # the iteration's own checks of method, gain, tolerance, drives and band
@@ -262,10 +272,10 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
             targets.append((lab, str(speed_target(v, lab))))
     out.mkdir(parents=True, exist_ok=True)
     todo = [{"controller": c, "speed": lab, "target": tp, "out": str(out), "methods": methods,
-             "settings": settings, "verbose": verbose}
+             "settings": settings, "verbose": verbose, "rig": rig}
             for lab, tp in targets for c in controllers]
     say("loading the rig kernels ...")
-    _warm_kernels()
+    _warm_kernels(rig)
     jobs = max(1, min(int(jobs), len(todo)))
     say(f"{len(todo)} task(s) (identify + {', '.join(methods)}) on {jobs} process(es) ...")
     if jobs == 1:
@@ -288,7 +298,7 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
             raise
         else:
             pool.shutdown(wait=True)
-    settings = {"controllers": controllers, "methods": methods, "speeds": [t[0] for t in targets],
+    settings = {"rig": rig, "controllers": controllers, "methods": methods, "speeds": [t[0] for t in targets],
                 "targets": {lab: tp for lab, tp in targets}, "max_iter": int(max_iter),
                 "floor_tol_pct": float(floor_tol), "gain": float(gain), "band_hz": list(band),
                 "tolerances_pct": list(TOLERANCES), "jobs": jobs, "cpu_count": os.cpu_count()}

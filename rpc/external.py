@@ -32,6 +32,7 @@ import numpy as np
 
 from plant.channels import SPINDLE_CHANNELS, drive_channels
 from plant.errors import ToolkitError
+from plant.imperfections import DEFAULT_RIG
 from plant.parameters import default_actuator, file_hash
 from plant.signals import TimeHistory, resample_history
 
@@ -76,7 +77,7 @@ def _alternatives(directory: Path, stem: str) -> str:
 
 
 # -- playing a drive on the simulated rig --------------------------------------------------------
-def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal",
+def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = DEFAULT_RIG,
                seed: int | None = None, check_limits: bool = True) -> tuple[TimeHistory, dict[str, Any]]:
     """Play ``drive`` (the four ``drive_*_pos`` channels, m) on the simulated rig and return every
     measured response channel of a road target (names and units of
@@ -84,7 +85,7 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal
     valve current).  ``rig``: only ``"ideal"`` today (the model as identified, deterministic);
     ``seed`` is recorded.  A drive over the limits (:func:`rpc.iteration.check_drive`) is refused
     unless ``check_limits=False``."""
-    from innerloop import Rig, controller_from_name, make_rig
+    from innerloop import Rig, make_rig, rig_controller
 
     from .iteration import LIMITS, check_drive
     from .targets import TARGET_CHANNELS
@@ -101,7 +102,7 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal
     if bad:
         raise ExternalError(f"drive channels must be in m: {', '.join(bad)}")
     try:
-        ctrl = controller_from_name(controller)
+        ctrl = rig_controller(controller, rig)       # the inner loop as this rig tunes it
     except ValueError as exc:
         raise ExternalError(str(exc)) from None
     r = Rig(ctrl) if rig == "ideal" else make_rig(ctrl, rig, seed=seed)

@@ -420,7 +420,8 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
                                  controller_description=ctrl.describe(), plan=plan, limits=final_limits,
                                  rest=rest, max_current_a=imax, scale_history=history,
                                  meta={"scale": float(scale), "rated_current_a": float(act.rated_current),
-                                       "seed": seed, "excitation_design": _design_meta(ex)},
+                                       "seed": seed, "excitation_design": _design_meta(ex),
+                                       "rig": rig.rig_name},
                                  t_start=t_start)
 
 

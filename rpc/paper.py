@@ -35,6 +35,7 @@ from plant.units import IN_PER_MILE_PER_M_PER_KM
 
 from ._json import jsonable
 from plant.errors import InputError
+from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 
 __all__ = ["PaperResult", "run_paper", "tuning_study", "interaction_study", "road_study",
            "sensitivity_study", "paper_values", "improvement_pct", "psd_error", "rms_accelerations",
@@ -186,17 +187,21 @@ def _first_move(x: np.ndarray) -> float:
 SETTLE_FRACTION = 1e-3     # a disturbed plate has settled within 0.1 % of the step (80 um)
 
 
-def interaction_study(*, duration: float = 2.0, progress: Progress | None = None) -> dict[str, Any]:
-    """Part 2 (Fig 6-7) with the road-test gains (data/rig.toml)."""
-    from innerloop import NLC, PID, Rig
+def interaction_study(*, duration: float = 2.0, rig: str = DEFAULT_RIG,
+                      progress: Progress | None = None) -> dict[str, Any]:
+    """Part 2 (Fig 6-7) with the road-test tuning of ``rig`` (data/rig.toml; the realistic rig's
+    NLC poles and K_dp reading from data/realistic.toml)."""
+    from innerloop import PID, make_rig
     from innerloop.interaction import settle_time, time_domain_rga
     from plant.parameters import MA_PER_CM
 
     say = progress or (lambda m: None)
     out: dict[str, Any] = {"controllers": {}, "_traces": {}}
-    for name, c in (("nlc", NLC.paper_road()), ("pid", PID.paper_road())):
-        say(f"interaction: stepping each actuator in turn ({name}) ...")
-        rig = Rig(c)
+    rig_name = rig
+    for name in ("nlc", "pid"):
+        say(f"interaction: stepping each actuator in turn ({name}, {rig_name} rig) ...")
+        rig = make_rig(name, rig_name)
+        c = rig.controller
         res = time_domain_rga(c, amplitude=STEP_AMPLITUDE, T=STEP_T, t0=STEP_T0, duration=duration, rig=rig)
         peak = np.abs(res.positions).max(axis=2)           # (stepped j, plate i)
         per_step = {}
@@ -277,9 +282,9 @@ def _road_inputs(speed_mps: float, length_m: float):
 
 
 def road_study(speeds: Sequence[str] = ("35mph", "55mph"), *, length_m: float = 500.0,
-               progress: Progress | None = None) -> dict[str, Any]:
-    """Part 3 (Tables 1-3, Fig 8-9): the default road at each speed, rig and road."""
-    from innerloop import NLC, PID, Rig
+               rig: str = DEFAULT_RIG, progress: Progress | None = None) -> dict[str, Any]:
+    """Part 3 (Tables 1-3, Fig 8-9): the default road at each speed, on ``rig`` and on the road."""
+    from innerloop import make_rig
     from plant.on_road import simulate_road
     from plant.units import parse_speed
 
@@ -297,9 +302,8 @@ def road_study(speeds: Sequence[str] = ("35mph", "55mph"), *, length_m: float = 
         iri = prof.iri_tracks()
         road = simulate_road(w).outputs
         rows = {"road": road}
-        for name, c in (("nlc", NLC.paper_road()), ("pid", PID.paper_road())):
-            res = Rig(c).simulate(w)
-            rows[name] = res
+        for name in ("nlc", "pid"):
+            rows[name] = make_rig(name, rig).simulate(w)
         out["tracking_error_mm"][lab] = {k: [float(e * 1e3) for e in rows[k].tracking_error()]
                                          for k in ("nlc", "pid")}
         out["rms_accel_g"][lab] = {k: rms_accelerations(rows[k] if k == "road" else rows[k].outputs)
@@ -457,9 +461,13 @@ class PaperResult:
 
 def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 500.0,
               parts: Sequence[str] = ("tuning", "interaction", "road", "sensitivity"),
-              step_duration: float = 1.0, limit_steps: int = 8, progress: Progress | None = None
-              ) -> PaperResult:
-    """Run the chosen parts (see the module doc); shorter roads and runs for quick checks."""
+              step_duration: float = 1.0, limit_steps: int = 8, rig: str = DEFAULT_RIG,
+              progress: Progress | None = None) -> PaperResult:
+    """Run the chosen parts (see the module doc); shorter roads and runs for quick checks.
+
+    ``rig``: the simulated rig of the interaction and road parts (``"realistic"`` or
+    ``"ideal"``); the tuning part runs the paper's quarter-bus model and the sensitivity part the
+    ideal rig, whose assumptions it takes away one by one."""
     from plant.units import parse_speed
 
     t0 = time.perf_counter()
@@ -474,10 +482,12 @@ def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 5
             raise InputError(f"speed {s!r}: {v * 3.6:.0f} km/h is outside 3.6-216 km/h")
     if not 50.0 <= length_m <= 5000.0:
         raise InputError(f"road length {length_m:g} m must be within 50-5000 m")
+    if rig not in RIG_NAMES:
+        raise InputError(f"unknown rig {rig!r}; choose {' or '.join(RIG_NAMES)}")
     tuning = tuning_study(duration=step_duration, limit_steps=limit_steps, progress=progress) \
         if "tuning" in parts else None
-    inter = interaction_study(progress=progress) if "interaction" in parts else None
-    road = road_study(speeds, length_m=length_m, progress=progress) if "road" in parts else None
+    inter = interaction_study(rig=rig, progress=progress) if "interaction" in parts else None
+    road = road_study(speeds, length_m=length_m, rig=rig, progress=progress) if "road" in parts else None
     if "sensitivity" in parts:
         from .compare import speed_label
 
@@ -485,7 +495,7 @@ def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 5
         sens = sensitivity_study(speeds[-1], length_m=length_m, wheel_inputs=made, progress=progress)
     else:
         sens = None
-    settings = {"speeds": list(speeds), "length_m": length_m, "parts": list(parts),
+    settings = {"rig": rig, "speeds": list(speeds), "length_m": length_m, "parts": list(parts),
                 "step_duration_s": step_duration, "limit_bisection_steps": limit_steps,
                 "psd": {"welch_segment_s": PSD_SEGMENT_S, "window": "hann", "overlap": 0.5,
                         "f_max_hz": PSD_FMAX_HZ}, "rga_threshold": RGA_THRESHOLD}

@@ -35,6 +35,7 @@ from typing import Any, Callable
 import numpy as np
 
 from plant.channels import CORNERS
+from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 from plant.units import IN_PER_MILE_PER_M_PER_KM
 
 from .iteration import IterationError, IterationSettings
@@ -58,7 +59,7 @@ class StudyError(ToolkitError, ValueError):
 
 
 # -- the study file ---------------------------------------------------------------------------
-_STUDY_KEYS = {"name", "method", "gain", "max_iter", "floor_tol_pct", "band_hz", "speeds",
+_STUDY_KEYS = {"name", "rig", "method", "gain", "max_iter", "floor_tol_pct", "band_hz", "speeds",
                "road_length", "ident_realisations", "ident_period_s", "ident_seed"}
 _CONTROLLER_KEYS = {"pid": {"type", "kp_scale", "kdp_scale"}, "nlc": {"type", "poles"}}
 _VEHICLE_KEYS = {"mass", "damping"}
@@ -66,7 +67,7 @@ _ROAD_KEYS = {"iri", "seed", "length"}
 _MISMATCH_KEYS = {"spool_dynamics", "nlc_model"}
 _TOP_KEYS = {"study", "controller", "vehicle", "road", "mismatch"}
 
-DEFAULTS: dict[str, Any] = {"method": "classic", "gain": 0.5, "max_iter": 8, "floor_tol_pct": 0.5,
+DEFAULTS: dict[str, Any] = {"rig": DEFAULT_RIG, "method": "classic", "gain": 0.5, "max_iter": 8, "floor_tol_pct": 0.5,
                             "band_hz": [0.5, 50.0], "speeds": ["55mph"], "road_length": "200m",
                             "ident_realisations": 4, "ident_period_s": 4.0, "ident_seed": 0}
 
@@ -152,6 +153,8 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
     name = str(s.get("name", default_name)).strip() or default_name
     # the file's types here; the values through the iteration's own checks (IterationSettings),
     # one key at a time so that the message names the key; then the study's own bounds
+    if s["rig"] not in RIG_NAMES:
+        raise StudyError(f"{_where(src, 'study')} rig = {s['rig']!r}: choose {' or '.join(map(repr, RIG_NAMES))}")
     if not isinstance(s["method"], str):
         raise StudyError(f"{_where(src, 'study')} method = {s['method']!r}: choose 'classic' or 'improved'")
     if not _is_num(s["gain"]):
@@ -198,7 +201,7 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
         default_length = parse_length(str(s["road_length"]))
     except ValueError as exc:
         raise StudyError(f"{_where(src, 'study')} road_length = {s['road_length']!r}: {exc}") from None
-    settings = {"method": s["method"], "gain": float(s["gain"]), "max_iter": int(s["max_iter"]),
+    settings = {"rig": s["rig"], "method": s["method"], "gain": float(s["gain"]), "max_iter": int(s["max_iter"]),
                 "floor_tol_pct": float(s["floor_tol_pct"]), "band_hz": [float(b[0]), float(b[1])],
                 "ident_realisations": int(r), "ident_period_s": float(per), "ident_seed": int(s["ident_seed"])}
 
@@ -231,10 +234,10 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
                 poles = _num_list(src, "controller nlc", "poles", c["poles"],
                                   check=lambda x: -5000 <= x < 0, what="poles in [-5000, 0) rad/s")
                 ctrl_points += [{"type": "nlc", "poles": [p] * 4} for p in poles]
-            else:
-                from innerloop import NLC
+            else:       # the rig's own tuning: the paper's poles, or those designed for the realistic rig
+                from innerloop import rig_controller
 
-                ctrl_points.append({"type": "nlc", "poles": list(NLC.paper_road().poles)})
+                ctrl_points.append({"type": "nlc", "poles": list(rig_controller("nlc", s["rig"]).poles)})
     # vehicles
     vehicles = []
     for v in tables("vehicle") or [{}]:
@@ -340,27 +343,39 @@ def point_label(p: dict[str, Any]) -> str:
 
 # -- one grid point -------------------------------------------------------------------------
 def build_rig(point: dict[str, Any]):
-    """The :class:`innerloop.Rig` of a grid point: controller and gains, vehicle variant, valve
-    dynamics, NLC model errors."""
-    from innerloop import NLC, PID, Rig
+    """The :class:`innerloop.Rig` of a grid point: the study's rig (``settings["rig"]``; points
+    written before it existed ran the ideal rig), controller and gains, vehicle variant, valve
+    dynamics, NLC model errors.
+
+    On the realistic rig the PID's K_dp is read as the rig reads it ([pid] kdp_unit), its spool is
+    always on (``spool_dynamics`` changes nothing), and the NLC believes the [nlc_model] actuator
+    unless the point's ``nlc_model`` factors say otherwise (relative to the plant's actuator)."""
+    from innerloop import NLC, PID, Rig, realistic_rig
+    from plant.imperfections import default_imperfections
     from plant.parameters import default_actuator, default_bus, default_rig_settings, scaled_actuator, \
         scaled_bus
 
+    rig = point["settings"].get("rig", "ideal")
+    imp = default_imperfections() if rig == "realistic" else None
     c = point["controller"]
     if c["type"] == "pid":
         s = default_rig_settings()
-        ctrl = PID(kp=tuple(x * c["kp_scale"] for x in s.pid_kp), kdp=tuple(x * c["kdp_scale"] for x in s.pid_kdp),
-                   ki=s.pid_ki, kd=s.pid_kd)
+        kdp_read = imp.pid_kdp_factor if imp is not None else 1.0
+        ctrl = PID(kp=tuple(x * c["kp_scale"] for x in s.pid_kp),
+                   kdp=tuple(x * c["kdp_scale"] * kdp_read for x in s.pid_kdp), ki=s.pid_ki, kd=s.pid_kd)
     else:
         ctrl = NLC(tuple(c["poles"]))
     bus = scaled_bus(default_bus(), mass=point["vehicle"]["mass"], damping=point["vehicle"]["damping"])
     act = default_actuator()
-    if point["mismatch"]["spool_dynamics"]:
+    if point["mismatch"]["spool_dynamics"] and imp is None:
         act = act.replace(spool_dynamics=True)
     model = None
     if c["type"] == "nlc" and point["mismatch"]["nlc_model"]:
         # the NLC's model errors are relative to the plant's own actuator (spool not modelled)
         model = scaled_actuator(act, **point["mismatch"]["nlc_model"])
+    if imp is not None:
+        kwargs = {"nlc_model": model} if model is not None else {}
+        return realistic_rig(ctrl, imperfections=imp, bus=bus, actuator=act, **kwargs)
     return Rig(ctrl, bus=bus, actuator=act, nlc_model=model)
 
 
@@ -498,7 +513,7 @@ class StudyResult:
 def warm_kernels() -> None:
     """Load (or compile once) every kernel a point uses, in this process, before workers start
     (they then load the on-disk cache instead of compiling it concurrently)."""
-    from innerloop import NLC, PID, Rig
+    from innerloop import NLC, PID, Rig, make_rig
     from plant.channels import drive_channels
     from plant.on_road import simulate_road
     from plant.parameters import default_actuator
@@ -509,6 +524,8 @@ def warm_kernels() -> None:
     Rig(NLC.paper_road()).simulate(z)
     Rig(PID.paper_road()).simulate(z)
     Rig(NLC.paper_road(), nlc_model=default_actuator()).simulate(z)
+    for name in ("nlc", "pid"):
+        make_rig(name, "realistic").simulate(z)
     simulate_road(TimeHistory(np.zeros((4, 256)), 2048.0, tuple(f"road_{c}" for c in CORNERS), ("m",) * 4))
 
 

@@ -138,7 +138,8 @@ def test_iterate_cli_drive_option(tmp_path):
     frf = tmp_path / "frf.h5"
     write_identification(identify_rig("nlc", target=str(road), n_realisations=2), frf, plots=False)
     res = CliRunner().invoke(main, ["iterate", "--target", str(road), "--frf", str(frf), "--drive",
-                                    str(tmp_path / "d.drv"), "-o", str(tmp_path / "run.h5"), "--tol", "5%"])
+                                    str(tmp_path / "d.drv"), "-o", str(tmp_path / "run.h5"), "--tol", "5%",
+                                    "--rig", "ideal"])       # the rig the FRF was identified on
     assert res.exit_code == 0, res.output
     assert "TRAC" in res.output and "error measured on 1.000-" in res.output and "at rest" in res.output
     for ch in SPINDLE_CHANNELS:                      # the summary has a line per channel
@@ -148,7 +149,7 @@ def test_iterate_cli_drive_option(tmp_path):
     chk = read_drive_check(tmp_path / "d.drv")
     assert chk["limits_ok"] and chk["at_rest"] and chk["taper_s"] == 1.0
     again = CliRunner().invoke(main, ["iterate", "--target", str(road), "--frf", str(frf), "--drive",
-                                      str(tmp_path / "d.drv"), "-o", str(tmp_path / "run2.h5")])
+                                      str(tmp_path / "d.drv"), "-o", str(tmp_path / "run2.h5"), "--rig", "ideal"])
     assert again.exit_code == 3                      # the drive file exists
 
 

@@ -11,6 +11,8 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+
+from plant.imperfections import DEFAULT_RIG
 import pytest
 from click.testing import CliRunner
 
@@ -49,14 +51,14 @@ def test_play_round_trip(tmp_path, suffix):
     res = rpc("play", drv, "-o", out, "--controller", "pid", "--seed", 3, "--json")
     assert res.exit_code == 0, res.output
     info = json.loads(res.stdout)
-    assert info["seed"] == 3 and info["rig"] == "ideal" and info["limits_ok"]
+    assert info["seed"] == 3 and info["rig"] == DEFAULT_RIG and info["limits_ok"]
     got = read_timehistory_any(out)
-    want, _ = play_drive(read_rpc3(drv), controller="pid")
+    want, _ = play_drive(read_rpc3(drv), controller="pid", seed=3)     # the same seed: the same noise
     assert got.names == TARGET_CHANNELS and got.units == want.units
     assert got.fs == 1024.0 and got.n_samples == 4096
     tol = np.max(np.abs(want.data), axis=1, keepdims=True) / 32752 if suffix == ".rsp" else 1e-12
     assert np.all(np.abs(got.data - want.data) <= tol + 1e-15)
-    assert rpc("play", drv, "-o", out).exit_code == 3          # exists
+    assert rpc("play", "--rig", "ideal", drv, "-o", out).exit_code == 3          # exists
 
 
 def test_play_refusals(tmp_path):
@@ -65,12 +67,12 @@ def test_play_refusals(tmp_path):
     big = small_drive()
     big = TimeHistory(big.data * 200, big.fs, big.names, big.units)       # 200 mm peaks
     bad = write_timehistory_any(tmp_path / "big.drv", big)
-    res = rpc("play", bad, "-o", tmp_path / "r.rsp")
+    res = rpc("play", "--rig", "ideal", bad, "-o", tmp_path / "r.rsp")
     assert res.exit_code == 1 and "over the limit" in res.stderr
     assert res.stderr.strip().splitlines()[-1].startswith("rpc: error: drive over the limit")
     assert not (tmp_path / "r.rsp").exists()
     other = TimeHistory(small_drive().data, 1024.0, ("a", "b", "c", "d"), ("m",) * 4)
-    res = rpc("play", write_timehistory_any(tmp_path / "o.drv", other), "-o", tmp_path / "r.rsp")
+    res = rpc("play", "--rig", "ideal", write_timehistory_any(tmp_path / "o.drv", other), "-o", tmp_path / "r.rsp")
     assert res.exit_code == 1 and "drive_FL_pos" in res.stderr
 
 
@@ -82,7 +84,7 @@ def identify_external(road, lab, frf, controller):
     drv = read_rpc3(lab / "excitation.drv")
     assert np.allclose(drv.data[:, [0, -1]], 0, atol=1e-9)           # starts and ends at rest
     assert rpc("identify", "--external", lab, "--target", road, "-o", frf).exit_code == 5   # no response yet
-    assert rpc("play", lab / "excitation.drv", "-o", lab / "excitation_response.rsp",
+    assert rpc("play", "--rig", "ideal", lab / "excitation.drv", "-o", lab / "excitation_response.rsp",
                "--controller", controller).exit_code == 0
     res = rpc("identify", "--external", lab, "--target", road, "-o", frf, "--no-plots", "--json")
     assert res.exit_code == 0, res.output
@@ -98,7 +100,7 @@ def external_loop(road, lab, frf, run, controller, method, max_calls=12):
         if res.exit_code != 5:
             return res, k
         assert f"drive_{k:03d}.drv" in res.stdout and f"response_{k:03d}.rsp" in res.stdout
-        assert rpc("play", lab / f"drive_{k:03d}.drv", "-o", lab / f"response_{k:03d}.rsp",
+        assert rpc("play", "--rig", "ideal", lab / f"drive_{k:03d}.drv", "-o", lab / f"response_{k:03d}.rsp",
                    "--controller", controller).exit_code == 0
     raise AssertionError("no end")
 
@@ -140,7 +142,7 @@ def waiting_run(tmp_path_factory, road):
     write_identification(identify_rig("pid", target=str(road)), frf, plots=False)
     lab, run = base / "lab", base / "run.h5"
     assert rpc("iterate", "--target", road, "--frf", frf, "--external", lab, "-o", run).exit_code == 5
-    assert rpc("play", lab / "drive_001.drv", "-o", lab / "response_001.rsp", "--controller", "pid").exit_code == 0
+    assert rpc("play", "--rig", "ideal", lab / "drive_001.drv", "-o", lab / "response_001.rsp", "--controller", "pid").exit_code == 0
     res = rpc("iterate", "--target", road, "--frf", frf, "--external", lab, "-o", run)
     assert res.exit_code == 5 and "response_002.rsp" in res.stdout
     return base

@@ -82,7 +82,7 @@ def test_a_gain_far_beyond_the_limit_is_reported_unstable():
 
 @pytest.fixture(scope="module")
 def interaction():
-    return interaction_study(duration=0.8)
+    return interaction_study(duration=0.8, rig="ideal")     # the paper's model: its claims checked
 
 
 def test_rga_stays_near_identity_and_its_number_decays(interaction):
@@ -104,7 +104,16 @@ def test_rga_stays_near_identity_and_its_number_decays(interaction):
 
 @pytest.fixture(scope="module")
 def road():
-    return road_study(["55mph"], length_m=120.0)
+    return road_study(["55mph"], length_m=120.0, rig="ideal")
+
+
+def test_realistic_rig_lands_in_the_papers_order_of_magnitude():
+    """Table 1 on the realistic rig: the NLC still beats PID + dp on every actuator, by less, and
+    both track within a factor of five of the paper's 0.06-0.9 mm."""
+    e = road_study(["55mph"], length_m=120.0, rig="realistic")["tracking_error_mm"]["55mph"]
+    for n, p in zip(e["nlc"], e["pid"]):
+        assert 0 < improvement_pct(p, n) < 90.0
+        assert 0.02 < n < 1.0 and 0.05 < p < 4.5
 
 
 def test_nlc_tracks_the_road_better_and_matches_the_road_responses(road):

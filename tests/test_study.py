@@ -21,7 +21,8 @@ from plant.signals import TimeHistory
 from rpc.study import StudyError, parse_study, read_results, run_point, run_study, warm_kernels
 
 # tiny points: 100 m road (4 s at 55 mph), 2 multisine realisations of 2 s, 3 iterations
-TINY = {"study": {"max_iter": 3, "road_length": "100m", "ident_realisations": 2, "ident_period_s": 2.0},
+TINY = {"study": {"rig": "ideal", "max_iter": 3, "road_length": "100m", "ident_realisations": 2,
+                  "ident_period_s": 2.0},
         "controller": [{"type": "pid"}, {"type": "nlc", "poles": [-400.0, -1000.0]}],
         "mismatch": [{}, {"nlc_model": {"bulk_modulus": 0.8}}]}
 FIGURES = ("tracking_error_mm", "tracking_error_max_mm", "distortion_db", "distortion_db_max",
@@ -115,6 +116,30 @@ def test_variants_validated_and_nlc_model_defaults_to_perfect_knowledge():
     c = Rig(NLC.paper_road(), nlc_model=scaled_actuator(default_actuator(), bulk_modulus=0.5)).simulate(d)
     assert np.array_equal(a, b)
     assert np.max(np.abs(c.outputs.data[:4] - a[:4])) > 1e-7
+
+
+def test_realistic_study_points_run_the_realistic_rig():
+    """The study's default rig is the realistic one: an NLC without poles takes the poles designed
+    for it, PID its K_dp reading, and both points run."""
+    from innerloop import rig_controller
+    from plant.imperfections import DEFAULT_RIG
+    from rpc.study import build_rig
+
+    raw = {"study": {k: v for k, v in TINY["study"].items() if k != "rig"},
+           "controller": [{"type": "pid"}, {"type": "nlc"}]}
+    sp = parse_study(raw, source="tiny-realistic")
+    assert sp.settings["rig"] == DEFAULT_RIG == "realistic"
+    nlc = next(p for p in sp.points if p["controller"]["type"] == "nlc")
+    assert tuple(nlc["controller"]["poles"]) == rig_controller("nlc", "realistic").poles
+    for p in sp.points:
+        rig = build_rig(p)
+        assert rig.rig_name == "realistic"
+        if p["controller"]["type"] == "pid":
+            assert rig.controller == rig_controller("pid", "realistic")
+        row = run_point(p)
+        assert row["status"] == "ok", row
+    with pytest.raises(StudyError, match="rig"):
+        parse_study({**raw, "study": {**raw["study"], "rig": "lab"}})
 
 
 # -- cluster against one by one --------------------------------------------------------------
