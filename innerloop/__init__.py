@@ -3,12 +3,15 @@
 - :class:`NLC` (Near input-output linearising control, Eq 15-19) and :class:`PID` (PID + Delta-p,
   Eq 21): one controller per actuator, digital at the control rate with zero-order hold.
 - :class:`Rig`: the compiled closed-loop simulation of the four actuators carrying the bus.
+- :class:`AbortLevels` (:mod:`innerloop.abort`): levels the rig checks at every control sample;
+  a run that leaves one is ramped down to rest and raises :class:`RigAbortError`.
 """
 
 from .controllers import NLC, PID, Controller, OpenLoop, controller_from_name, nlc_gains_from_poles
 from .references import reference_from_drive, step_reference, tanh_step
 from .rig import Rig, RigLimitError, RigResult, make_rig, realistic_rig
+from .abort import AbortLevels, RigAbortError
 
 __all__ = ["NLC", "PID", "OpenLoop", "Controller", "controller_from_name", "nlc_gains_from_poles",
            "Rig", "RigResult", "RigLimitError", "realistic_rig", "make_rig", "reference_from_drive",
-           "step_reference", "tanh_step"]
+           "step_reference", "tanh_step", "AbortLevels", "RigAbortError"]

@@ -19,12 +19,35 @@ from plant._physics import (ACT0, AUX_CONTACT, N_ACT, N_AUX, N_STATES, STATUS_OK
 
 from ._laws import control_currents  # noqa: E402
 
-__all__ = ["run_rig"]
+__all__ = ["run_rig", "STATUS_ABORT", "abort_exceeded"]
+
+# The run stopped at an abort level (innerloop.abort): after plant._physics's STATUS_* codes.
+STATUS_ABORT = 5
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def abort_exceeded(abort, out, ref, k, info):
+    """True when sample ``k`` of ``out`` (time-major rig channels) leaves an abort level.
+
+    ``abort[a]`` = (channel index in ``out``, reference index r, level): the checked value is
+    ``out[k, ch]`` (r < 0) or the servo error ``ref[k, r, 0] - out[k, ch]`` (r >= 0, ``ch`` the
+    plate position of actuator r); it leaves the level when ``|value| > level``.  On the first
+    one, ``info`` = (a, value) and True."""
+    for a in range(abort.shape[0]):
+        v = out[k, int(abort[a, 0])]
+        r = int(abort[a, 1])
+        if r >= 0:
+            v = ref[k, r, 0] - v
+        if abs(v) > abort[a, 2]:
+            info[0] = a
+            info[1] = v
+            return True
+    return False
 
 
 @njit(cache=True, error_model="numpy")
 def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info, liftoff,
-            model=None, fb_noise=None, fb_step=None, delay_buf=None):
+            model=None, fb_noise=None, fb_step=None, delay_buf=None, abort=None):
     """Simulate ``ref.shape[0]`` control samples from state ``y`` (updated in place).
 
     Parameters
@@ -64,13 +87,19 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
         Control delay of N >= 1 samples: the current computed at sample k is applied from
         sample k+N.  Holds the currents in flight (initially the equilibrium currents); updated.
         N = 0: no delay.
+    abort : ndarray (n_levels, 3), optional
+        Abort levels checked at every control sample on the recorded channels
+        (:func:`abort_exceeded`, :meth:`innerloop.abort.AbortLevels.packed`).  When one is left at
+        sample k, that sample is completed (its current applied for the sample interval, as a
+        controller does) and the run returns :data:`STATUS_ABORT` with ``info`` = (level index,
+        value, k + 1 samples recorded); ``y`` and ``cs`` then hold the state to continue from.
 
     Without the optional arguments numba compiles the ideal kernel, which runs no extra code.
 
     Returns
     -------
     int
-        Status code (plant._physics.STATUS_*); 0 when the whole record ran.
+        Status code (plant._physics.STATUS_*, or :data:`STATUS_ABORT`); 0 when the whole record ran.
     """
     n = ref.shape[0]
     aux = np.zeros((N_AUX, 4))
@@ -88,6 +117,7 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
         i_cmd[j] = cs[j, 0] + act.i_off
     h = dt_ctrl / n_sub
     m = y.shape[0]
+    aborted = False
     for k in range(n):
         status = check_rig_state(y, act, info, (k & 63) == 0)
         if status != STATUS_OK:
@@ -140,6 +170,8 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
                             for j in range(4):
                                 y[ACT0 + N_ACT * j + 4] = i_cmd[j]
                         record_rig(y, i_cmd, aux, k1, defl0, out, k)
+                        if abort is not None:
+                            aborted = abort_exceeded(abort, out, ref, k, info)
                         for j in range(4):
                             if aux[AUX_CONTACT, j] == 0.0:
                                 liftoff[j] += 1.0
@@ -151,6 +183,10 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
                         yt[s] = y[s] + 0.75 * h * k2[s]
             for s in range(m):
                 y[s] += h * (2.0 * k1[s] + 3.0 * k2[s] + 4.0 * k3[s]) / 9.0
+        if abort is not None:
+            if aborted:
+                info[2] = k + 1
+                return STATUS_ABORT
     status = check_rig_state(y, act, info, True)
     if status != STATUS_OK:
         info[2] = n

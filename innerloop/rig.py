@@ -28,11 +28,11 @@ from plant.signals import SignalError, TimeHistory, resample_history
 from plant.imperfections import (ACC_CHANNEL_UNIT, RigImperfections, actuator_at_temperature, daq_chain,
                                  default_imperfections, feedback_noise)
 
-from ._kernel import run_rig
+from ._kernel import STATUS_ABORT, run_rig
 from ._laws import N_CTRL_STATE, nlc_terms
 from .controllers import NLC, PID, Controller, OpenLoop
 from .references import reference_time_major
-from plant.errors import ToolkitError
+from ._errors import RigAbortError, RigLimitError
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
            "realistic_rig", "deliverable_velocity", "default_deliverable_velocity", "rated_force", "actuator_force"]
@@ -43,18 +43,6 @@ _STATUS_TEXT = {
     ph.STATUS_CAVITATION: "cavitation",
     ph.STATUS_OVERPRESSURE: "pressure beyond the supply limit",
 }
-
-
-class RigLimitError(ToolkitError, RuntimeError):
-    """A run left the physical envelope of the rig.  ``partial`` holds the samples before it."""
-
-    def __init__(self, message: str, partial: "RigResult | None" = None,
-                 kind: str = "", corner: str = "", time: float = float("nan")) -> None:
-        super().__init__(message)
-        self.partial = partial
-        self.kind = kind
-        self.corner = corner
-        self.time = time
 
 
 def deliverable_velocity(actuator: ActuatorParameters, load_pressure) -> np.ndarray:
@@ -324,7 +312,7 @@ class Rig:
 
     # -- simulation ----------------------------------------------------------------------------
     def simulate(self, drive: TimeHistory | np.ndarray | None = None, *, fs: float | None = None,
-                 reference: np.ndarray | None = None) -> RigResult:
+                 reference: np.ndarray | None = None, abort: "AbortLevels | None" = None) -> RigResult:
         """Play a drive on the rig.
 
         Parameters
@@ -334,6 +322,9 @@ class Rig:
         reference : ndarray (4, 4, n_ctrl), optional
             Instead of ``drive``: references and derivatives at the control rate (e.g. from
             :func:`innerloop.references.step_reference`); for :class:`OpenLoop`, currents (A).
+        abort : innerloop.abort.AbortLevels, optional
+            Abort levels the controller checks at every control sample (not for
+            :class:`OpenLoop`).  None or empty: not checked (the kernel runs no extra code).
 
         Returns
         -------
@@ -343,6 +334,10 @@ class Rig:
         ------
         RigLimitError
             When the run leaves the physical envelope.
+        RigAbortError
+            When a level of ``abort`` is left: the command is ramped down to rest from that sample
+            (``abort.ramp_s``, then ``abort.hold_s`` at rest) and ``partial`` holds the whole
+            record, the ramp-down included (``meta["abort"]`` the sample it started at).
         """
         if reference is None:
             if drive is None:
@@ -361,12 +356,14 @@ class Rig:
             if reference.ndim != 3 or reference.shape[:2] != (4, 4):
                 raise SignalError(f"reference must have shape (4, 4, n), got {reference.shape}")
             ref_t = np.ascontiguousarray(reference.transpose(2, 0, 1))
-        return self._run(ref_t)
+        if abort and isinstance(self.controller, OpenLoop):
+            raise SignalError("abort levels need a closed loop (NLC or PID), not the open-loop valve")
+        return self._run(ref_t, abort if abort else None)
 
-    def _run(self, ref_t: np.ndarray) -> RigResult:
+    def _run(self, ref_t: np.ndarray, abort=None) -> RigResult:
         """Run the compiled kernel on a time-major reference (n, 4, 4) from the equilibrium."""
         if self.imperfections is not None:
-            return self._run_realistic(ref_t)
+            return self._run_realistic(ref_t, abort)
         eq = self.equilibrium()
         y = eq.y.copy()
         cs = self._initial_controller_state(eq)
@@ -377,17 +374,64 @@ class Rig:
         args = (y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
                 cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
                 np.ascontiguousarray(eq.deflection), out, info, liftoff)
-        if self._model is not None and isinstance(self.controller, NLC):
-            status = run_rig(*args, self._model)
+        model = self._model if self._model is not None and isinstance(self.controller, NLC) else None
+        if abort is not None:
+            status = run_rig(*args, model, None, None, None, abort.packed())
+        elif model is not None:
+            status = run_rig(*args, model)
         else:   # the perfect-knowledge kernel (the model argument omitted: no extra work)
             status = run_rig(*args)
-        n_ok = n if status == ph.STATUS_OK else int(info[2])
+        n_ok = n if status in (ph.STATUS_OK, STATUS_ABORT) else int(info[2])
+        if status == STATUS_ABORT:
+            n_ok = int(info[2])
+            ramp = self._ramp_reference(ref_t, n_ok, abort)
+            out2 = np.empty((ramp.shape[0], len(RIG_CHANNELS)))
+            info2 = np.zeros(3)
+            status2 = run_rig(*args[:1], ramp, *args[2:10], out2, info2, liftoff,
+                              *(() if model is None else (model,)))
+            return self._aborted(status2, info2, info, out, out2, ref_t, ramp, liftoff, y, abort, n_ok)
         result = self._result(out[:n_ok].T, ref_t[:n_ok, :, 0].T, liftoff, y)
         if status != ph.STATUS_OK:
             raise self._limit_error(status, info, result)
         return result
 
-    def _run_realistic(self, ref_t: np.ndarray) -> RigResult:
+    def _ramp_reference(self, ref_t: np.ndarray, n_ok: int, abort) -> np.ndarray:
+        """The command after an abort at sample ``n_ok``: from the drive's position, velocity and
+        acceleration there to rest in ``abort.ramp_s``, then ``abort.hold_s`` at rest."""
+        from plant.drive import ramp_to_rest
+
+        start = ref_t[min(n_ok, ref_t.shape[0] - 1), :, :3]
+        n = int(round((abort.ramp_s + abort.hold_s) * self.fs)) + 1
+        return np.ascontiguousarray(ramp_to_rest(start, abort.ramp_s, self.fs, n))
+
+    def _aborted(self, status2, info2, info, out, out2, ref_t, ramp, liftoff, y, abort, n_ok,
+                 extra=None, post=None) -> RigResult:
+        """Raise the :class:`RigAbortError` of an aborted run: the record up to the abort and the
+        ramp-down (``post`` transforms the joined outputs, e.g. the DAQ chain); a limit left
+        during the ramp-down is raised instead (with the same record up to it)."""
+        m = ramp.shape[0] if status2 == ph.STATUS_OK else int(info2[2])
+        outs = np.vstack([out[:n_ok], out2[:m]]).T
+        if post is not None:
+            outs = post(outs)
+        label, _, _, level, unit = abort.entries()[int(info[0])]
+        t = (n_ok - 1) / self.fs           # the sample that left the level
+        meta = dict(extra or {}, abort={"channel": label, "value": float(info[1]), "level": level,
+                                        "unit": unit, "time_s": t, "sample": n_ok - 1,
+                                        "ramp_start_sample": n_ok, **abort.to_dict()})
+        result = self._result(outs, np.hstack([ref_t[:n_ok, :, 0].T, ramp[:m, :, 0].T]), liftoff, y, meta)
+        if status2 != ph.STATUS_OK:
+            info2[2] += n_ok
+            err = self._limit_error(status2, info2, result)
+            raise RigLimitError(f"{abort.message(label, info[1], level, unit, t)}; during the ramp-down: {err}",
+                                result, err.kind, err.corner, err.time)
+        corner = label.rsplit("_", 1)[1] if label.startswith("servo_error_") else \
+            next((c for c in CORNERS if f"_{c}_" in label), "")
+        msg = abort.message(label, info[1], level, unit, t,
+                            f"; ramped down to rest in {abort.ramp_s:g} s")
+        raise RigAbortError(msg, result, channel=label, value=float(info[1]), level=level, time=t,
+                            unit=unit, corner=corner)
+
+    def _run_realistic(self, ref_t: np.ndarray, abort=None) -> RigResult:
         """The kernel with the imperfections: plant at the oil's temperature, feedback noise and
         quantisation, control delay; the DAQ chain on the accelerometer channels afterwards."""
         imp = self.imperfections
@@ -411,19 +455,36 @@ class Rig:
         out = np.empty((n, len(RIG_CHANNELS)))
         info = np.zeros(3)
         liftoff = np.zeros(4)
-        status = run_rig(y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
-                         cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
-                         np.ascontiguousarray(eq.deflection), out, info, liftoff, model, noise, steps,
-                         delay_buf)
+        args = (y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
+                cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
+                np.ascontiguousarray(eq.deflection), out, info, liftoff, model, noise, steps, delay_buf)
+        status = run_rig(*args) if abort is None else run_rig(*args, abort.packed())
         self._played += n / self.fs
+        extra = dict(rig="realistic", oil_temperature_c=temp, seed=self.seed, run=self._runs - 1,
+                     imperfections=imp.summary())
+        acc = [i for i, u in enumerate(RIG_UNITS) if u == ACC_CHANNEL_UNIT]
+
+        def daq(o: np.ndarray) -> np.ndarray:
+            if imp.daq and o.shape[1] > 0:
+                o[acc] = daq_chain(o[acc], self.fs, imp, rng)
+            return o
+
+        if status == STATUS_ABORT:
+            n_ok = int(info[2])
+            ramp = self._ramp_reference(ref_t, n_ok, abort)
+            m = ramp.shape[0]
+            rng2 = np.random.default_rng([self.seed, self._runs - 1, 1])  # the ramp's own stream
+            noise2 = feedback_noise(imp, m, rng2) if imp.sensors else np.zeros((m, 4, 3))
+            out2 = np.empty((m, len(RIG_CHANNELS)))
+            info2 = np.zeros(3)
+            status2 = run_rig(*args[:1], ramp, *args[2:10], out2, info2, liftoff, model, noise2, steps,
+                              delay_buf)
+            self._played += m / self.fs
+            return self._aborted(status2, info2, info, out, out2, ref_t, ramp, liftoff, y, abort, n_ok,
+                                 extra, daq)
         n_ok = n if status == ph.STATUS_OK else int(info[2])
-        out = out[:n_ok].T
-        if imp.daq and n_ok > 0:
-            acc = [i for i, u in enumerate(RIG_UNITS) if u == ACC_CHANNEL_UNIT]
-            out[acc] = daq_chain(out[acc], self.fs, imp, rng)
-        result = self._result(out, ref_t[:n_ok, :, 0].T, liftoff, y,
-                              dict(rig="realistic", oil_temperature_c=temp, seed=self.seed,
-                                   run=self._runs - 1, imperfections=imp.summary()))
+        out = daq(out[:n_ok].T)
+        result = self._result(out, ref_t[:n_ok, :, 0].T, liftoff, y, extra)
         if status != ph.STATUS_OK:
             raise self._limit_error(status, info, result)
         return result
