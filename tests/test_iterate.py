@@ -12,7 +12,7 @@ from scipy import signal
 
 from identification._frf import FrequencyResponse
 from plant.channels import SPINDLE_CHANNELS, drive_channels
-from rpc.iteration import IterationError, iterate
+from rpc.iteration import IterationError, PlaySafety, iterate
 from plant.signals import TimeHistory
 
 FS = 1024.0
@@ -125,10 +125,13 @@ def test_improved_backs_off_when_diverging():
     rig = LinearRig()
     tg = _target(rig)
     bad = rig.frf(phase_error_deg=60.0)
-    classic = iterate(tg, frf=bad, simulate=LinearRig(), method="classic", gain=1.9, tol_pct=1e-9, max_iter=6, **STAND_IN)
+    off = PlaySafety(preplay_factor=None, abort_factor=None)    # let it diverge: no refusal, no abort
+    classic = iterate(tg, frf=bad, simulate=LinearRig(), method="classic", gain=1.9, tol_pct=1e-9,
+                      max_iter=6, safety=off, **STAND_IN)
     e_c = [h["max_error_pct"] for h in classic.history]
     assert e_c[-1] > e_c[0]                    # the classic law diverges
-    res = iterate(tg, frf=bad, simulate=rig, method="improved", gain=1.9, tol_pct=1e-9, max_iter=8, **STAND_IN)
+    res = iterate(tg, frf=bad, simulate=rig, method="improved", gain=1.9, tol_pct=1e-9, max_iter=8,
+                  safety=off, **STAND_IN)
     e = [h["max_error_pct"] for h in res.history]
     assert any(not h["accepted"] for h in res.history)
     steps = [h["step_next"] for h in res.history if not h["accepted"]]
@@ -308,7 +311,7 @@ def test_settings_object_gives_the_same_run_and_records_round_trip():
     assert list(b.history[0]) == ["iteration", "error_pct", "psd_error_pct", "peak_error_pct",
                                   "trac", "damage_ratio", "max_error_pct", "mean_error_pct", "step",
                                   "accepted", "limits", "max_current_a", "current_saturated",
-                                  "step_next"]
+                                  "step_next", "preplay"]
     with pytest.raises(IterationError, match="not both"):
         iterate(tg, s, gain=0.3, frf=rig.frf(), simulate=rig, **STAND_IN)
 

@@ -17,8 +17,9 @@ The settings are checked once, by :class:`IterationSettings`; each drive played 
 :class:`IterationRecord`.  Every drive is checked against the limits before it is played
 (:data:`LIMITS`); a drive over a limit is never played nor written, the run stops with
 ``limits_ok=False``.  State is saved after each iteration (atomic HDF5 ``iteration_run``), and
-``resume=True`` continues from it with results identical to an uninterrupted run.  See
-docs/iteration.md.
+``resume=True`` continues from it with results identical to an uninterrupted run.  Before a
+drive plays its response is predicted from the FRF and may refuse it; while it plays the rig
+watches abort levels (:class:`PlaySafety`, ``_preplay``).  See docs/iteration.md.
 
 Modules: ``_settings`` (settings, limits, error), ``_target``, ``_metrics`` (limits check,
 metrics), ``_lines`` (FRF on the record grid, inverse), ``_laws``, ``_records``, ``_state`` (run
@@ -31,11 +32,13 @@ from ._loop import iterate
 from ._metrics import DAMAGE_EXPONENTS, check_drive, metrics
 from ._records import IterationRecord, IterationResult
 from ._rig import rig_simulator
-from ._settings import FS, LIMITS, IterationError, IterationSettings
+from ._settings import (ABORT_FACTOR, FS, LIMITS, PREPLAY_FACTOR, SERVO_ERROR_M, IterationError,
+                        IterationSettings, PlaySafety)
 from ._target import MIN_DURATION, MIN_FS, prepare_target
 
 __all__ = ["IterationResult", "IterationError", "iterate", "check_drive", "metrics",
            "prepare_target", "LIMITS", "FS", "DAMAGE_EXPONENTS", "rig_simulator",
            "IterationSettings", "IterationRecord", "ClassicLaw", "ImprovedLaw", "LawStep", "LAWS",
            "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV", "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX",
-           "IMPROVED_BACKOFF", "PRIOR_WEIGHT", "MIN_FS", "MIN_DURATION"]
+           "IMPROVED_BACKOFF", "PRIOR_WEIGHT", "MIN_FS", "MIN_DURATION", "PlaySafety",
+           "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M"]

@@ -130,7 +130,7 @@ def check_resume(saved: Mapping[str, Any], current: Mapping[str, Any], path: str
 def nothing_to_resume(st: Mapping[str, Any], k_done: int, max_iter: int) -> str | None:
     """Why a saved run has nothing left to do (converged, stopped at a limit, or ``max_iter``
     drives already played), or None."""
-    if not st.get("done"):
+    if not st.get("done") or st.get("aborted"):    # an aborted drive is played again
         return None
     if st.get("converged"):
         return f"nothing left to do: the run converged after iteration {k_done}; the file is unchanged"

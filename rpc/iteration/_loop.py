@@ -6,14 +6,15 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
-from innerloop import RigLimitError
+from innerloop import RigAbortError, RigLimitError
 from plant.signals import TimeHistory
 
 from ._lines import record_frf
+from ._preplay import aborted_run, check_recorded, preplay_line
 from ._records import IterationRecord, IterationResult
 from ._rig import Simulate, rig_simulator
 from ._fingerprint import check_resume, frf_sha256, input_fingerprint, nothing_to_resume
-from ._settings import IterationError, IterationSettings, check_band_lines
+from ._settings import IterationError, IterationSettings, PlaySafety, check_band_lines
 from ._state import load_state, save_state
 from ._step import check_next, drive_history, measure_step, setup_run
 from ._target import prepare_target
@@ -36,7 +37,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             identify_target: "str | Path | Target | None" = None, half_stroke: float | None = None,
             rated_current: float | None = None,
             limits: Mapping[str, float] | None = None,
-            taper_s: float | None = None) -> IterationResult:
+            taper_s: float | None = None, safety: "PlaySafety | None" = None) -> IterationResult:
     """Iterate the four drives until the chosen responses match ``target`` (see the package doc).
 
     Parameters
@@ -83,12 +84,17 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         ends at rest, the metrics are on the target's span (see :class:`IterationSettings`).
         The result's drive and responses cover the whole record played;
         :meth:`IterationResult.test_part` cuts them to the target's span.
+    safety : :class:`rpc.iteration.PlaySafety`: the pre-play refusal and the abort levels
+        (default: refuse above 1.5 x the target's predicted peak, abort at 2 x its peak and at
+        10 mm servo error).  A drive that aborts stops the run (``meta['aborted']``, the run file
+        keeps the earlier iterations and the aborted record; ``resume`` plays it again).
     """
     say = progress or (lambda m: None)
     t_start = time.perf_counter()
     cfg = IterationSettings.from_options(settings, method=method, gain=gain, tol_pct=tol_pct,
                                          max_iter=max_iter, band=band, channels=channels,
-                                         weights=weights, limits=limits, taper_s=taper_s)
+                                         weights=weights, limits=limits, taper_s=taper_s,
+                                         safety=safety)
     rig_obj = None
     if not isinstance(controller, str):
         from innerloop import Rig
@@ -105,6 +111,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     band = cfg.band
 
     rig = rig_obj
+    own_rig = simulate is None            # the rig checks the abort levels itself, sample by sample
     if simulate is None:
         simulate, rig = rig_simulator(rig_obj if rig_obj is not None else controller, chans)
     if rig is not None:
@@ -124,6 +131,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     records: list[IterationRecord] = []
     drive_th = resp_th = None
     converged, limits_ok, message = False, True, ""
+    aborted: dict[str, Any] | None = None          # the abort of the last drive played, if any
+    aborted_signals: dict[str, TimeHistory] = {}
     if resume:
         if state_path is None or not Path(state_path).exists():
             raise IterationError(f"nothing to resume: {state_path} does not exist")
@@ -134,6 +143,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         U, k_done = st["U"], int(st["k"])
         converged, limits_ok = bool(st.get("converged")), bool(st.get("limits_ok", True))
         message = str(st.get("message") or "")
+        if st.get("aborted"):               # replay the drive that aborted (levels may differ now)
+            limits_ok, message = True, ""
         say(f"resuming after iteration {k_done} from {state_path}")
         if nothing_to_resume(st, k_done, cfg.max_iter):
             message = nothing_to_resume(st, k_done, cfg.max_iter)
@@ -155,21 +166,30 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
 
     def save(done: bool) -> None:
         state = {"U": U, **law.state(), "k": k_done, "done": done, "message": message if done else "",
-                 "limits_ok": limits_ok if done else True, "converged": converged if done else False}
+                 "limits_ok": limits_ok if done else True, "converged": converged if done else False,
+                 "aborted": aborted if done else None}
         save_state(state_path, state, settings_rec, [r.to_dict() for r in records], yt_th,
-                   drive_th, resp_th)
+                   drive_th, resp_th, extra_signals=aborted_signals)
 
     while k_done < cfg.max_iter:
         k = k_done + 1
-        u, chk, over = check_next(run, U, k)
+        u, chk, over = check_next(run, U, k, law)
         if over:
             limits_ok = False
             message = over
             say(message)
             break
+        say(preplay_line(k, chk.get("preplay")))
         d_th = drive_history(run, u)
         try:
-            out = simulate(d_th)
+            out = simulate(d_th, abort=run.abort) if own_rig and run.abort else simulate(d_th)
+            if not own_rig and run.abort:   # a rig that does not check: its response, afterwards
+                check_recorded(run, out)
+        except RigAbortError as exc:          # stopped gracefully: the rig ramped down to rest
+            limits_ok = False
+            aborted, aborted_signals, message = aborted_run(run, k, d_th, exc)
+            say(message)
+            break
         except RigLimitError as exc:          # stop, say where and when
             limits_ok = False
             message = f"iteration {k}: the rig left its envelope: {exc}"
@@ -199,7 +219,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     if state_path is not None:
         save(done=True)
     return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message, chans,
-                   t_start, run)
+                   t_start, run, aborted)
 
 
 def converged_message(k: int, record: IterationRecord, cfg: IterationSettings) -> str:
@@ -214,10 +234,12 @@ def not_converged_message(k_done: int, records: Sequence[IterationRecord], cfg: 
 
 def _result(cfg: IterationSettings, controller: str, records: list[IterationRecord], drive_th, resp_th,
             converged: bool, limits_ok: bool, message: str, chans, t_start: float,
-            run=None) -> IterationResult:
+            run=None, aborted: dict[str, Any] | None = None) -> IterationResult:
     meta = {"gain": cfg.gain, "tol_pct": cfg.tol_pct, "band_hz": list(cfg.band),
             "max_iter": int(cfg.max_iter), "limits": cfg.limits,
             "run_time_s": time.perf_counter() - t_start, "taper_s": cfg.taper_s}
+    if aborted is not None:
+        meta["aborted"] = aborted
     if run is not None:
         meta["error_window_s"] = run.error_window_s
         meta["pad_samples"] = int(run.pad)

@@ -22,7 +22,10 @@ class IterationRecord:
     with, ``accepted`` (improved: False when the error grew), ``limits`` (peak position, velocity
     and acceleration per corner), ``max_current_a`` (per corner, None when the simulation does
     not report it), ``current_saturated``, ``max_force_n`` (per corner max |A_b p_b - A_t p_t|,
-    None when not reported) and, improved only, ``step_next``.
+    None when not reported), ``preplay`` (the drive's predicted response beside the target's and
+    the played one: ``predicted_peak``, ``predicted_rms``, ``target_peak``, ``target_rms``,
+    ``played_peak``, ``played_rms``, each channel -> value, band-limited on the test part; None
+    in run files written before it) and, improved only, ``step_next``.
     """
 
     iteration: int
@@ -40,6 +43,7 @@ class IterationRecord:
     step_next: float | None = None
     trac: Mapping[str, float] | None = None
     max_force_n: list[float] | None = None
+    preplay: Mapping[str, Mapping[str, float]] | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
@@ -56,6 +60,8 @@ class IterationRecord:
             out["step_next"] = self.step_next
         if self.max_force_n is not None:
             out["max_force_n"] = self.max_force_n
+        if self.preplay is not None:
+            out["preplay"] = self.preplay
         return out
 
     @classmethod
@@ -63,7 +69,7 @@ class IterationRecord:
         """Inverse of :meth:`to_dict` (a run file's history entry; one without ``trac``, written
         before it, gives ``trac=None``)."""
         return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"),
-                   max_force_n=d.get("max_force_n"))
+                   max_force_n=d.get("max_force_n"), preplay=d.get("preplay"))
 
 
 @dataclass(frozen=True)
@@ -110,4 +116,5 @@ class IterationResult:
                 "channels": list(self.channels), "history": self.history,
                 **{k: v for k, v in self.meta.items() if k in ("gain", "tol_pct", "band_hz",
                                                                 "max_iter", "limits", "run_time_s",
-                                                                "taper_s", "error_window_s")}}
+                                                                "taper_s", "error_window_s",
+                                                                "aborted")}}

@@ -21,7 +21,8 @@ def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, A
     ``max_force_time_s``, from the drive's first sample) and the rig.
 
     ``controller``: ``"nlc"``/``"pid"`` (the shipped rig, paper gains) or an
-    :class:`innerloop.Rig` (used as built)."""
+    :class:`innerloop.Rig` (used as built).  ``simulate(drive, abort=levels)`` has the rig check
+    :class:`innerloop.AbortLevels` at every control sample (:class:`innerloop.RigAbortError`)."""
     from innerloop import Rig, controller_from_name
 
     from innerloop.rig import actuator_force
@@ -29,8 +30,8 @@ def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, A
     rig = controller if isinstance(controller, Rig) else Rig(controller_from_name(controller))
     cur = [f"valve_{c}_current" for c in CORNERS]
 
-    def simulate(drive: TimeHistory) -> TimeHistory:
-        res = rig.simulate(drive)
+    def simulate(drive: TimeHistory, abort: Any = None) -> TimeHistory:
+        res = rig.simulate(drive, abort=abort)
         o = res.outputs
         i_abs = [np.abs(o[n]) for n in cur]
         f_abs = [np.abs(actuator_force(rig.actuator, o[f"chamber_{c}_pb"], o[f"chamber_{c}_pt"]))

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from innerloop.abort import ABORT_RAMP_S, AbortLevels
 from plant.channels import SPINDLE_CHANNELS
 from plant.errors import ToolkitError
-from plant.parameters import default_rig_settings
+from plant.parameters import ParameterError, default_rig_settings
 
-__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "FS", "LIMITS", "COMMAND_KEYS", "full_limits", "METHODS", "response_channels"]
+__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "FS", "LIMITS", "COMMAND_KEYS", "full_limits", "METHODS", "response_channels",
+           "PlaySafety", "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M"]
 
 FS = 1024.0                       # Hz: the rate the iteration works at
 METHODS = ("classic", "improved")
@@ -43,6 +45,55 @@ def full_limits(limits: Mapping[str, float] | None) -> dict[str, float]:
 
 class IterationError(ToolkitError, ValueError):
     """Bad input to the iteration (target, channels, FRF, options, state file)."""
+
+
+PREPLAY_FACTOR = 1.5    # refuse a drive whose predicted peak exceeds 1.5 x the target's peak
+ABORT_FACTOR = 2.0      # default abort level: 2 x the target's peak per response channel
+SERVO_ERROR_M = 0.010   # m: default servo-error abort level, |x_d - x_p| per actuator
+
+
+@dataclass(frozen=True)
+class PlaySafety:
+    """The pre-play refusal and the abort levels of a run, checked once.
+
+    preplay_factor : refuse a drive whose predicted band-limited peak on a channel exceeds this
+        times the band-limited target's peak there (> 1, or None: off); the abort level of a
+        channel refuses a drive whose predicted peak exceeds it, too.
+    abort_factor : default abort level of each response channel the iteration uses: this times
+        the target's peak (> 1, or None: none by default).
+    abort_levels : explicit levels, rig channel name -> level in its SI unit (m/s^2, Pa, m, N);
+        they replace the factor's level for their channels.
+    servo_error_m : abort level on ``|x_d - x_p|`` (m) of every actuator, or None: not checked.
+    ramp_s : ramp-down time (s) after an abort.
+    """
+
+    preplay_factor: float | None = PREPLAY_FACTOR
+    abort_factor: float | None = ABORT_FACTOR
+    abort_levels: Mapping[str, float] = field(default_factory=dict)
+    servo_error_m: float | None = SERVO_ERROR_M
+    ramp_s: float = ABORT_RAMP_S
+
+    def __post_init__(self) -> None:
+        put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        for name in ("preplay_factor", "abort_factor"):
+            v = getattr(self, name)
+            if v is not None:
+                v = float(v)
+                if not (v > 1.0 and math.isfinite(v)):
+                    raise IterationError(f"{name} {v:g} must be > 1 (or None: off)")
+            put(name, v)
+        try:
+            lv = AbortLevels(dict(self.abort_levels or {}), self.servo_error_m, ramp_s=self.ramp_s)
+        except ParameterError as exc:
+            raise IterationError(str(exc)) from None
+        put("abort_levels", dict(lv.responses))
+        put("servo_error_m", None if lv.servo_error is None else float(self.servo_error_m))
+        put("ramp_s", lv.ramp_s)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"preplay_factor": self.preplay_factor, "abort_factor": self.abort_factor,
+                "abort_levels": dict(self.abort_levels), "servo_error_m": self.servo_error_m,
+                "ramp_s": self.ramp_s}
 
 
 MAX_TAPER_S = 10.0          # s: the longest lead-in/lead-out taper
@@ -91,6 +142,9 @@ class IterationSettings:
         smoothstep); the metrics are computed on the target's span (see
         :mod:`rpc.iteration._taper`).  Off, the drive is the periodic inverse over the record and
         does not start at rest.
+    safety : :class:`PlaySafety` (default: refuse a drive predicted above 1.5 x the target's
+        peak, abort at 2 x the target's peak per response channel and at 10 mm servo error);
+        not part of what a resumed run must match.
 
     Raises :class:`IterationError` naming the bad value.
     """
@@ -104,6 +158,7 @@ class IterationSettings:
     weights: Sequence[float] | Mapping[str, float] | None = None
     limits: Mapping[str, float] | None = None
     taper_s: float = 1.0
+    safety: PlaySafety | None = None
 
     def __post_init__(self) -> None:
         put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -150,6 +205,10 @@ class IterationSettings:
         if not (0 <= taper <= MAX_TAPER_S):
             raise IterationError(f"taper {taper:g} s must be >= 0 and <= {MAX_TAPER_S:g} s (0 = off)")
         put("taper_s", taper)
+        if self.safety is None:
+            put("safety", PlaySafety())
+        elif not isinstance(self.safety, PlaySafety):
+            raise IterationError(f"safety must be a PlaySafety, got {type(self.safety).__name__}")
 
     @classmethod
     def from_options(cls, settings: "IterationSettings | None" = None, **options: Any) -> "IterationSettings":

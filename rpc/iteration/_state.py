@@ -18,9 +18,11 @@ _STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv",
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
                target: TimeHistory, drive: TimeHistory | None, resp: TimeHistory | None,
-               extra_meta: dict[str, Any] | None = None) -> None:
+               extra_meta: dict[str, Any] | None = None,
+               extra_signals: dict[str, TimeHistory] | None = None) -> None:
     """Write the run file; ``extra_meta`` (e.g. the external rig's record of files) goes to its
-    metadata beside the state."""
+    metadata beside the state, ``extra_signals`` (e.g. ``drive_aborted``, ``response_aborted``)
+    beside its signals."""
     from ..io import write_run
 
     arrays = {k: state[k] for k in _STATE_ARRAYS if state.get(k) is not None}
@@ -33,11 +35,13 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
         signals["drive_final"] = drive
     if resp is not None:
         signals["response_final"] = resp
+    signals.update(extra_signals or {})
     meta = {"settings": settings, "history": history,
             "scalars": {k: (None if isinstance(state[k], float) and not math.isfinite(state[k]) else state[k])
                         for k in ("step", "best_err", "best_iter", "k") if k in state},
             "done": state.get("done", False), "message": state.get("message", ""),
-            "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False)}
+            "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False),
+            "aborted": state.get("aborted")}
     if extra_meta:
         meta.update(extra_meta)
     write_run(path, arrays=arrays, signals=signals, meta=meta, force=True)
@@ -53,7 +57,7 @@ def load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory 
     st: dict[str, Any] = {k: None for k in _STATE_ARRAYS}
     st.update({k: np.asarray(v) for k, v in run.arrays.items() if k in _STATE_ARRAYS})
     st.update(run.meta.get("scalars", {}))
-    for k in ("done", "message", "limits_ok", "converged"):
+    for k in ("done", "message", "limits_ok", "converged", "aborted"):
         st[k] = run.meta.get(k)
     return (st, run.meta.get("settings", {}), list(run.meta.get("history", [])),
             run.signals.get("drive_final"), run.signals.get("response_final"))

@@ -19,6 +19,7 @@ from plant.signals import TimeHistory, resample_history
 
 from ._laws import LAWS
 from ._metrics import check_drive, metrics
+from ._preplay import abort_levels_for, played_peaks, predict
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
 from ._taper import pad_target, taper_window
@@ -47,6 +48,7 @@ class RunSetup:
     plate_transfer: Any = None          # f -> (4, nf) x_p/x_d of the inner loop, or None (plate = drive)
     pad: int = 0                        # lead-in = lead-out samples (taper_s * fs)
     window: np.ndarray | None = None    # the taper of every drive and of the target (None: off)
+    abort: Any = None                   # innerloop.AbortLevels the rig watches (rpc.iteration._preplay)
     tcache: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -75,7 +77,8 @@ class RunSetup:
                 "weights": list(cfg.weights), "n_samples": int(self.n), "fs": self.fs,
                 "limits": cfg.limits, "half_stroke_m": float(self.half_stroke),
                 "rated_current_a": float(self.rated_current), "taper_s": cfg.taper_s,
-                "error_window_s": self.error_window_s}
+                "error_window_s": self.error_window_s, "safety": cfg.safety.to_dict(),
+                "abort_levels": None if self.abort is None else self.abort.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -115,10 +118,12 @@ def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half
     Yt = np.fft.rfft(pad_target(target.data, pad, window), axis=1)
     Yt[:, ~inb] = 0
     yt_band = np.fft.irfft(Yt, n=n, axis=1)[:, pad:n - pad]
-    return RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
-                    rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
-                    yt_band=yt_band, deliverable_velocity=np.asarray(vmax, float),
-                    rated_force=float(fmax), plate_transfer=transfer, pad=pad, window=window)
+    run = RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
+                   rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
+                   yt_band=yt_band, deliverable_velocity=np.asarray(vmax, float),
+                   rated_force=float(fmax), plate_transfer=transfer, pad=pad, window=window)
+    run.abort = abort_levels_for(run)
+    return run
 
 
 def played_drive(run: RunSetup, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,15 +141,20 @@ def drive_history(run: RunSetup, u: np.ndarray) -> TimeHistory:
     return TimeHistory(u, run.fs, drive_channels(), ("m",) * 4)
 
 
-def check_next(run: RunSetup, U: np.ndarray, k: int) -> tuple[np.ndarray, dict[str, Any], str]:
+def check_next(run: RunSetup, U: np.ndarray, k: int, law=None) -> tuple[np.ndarray, dict[str, Any], str]:
     """Drive ``k`` (the law's spectrum ``U``, tapered: :func:`played_drive`) in time and its limits
     and at-rest check; the message is empty when the drive may be played, else it names the limit
     (the drive is then neither played nor written).  With the taper off (``taper_s = 0``) the
-    at-rest check is reported in ``chk['at_rest']`` but does not stop the run."""
-    u, _ = played_drive(run, U)
+    at-rest check is reported in ``chk['at_rest']`` but does not stop the run.  With ``law``,
+    the response predicted by its model ``law.H`` beside the target's (``chk['preplay']``,
+    :func:`rpc.iteration._preplay.predict`), which may refuse the drive too."""
+    u, Up = played_drive(run, U)
     chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits, require_rest=run.window is not None,
                       deliverable_velocity=run.deliverable_velocity, plate_transfer=run.plate_transfer)
     msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
+    if law is not None:
+        chk["preplay"], refused = predict(run, law.H, Up, k)
+        msg = msg or refused
     return u, chk, msg
 
 
@@ -182,7 +192,8 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
                                         "peak_plate_velocity_mps")},
         max_current_a=None if imax is None else [float(v) for v in imax],
         current_saturated=saturated, step_next=nxt.step_next,
-        max_force_n=None if fmax is None else [float(v) for v in fmax])
+        max_force_n=None if fmax is None else [float(v) for v in fmax],
+        preplay=played_peaks(chk.get("preplay"), y_band[:, run.test], chans))
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
         line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
