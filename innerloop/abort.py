@@ -27,7 +27,8 @@ from plant.parameters import ParameterError
 
 from ._errors import RigAbortError
 
-__all__ = ["AbortLevels", "RigAbortError", "ABORT_RAMP_S", "ABORT_HOLD_S", "format_level"]
+__all__ = ["AbortLevels", "RigAbortError", "ABORT_RAMP_S", "ABORT_HOLD_S", "format_level",
+           "rig_channel", "parse_abort_level"]
 
 ABORT_RAMP_S = 0.2    # s: ramp-down from the command at the abort to rest (a "fraction of a second")
 ABORT_HOLD_S = 0.5    # s: held at rest after the ramp and recorded (the bus settles on the plates)
@@ -40,6 +41,35 @@ def format_level(value: float, unit: str) -> str:
     """``value`` (SI ``unit``) as text in the unit a test engineer reads (mm, MPa, kN, mA)."""
     k, shown = _SCALE.get(unit, (1.0, unit))
     return f"{value * k:.4g} {shown}"
+
+
+def rig_channel(name: str) -> str:
+    """The rig channel a user names: exact, any case (``SPINDLE_fl_ACC``), or corner first
+    (``fl_spindle_acc`` for ``spindle_FL_acc``).  Raises ParameterError for an unknown name."""
+    key = str(name).strip()
+    lower = {c.lower(): c for c in RIG_CHANNELS}
+    parts = key.lower().split("_")
+    if parts and parts[0].upper() in CORNERS and len(parts) >= 2:
+        alias = "_".join([parts[1], parts[0]] + parts[2:])
+        if alias in lower and key.lower() not in lower:
+            return lower[alias]
+    if key.lower() in lower:
+        return lower[key.lower()]
+    raise ParameterError(f"abort level on unknown channel {name!r} (the rig's channels: "
+                         f"spindle_FL_acc, body_FL_acc, chamber_FL_pb, plate_FL_pos, tire_FL_force, ...; "
+                         f"corner first also reads: fl_spindle_acc)")
+
+
+def parse_abort_level(text: str) -> tuple[str, float]:
+    """``"CHANNEL=LEVEL"`` (e.g. ``"fl_spindle_acc=40m/s^2"``, ``"chamber_RR_pt=20MPa"``) ->
+    (rig channel name, level in its SI unit)."""
+    from plant.units import parse_level
+
+    name, sep, value = str(text).partition("=")
+    if not sep or not name.strip() or not value.strip():
+        raise ParameterError(f"abort level {text!r}: expected CHANNEL=LEVEL, e.g. spindle_FL_acc=40m/s^2")
+    ch = rig_channel(name)
+    return ch, parse_level(value.strip(), RIG_UNITS[RIG_CHANNELS.index(ch)], f"abort level on {ch}")
 
 
 @dataclass(frozen=True)

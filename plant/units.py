@@ -26,6 +26,8 @@ __all__ = [
     "parse_tolerance",
     "check_road_iri",
     "MAX_ROAD_IRI_M_PER_KM",
+    "parse_level",
+    "LEVEL_UNITS",
 ]
 
 #: Above this IRI (m/km) a "road" is not a road: unpaved, badly damaged roads reach 15-25 m/km;
@@ -55,6 +57,18 @@ _IRI_UNITS = {
     "m/m": 1000.0,
 }
 
+# the SI unit of a channel -> the units a level on it may be written in (lower case) -> factor
+G_N = 9.80665     # m/s^2, standard gravity
+LEVEL_UNITS = {
+    "m/s^2": {"m/s^2": 1.0, "m/s2": 1.0, "g": G_N},
+    "rad/s^2": {"rad/s^2": 1.0, "rad/s2": 1.0},
+    "m": _LENGTH_UNITS,
+    "m/s": {"m/s": 1.0, "mm/s": 1e-3},
+    "Pa": {"pa": 1.0, "kpa": 1e3, "mpa": 1e6, "bar": 1e5},
+    "N": {"n": 1.0, "kn": 1e3},
+    "A": {"a": 1.0, "ma": 1e-3},
+}
+_LEVEL_PATTERN = re.compile(r"^\s*" + _NUMBER + r"\s*([A-Za-z/^2 ]*?)\s*$")
 
 
 class QuantityError(ToolkitError, ValueError):
@@ -242,3 +256,31 @@ def check_road_iri(iri_m_per_km: float, what: str = "IRI") -> float:
         raise QuantityError(f"{what} {v:.4g} m/km ({v * IN_PER_MILE_PER_M_PER_KM:.4g} in/mile) is not "
                             f"a road's (at most {MAX_ROAD_IRI_M_PER_KM:g} m/km){hint}")
     return v
+
+
+def parse_level(text: str, unit: str, what: str = "level") -> float:
+    """A positive level in the SI ``unit`` of a channel from text such as ``"40m/s^2"``,
+    ``"4g"``, ``"5mm"``, ``"20MPa"``, ``"100kN"`` or ``"8mA"`` (:data:`LEVEL_UNITS`).
+
+    >>> parse_level("5mm", "m")
+    0.005
+    >>> round(parse_level("2g", "m/s^2"), 4)
+    19.6133
+    """
+    units = LEVEL_UNITS.get(unit)
+    if units is None:
+        raise QuantityError(f"no units known for a {what} in {unit!r}")
+    m = _LEVEL_PATTERN.match(text) if isinstance(text, str) else None
+    if m is None:
+        raise QuantityError(f"cannot read {what} {text!r}: expected a number followed by a unit "
+                            f"(accepted units: {', '.join(units)})")
+    name = m.group(2).replace(" ", "").lower()
+    if not name:
+        raise QuantityError(f"{what} {text!r} has no unit (accepted units: {', '.join(units)})")
+    if name not in units:
+        raise QuantityError(f"{what} {text!r}: unknown unit {m.group(2).strip()!r} "
+                            f"(accepted units: {', '.join(units)})")
+    si = float(m.group(1)) * units[name]
+    if not math.isfinite(si) or si <= 0.0:
+        raise QuantityError(f"{what} {text!r} must be positive and finite")
+    return si

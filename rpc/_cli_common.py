@@ -13,12 +13,13 @@ import click
 from plant.errors import one_line
 
 __all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED", "EXIT_WAITING",
-           "EXIT_INTERRUPTED"]
+           "EXIT_INTERRUPTED", "EXIT_ABORTED"]
 
 EXIT_ERROR = 1       # bad input: one line on stderr, nothing written
 EXIT_EXISTS = 3      # the output exists and --force was not given
 EXIT_NOT_CONVERGED = 4   # rpc iterate: not converged, or stopped at a limit
 EXIT_WAITING = 5     # external rig: waiting for a response file (the line names it)
+EXIT_ABORTED = 6     # a drive left an abort level while it played: stopped, ramped down to rest
 EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT)
 
 _META_ARGS = "rpc.args"

@@ -1,8 +1,10 @@
 """``rpc iterate``: iterate the rig's drives until its responses match a target (issue 6).
 
 A thin command over :func:`rpc.iteration.iterate`.  Exit codes: 0 converged, 4 not converged
-(or stopped at a limit), 1 bad input (one line on stderr, no output file), 2 usage error (click),
-3 the output exists and neither ``--force`` nor ``--resume`` was given.
+(or stopped at a limit, or a drive refused before it played), 6 a drive left an abort level while
+it played (stopped, ramped down to rest; ``--resume`` plays it again), 1 bad input (one line on
+stderr, no output file), 2 usage error (click), 3 the output exists and neither ``--force`` nor
+``--resume`` was given.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ import sys
 import click
 import numpy as np
 
-from ._cli_common import EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail
+from ._cli_common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail
+from ._cli_safety import safety_from_options, safety_options
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 
@@ -59,12 +62,14 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--drive", "drive_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Also write the final drive to FILE (RPC III .drv/.rsp, HDF5 .h5 or CSV by "
                    "suffix), its limits and at-rest check in the file's metadata.")
+@safety_options
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
               help="Run file (HDF5 iteration_run), written after every iteration.")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
-                external, rig_name, taper, drive_path, as_json, output, force) -> None:
+                external, rig_name, taper, drive_path, abort_level, abort_factor, abort_servo_error,
+                preplay_factor, abort_ramp, as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from plant.units import parse_band, parse_tolerance
 
@@ -103,8 +108,9 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     tol_pct = parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
+    safety = safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_factor, abort_ramp)
     settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
-                                 band=band_hz, channels=chans, taper_s=taper_s)
+                                 band=band_hz, channels=chans, taper_s=taper_s, safety=safety)
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     if frf_path is not None and not os.path.exists(frf_path):
@@ -149,13 +155,17 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         click.echo(("converged" if res.converged else "NOT converged") + f": {res.message}")
         if res.history:
             h = res.history[-1]
+            pre = h.get("preplay")
             for ch, e in h["error_pct"].items():
                 d = h["damage_ratio"][ch]
                 tr = (h.get("trac") or {}).get(ch)
                 click.echo(f"  {ch:<18} rms error {e:6.2f} %, PSD error {h['psd_error_pct'][ch]:6.2f} %, "
                            f"peak {h['peak_error_pct'][ch]:+6.2f} %, "
                            + ("TRAC n/a, " if tr is None else f"TRAC {tr:.5f}, ")
-                           + f"damage ratio m3/5/8 {d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}")
+                           + f"damage ratio m3/5/8 {d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}"
+                           + ("" if not pre else f", peak predicted/played/target "
+                              f"{pre['predicted_peak'][ch]:.3g}/{pre['played_peak'][ch]:.3g}/"
+                              f"{pre['target_peak'][ch]:.3g}"))
             win = res.meta.get("error_window_s")
             if win is not None:
                 click.echo(f"  error measured on {win[0]:.3f}-{win[1]:.3f} s of the drive played "
@@ -166,6 +176,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                        f"{'at rest' if c['at_rest'] else 'NOT at rest'} at both ends)")
         if summary["output"] and not res.message.startswith("nothing left to do"):
             click.echo(f"wrote {output}")
+    if res.meta.get("aborted"):
+        sys.exit(EXIT_ABORTED)
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 
 
@@ -197,7 +209,8 @@ def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> N
                             progress=lambda m: click.echo(m, err=True))
     summary = step.summary()
     summary["output"] = output if os.path.exists(output) else None
-    code = {"waiting": EXIT_WAITING, "converged": 0}.get(step.status, EXIT_NOT_CONVERGED)
+    code = {"waiting": EXIT_WAITING, "converged": 0, "aborted": EXIT_ABORTED}.get(step.status,
+                                                                              EXIT_NOT_CONVERGED)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         if step.status == "waiting":

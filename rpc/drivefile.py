@@ -11,7 +11,10 @@ at rest) is stored as
   ``ERROR_WINDOW_S``; per-corner values comma-separated, FL, FR, RR, RL);
 - CSV: a comment line ``# drive_check: {JSON}``.
 
-:func:`read_drive_check` reads it back from any of the three.
+:func:`read_drive_check` reads it back from any of the three.  For a lab's controller the
+external loop also writes beside each drive a sidecar ``drive_NNN.safety.json``
+(:func:`safety_record`: the abort levels and the predicted response peaks) and the same figures
+in the drive's RPC III header (:func:`safety_header`).
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ from typing import Any, Mapping
 
 from plant.signals import TimeHistory
 
-__all__ = ["drive_check_record", "write_drive_file", "read_drive_check"]
+__all__ = ["drive_check_record", "write_drive_file", "read_drive_check", "safety_record",
+           "safety_header", "write_safety_sidecar"]
 
 _P = "RPCTK_DRIVE_CHECK_"
 
@@ -110,3 +114,38 @@ def read_drive_check(path) -> dict[str, Any]:
         else:
             out[name] = [float(x) for x in v.split(",")]
     return out
+
+
+def safety_record(preplay: Mapping[str, Any] | None, levels: Any, *, iteration: int,
+                  drive_file: str, units: Mapping[str, str]) -> dict[str, Any]:
+    """What a lab's controller needs to watch a drive: the abort levels
+    (:class:`innerloop.AbortLevels`, SI units: ``units`` channel -> unit) and the predicted
+    response peaks and rms beside the target's (:func:`rpc.iteration._preplay.predict`)."""
+    return {"format": "rpc-toolkit drive safety", "version": 1, "drive_file": drive_file,
+            "iteration": int(iteration), "units": dict(units),
+            "abort_levels": None if levels is None else levels.to_dict(),
+            "preplay": None if preplay is None else dict(preplay)}
+
+
+def safety_header(record: Mapping[str, Any], sidecar: str) -> dict[str, str]:
+    """RPC III header entries of :func:`safety_record`: ``RPCTK_SAFETY`` (the sidecar's name),
+    ``RPCTK_ABORT_<CHANNEL>`` (level, SI unit; RPC III keys are upper case), ``RPCTK_ABORT_SERVO_M`` (FL, FR, RR, RL) and
+    ``RPCTK_PREDPK_<CHANNEL>`` (predicted peak)."""
+    hdr = {"RPCTK_SAFETY": sidecar[:96]}
+    lv = record.get("abort_levels") or {}
+    for ch, v in (lv.get("responses") or {}).items():
+        hdr[f"RPCTK_ABORT_{ch}".upper()[:32]] = f"{float(v):.6g}"
+    if lv.get("servo_error_m") is not None:
+        hdr["RPCTK_ABORT_SERVO_M"] = _csv4(lv["servo_error_m"])
+    for ch, v in ((record.get("preplay") or {}).get("predicted_peak") or {}).items():
+        hdr[f"RPCTK_PREDPK_{ch}".upper()[:32]] = f"{float(v):.6g}"
+    return hdr
+
+
+def write_safety_sidecar(path, record: Mapping[str, Any], *, force: bool = False) -> Path:
+    """Write :func:`safety_record` as JSON to ``path`` (atomically)."""
+    from .io._atomic import atomic_output
+
+    with atomic_output(path, force=force) as tmp:
+        tmp.write_text(json.dumps(dict(record), indent=2))
+    return Path(path)

@@ -71,6 +71,11 @@ def response_stem(k: int) -> str:
     return f"response_{k:03d}"
 
 
+def safety_name(k: int) -> str:
+    """The sidecar beside drive ``k``: its abort levels and predicted peaks (JSON)."""
+    return f"drive_{k:03d}.safety.json"
+
+
 def _alternatives(directory: Path, stem: str) -> str:
     return f"{directory / stem}.rsp (or .h5/.csv)"
 
@@ -332,7 +337,8 @@ class ExternalStep:
     """One call of :func:`iterate_external`.
 
     ``status``: ``"waiting"`` (play ``drive_file``, record ``record``), ``"converged"``,
-    ``"not_converged"`` (max_iter) or ``"stopped"`` (a drive over the limit); ``result`` the
+    ``"not_converged"`` (max_iter), ``"stopped"`` (a drive over the limit) or ``"aborted"``
+    (the recorded response left an abort level: not used, the run file unchanged); ``result`` the
     run so far (an :class:`rpc.iteration.IterationResult`); ``files`` every drive played and
     response received, with SHA-256."""
 
@@ -380,6 +386,8 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     from .iteration._lines import record_frf
     from .iteration._fingerprint import check_resume_settings
     from .iteration._loop import _result, converged_message, not_converged_message
+    from .iteration._preplay import check_recorded, preplay_line
+    from innerloop import RigAbortError
     from .iteration._state import load_state, save_state
     from .iteration._step import check_next, drive_history, measure_step, setup_run
 
@@ -449,9 +457,18 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
                       run.chans, t_start, run)
         return ExternalStep(status, message, res, drive_file, record, files, final)
 
-    def write_drive(k: int, u: np.ndarray) -> Path:
-        p = Path(write_timehistory_any(directory / drive_name(k), drive_history(run, u), force=True))
+    def write_drive(k: int, u: np.ndarray, chk: dict[str, Any]) -> Path:
+        from .drivefile import safety_header, safety_record, write_safety_sidecar
+
+        side = directory / safety_name(k)
+        rec = safety_record(chk.get("preplay"), run.abort, iteration=k, drive_file=drive_name(k),
+                            units=dict(zip(run.chans, run.target.units)))
+        p = Path(write_timehistory_any(directory / drive_name(k), drive_history(run, u), force=True,
+                                       extra_header=safety_header(rec, side.name)))
+        write_safety_sidecar(side, rec, force=True)
         files.append({"iteration": k, "role": "drive", "file": p.name, "sha256": file_hash(p),
+                      "written_utc": _utc()})
+        files.append({"iteration": k, "role": "safety", "file": side.name, "sha256": file_hash(side),
                       "written_utc": _utc()})
         return p
 
@@ -469,16 +486,20 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
                 message += f" (result: the best drive, iteration {law.best_iter})"
             save(True, None)
             return finish("not_converged")
-        u, _, over = check_next(run, U, k)
+        u, chk, over = check_next(run, U, k, law, base())
         if over:
             limits_ok, message = False, over + " (not written)"
             say(message)
             save(True, None)
             return finish("stopped")
-        p = write_drive(k, u)
+        say(preplay_line(k, chk.get("preplay")))
+        p = write_drive(k, u, chk)
         message = f"waiting: play {p} on the rig and record {record_of(k)}, then run this command again"
         save(False, k)
         return finish("waiting", p, record_of(k))
+
+    def base():
+        return None if drive_th is None else (drive_th, resp_th)
 
     if fresh:
         return next_drive(1)
@@ -518,8 +539,14 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
             raise ExternalError(f"{resp_path} is the same file as {f['file']} (SHA-256 {sha[:12]}...), "
                                 f"already used for iteration {f['iteration']}: a response arrived twice")
     resp = read_response(resp_path, channels=run.chans, fs=run.fs, n_samples=run.n)
+    try:
+        check_recorded(run, resp)         # the lab's rig should have stopped: the run file stays as it was
+    except RigAbortError as exc:
+        message = (f"iteration {k}: {resp_path.name}: {exc}; not used (the run file is unchanged: "
+                   f"replay {drive_path.name}, or raise the level and run again)")
+        return finish("aborted", drive_path, record_of(k))
 
-    u, chk, over = check_next(run, U, k)
+    u, chk, over = check_next(run, U, k, law, base())
     if over:                            # cannot happen: drive k was checked before it was written
         raise ExternalError(over)
     step = measure_step(run, law, k, U, chk, resp)

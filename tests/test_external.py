@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from plant.channels import drive_channels
+from plant.channels import SPINDLE_CHANNELS, drive_channels
 from plant.signals import TimeHistory
 from rpc.cli import main
 from rpc.io import read_frf, read_rpc3, read_run, read_timehistory_any, write_timehistory_any
@@ -123,8 +123,17 @@ def test_end_to_end_matches_simulated_loop(tmp_path, road, controller, method):
         assert abs(a["max_error_pct"] - b["max_error_pct"]) < 0.02
     roles = [(f["iteration"], f["role"]) for f in meta["external"]["files"]]
     n = sim.iterations
-    assert roles == [(k, r) for k in range(1, n + 1) for r in ("drive", "response")] + [(n, "final_drive")]
+    assert roles == ([(k, r) for k in range(1, n + 1) for r in ("drive", "safety", "response")]
+                     + [(n, "final_drive")])
     assert (lab / "drive_final.drv").exists()
+    # beside each drive: its abort levels and predicted peaks, for the lab's controller
+    side = json.loads((lab / "drive_001.safety.json").read_text())
+    assert set(side["abort_levels"]["responses"]) == set(SPINDLE_CHANNELS)
+    assert side["preplay"]["basis"] == "frf" and set(side["preplay"]["predicted_peak"]) == set(SPINDLE_CHANNELS)
+    hdr = read_rpc3(lab / "drive_002.drv").meta["rpc3_header"]
+    assert hdr["RPCTK_SAFETY"] == "drive_002.safety.json"
+    assert float(hdr["RPCTK_ABORT_SPINDLE_FL_ACC"]) == pytest.approx(
+        json.loads((lab / "drive_002.safety.json").read_text())["abort_levels"]["responses"]["spindle_FL_acc"], rel=1e-5)
     again = rpc("iterate", "--target", road, "--frf", frf, "--external", lab, "--method", method, "-o", run)
     assert again.exit_code == 0                                  # a finished run stays finished
 

@@ -173,7 +173,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
 
     while k_done < cfg.max_iter:
         k = k_done + 1
-        u, chk, over = check_next(run, U, k, law)
+        u, chk, over = check_next(run, U, k, law, None if drive_th is None else (drive_th, resp_th))
         if over:
             limits_ok = False
             message = over

@@ -2,10 +2,12 @@
 a pre-play refusal, and the abort levels the rig watches.
 
 Before a drive is played its response is predicted from the model the law iterates with (the
-identified FRF, as the improved law updates it) on the record's lines:
+identified FRF, as the improved law updates it) on the record's lines: for the first drive
 ``Y_pred = H U`` (:func:`rpc.iteration._lines.apply_lines`, ``U`` the spectrum of the tapered
-drive played), back to time, band-limited like the target; its peak and rms per channel on the
-test part stand beside the band-limited target's.  A drive whose predicted peak on some channel
+drive played), later from the best drive played so far and its measured response,
+``Y_pred = Y_best + H (U - U_best)``; back to time, band-limited like the target, its peak and
+rms per channel on the test part stand beside the band-limited target's (and ``H U`` alone's
+peak, ``frf_peak``, the model's own figure).  A drive whose predicted peak on some channel
 exceeds ``preplay_factor`` x the target's peak, or that channel's abort level, is refused before
 it is played (the message names channel, predicted value and limit).
 
@@ -46,19 +48,37 @@ def abort_levels_for(run: Any) -> AbortLevels:
     return AbortLevels(levels, s.servo_error_m, ramp_s=s.ramp_s)
 
 
-def predict(run: Any, H: np.ndarray, U_played: np.ndarray, k: int) -> tuple[dict[str, Any], str]:
+def predict(run: Any, H: np.ndarray, U_played: np.ndarray, k: int,
+            base: tuple[Any, Any] | None = None) -> tuple[dict[str, Any], str]:
     """The predicted response of a drive (spectrum ``U_played`` of the tapered drive, (4, f)) with
     the model ``H`` (o, 4, f) on the record's lines, beside the target, and the refusal message
     (empty when the drive may be played).
 
-    Returns ``{"predicted_peak", "predicted_rms", "target_peak", "target_rms"}`` (channel ->
-    value in the channel's unit, band-limited, on the test part) and the message."""
-    y = np.fft.irfft(apply_lines(H, U_played), n=run.n, axis=1)[:, run.test]
+    ``base`` = (drive, response) of a drive already played (the iteration's best, time
+    histories at the run's rate and length): the prediction is then that response plus the
+    model's answer to the change, ``Y_pred = Y_base + H (U - U_base)`` (the model is only asked
+    for the step, not for the whole response); without it ``Y_pred = H U``.
+
+    Returns ``{"basis", "predicted_peak", "predicted_rms", "frf_peak", "target_peak",
+    "target_rms"}`` (channel -> value in the channel's unit, band-limited, on the test part;
+    ``frf_peak`` the peak of ``H U`` alone; ``basis`` "frf" or "played + frf step") and the
+    message."""
+    Yf = apply_lines(H, U_played)
+    Yp = Yf
+    if base is not None:
+        Ub = np.fft.rfft(base[0].data[:, :run.n], axis=1)
+        Yb = np.fft.rfft(base[1].select(run.chans).data[:, :run.n], axis=1)
+        Yb[:, ~run.inb] = 0
+        Yp = Yb + apply_lines(H, U_played - Ub)
+    y = np.fft.irfft(Yp, n=run.n, axis=1)[:, run.test]
+    yf = np.fft.irfft(Yf, n=run.n, axis=1)[:, run.test] if base is not None else y
     yt = run.yt_band
     pk, rms = np.max(np.abs(y), axis=1), np.sqrt(np.mean(y ** 2, axis=1))
     tpk, trms = np.max(np.abs(yt), axis=1), np.sqrt(np.mean(yt ** 2, axis=1))
     chans, units = run.chans, run.target.units
-    rec = {"predicted_peak": dict(zip(chans, pk.tolist())), "predicted_rms": dict(zip(chans, rms.tolist())),
+    rec = {"basis": "frf" if base is None else "played + frf step",
+           "predicted_peak": dict(zip(chans, pk.tolist())), "predicted_rms": dict(zip(chans, rms.tolist())),
+           "frf_peak": dict(zip(chans, np.max(np.abs(yf), axis=1).tolist())),
            "target_peak": dict(zip(chans, tpk.tolist())), "target_rms": dict(zip(chans, trms.tolist()))}
     s = run.cfg.safety
     levels = run.abort

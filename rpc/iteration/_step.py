@@ -141,19 +141,21 @@ def drive_history(run: RunSetup, u: np.ndarray) -> TimeHistory:
     return TimeHistory(u, run.fs, drive_channels(), ("m",) * 4)
 
 
-def check_next(run: RunSetup, U: np.ndarray, k: int, law=None) -> tuple[np.ndarray, dict[str, Any], str]:
+def check_next(run: RunSetup, U: np.ndarray, k: int, law=None,
+               base: tuple[TimeHistory, TimeHistory] | None = None) -> tuple[np.ndarray, dict[str, Any], str]:
     """Drive ``k`` (the law's spectrum ``U``, tapered: :func:`played_drive`) in time and its limits
     and at-rest check; the message is empty when the drive may be played, else it names the limit
     (the drive is then neither played nor written).  With the taper off (``taper_s = 0``) the
     at-rest check is reported in ``chk['at_rest']`` but does not stop the run.  With ``law``,
     the response predicted by its model ``law.H`` beside the target's (``chk['preplay']``,
-    :func:`rpc.iteration._preplay.predict`), which may refuse the drive too."""
+    :func:`rpc.iteration._preplay.predict`; ``base`` the best drive played and its response, when
+    there is one), which may refuse the drive too."""
     u, Up = played_drive(run, U)
     chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits, require_rest=run.window is not None,
                       deliverable_velocity=run.deliverable_velocity, plate_transfer=run.plate_transfer)
     msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
     if law is not None:
-        chk["preplay"], refused = predict(run, law.H, Up, k)
+        chk["preplay"], refused = predict(run, law.H, Up, k, base)
         msg = msg or refused
     return u, chk, msg
 
