@@ -119,7 +119,7 @@ class ToolkitGroup(click.Group):
             return self._invoke(ctx)
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-            if code not in (0, 4) and self._wants_json(ctx):
+            if code not in (0, EXIT_NOT_CONVERGED, EXIT_ABORTED) and self._wants_json(ctx):   # those print their own JSON
                 msg = ctx.meta.get(_META_ERROR) or f"exit {code}"
                 click.echo(json.dumps({"error": msg, "exit_code": code}))
             raise
