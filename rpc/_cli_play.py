@@ -2,17 +2,21 @@
 
 The stand-in for a lab's rig controller in the file-exchange workflow (docs/lab.md), and a check
 of a drive before a lab run.  Exit codes: 0 played, 1 bad input (a drive over the limits, wrong
-channels; one line, nothing written), 3 the output exists and ``--force`` was not given.
+channels; one line, nothing written), 3 the output exists and ``--force`` was not given, 6 the
+rig stopped at an abort level (the record up to it and the ramp-down is written).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 
 import click
 
-from ._cli_common import fail as _fail
+from plant.channels import drive_channels
+
+from ._cli_common import EXIT_ABORTED, fail as _fail
 
 __all__ = ["play_cmd"]
 
@@ -29,9 +33,19 @@ __all__ = ["play_cmd"]
                    "'realistic' (data/realistic.toml: spool, delay, noisy sensors, DAQ, oil warm-up).")
 @click.option("--seed", default=None, type=click.IntRange(min=0),
               help="Seed of the rig's randomness; recorded in the output (the ideal rig is deterministic).")
+@click.option("--frf", "frf_path", default=None, type=click.Path(dir_okay=False, path_type=str),
+              help="FRF file ('rpc identify'): before playing, print each output channel's "
+                   "predicted peak and rms (FRF x drive), after it the played ones beside them.")
+@click.option("--abort-level", "abort_level", multiple=True, metavar="CHANNEL=LEVEL",
+              help="Abort level the rig watches while the drive plays, e.g. spindle_FL_acc=40m/s^2; "
+                   "repeat for more.  An abort ramps the rig down to rest, writes the record "
+                   "(up to it and the ramp-down) and exits 6.")
+@click.option("--abort-servo-error", default=None,
+              help="Abort level on |x_d - x_p| of every actuator, e.g. 5mm (default: not checked).")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
-def play_cmd(drive, output, controller, rig, seed, force, as_json) -> None:
+def play_cmd(drive, output, controller, rig, seed, frf_path, abort_level, abort_servo_error, force,
+             as_json) -> None:
     """Play DRIVE (RPC III, HDF5 or CSV; the four drive_*_pos channels in m) on the simulated rig
     and write every measured response channel (the road target's names and units) to OUTPUT."""
     from plant.parameters import file_hash
@@ -44,10 +58,33 @@ def play_cmd(drive, output, controller, rig, seed, force, as_json) -> None:
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
     if not os.path.exists(drive):
         _fail(f"{drive}: no such file")
+    levels = None
+    if abort_level or abort_servo_error:
+        from innerloop.abort import AbortLevels, parse_abort_level
+        from plant.units import parse_level
+        levels = AbortLevels(dict(parse_abort_level(a) for a in abort_level),
+                             None if abort_servo_error is None else
+                             parse_level(abort_servo_error, "m", "--abort-servo-error"))
+    frf = None
+    if frf_path is not None:
+        if not os.path.exists(frf_path):
+            _fail(f"{frf_path}: no such file")
+        from .io import read_frf
+        frf = read_frf(frf_path)
     d = read_timehistory_any(drive)
+    pre = None
+    if frf is not None:
+        from .iteration._preplay import predict_drive
+        pre = predict_drive(frf, d.select(drive_channels()) if set(drive_channels()) <= set(d.names) else d)
+        click.echo("predicted peak (FRF x drive, " f"{pre['band_hz'][0]:g}-{pre['band_hz'][1]:g} Hz): "
+                   + " ".join(f"{c}={v:.4g}" for c, v in pre["predicted_peak"].items()), err=True)
     click.echo(f"rpc play: {drive} ({d.duration:.2f} s at {d.fs:g} Hz) on the {rig} rig with "
                f"{controller.lower()} ...", err=True)
-    out, info = play_drive(d, controller=controller.lower(), rig=rig, seed=seed)
+    out, info = play_drive(d, controller=controller.lower(), rig=rig, seed=seed, abort=levels)
+    if pre is not None:
+        from .iteration._preplay import band_peaks
+        names = [c for c in pre["predicted_peak"] if c in out.names]
+        info["preplay"] = {**pre, **band_peaks(out, names, tuple(pre["band_hz"]))}
     if fmt == "hdf5":
         from .io import write_signals
         meta = {"kind": "rig response", "drive_file": os.path.basename(drive),
@@ -64,9 +101,20 @@ def play_cmd(drive, output, controller, rig, seed, force, as_json) -> None:
                 output_sha256=file_hash(path), channels=list(out.names))
     if as_json:
         click.echo(json.dumps(info, indent=2))
+        if info["aborted"]:
+            sys.exit(EXIT_ABORTED)
         return
     click.echo(f"wrote {path}: {out.n_channels} response channels, {out.n_samples} samples at {out.fs:g} Hz")
     click.echo(f"  peak drive {max(info['peak_position_m']) * 1e3:.2f} mm, "
                f"{max(info['peak_velocity_mps']):.3f} m/s, {max(info['peak_acceleration_mps2']):.1f} m/s^2; "
                f"max valve current {max(info['max_current_mA'].values()):.2f} mA of "
                f"{info['rated_current_mA']:g} mA")
+    if info.get("preplay"):
+        p = info["preplay"]
+        for c in p["played_peak"]:
+            click.echo(f"  {c:<18} peak predicted {p['predicted_peak'][c]:.4g}, played {p['played_peak'][c]:.4g}; "
+                       f"rms predicted {p['predicted_rms'][c]:.4g}, played {p['played_rms'][c]:.4g}")
+    if info["aborted"]:
+        click.echo(f"rpc play: {info['aborted']['message']} (the record up to it and the ramp-down "
+                   f"is in {path})", err=True)
+        sys.exit(EXIT_ABORTED)

@@ -82,13 +82,17 @@ def _alternatives(directory: Path, stem: str) -> str:
 
 # -- playing a drive on the simulated rig --------------------------------------------------------
 def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal",
-               seed: int | None = None, check_limits: bool = True) -> tuple[TimeHistory, dict[str, Any]]:
+               seed: int | None = None, check_limits: bool = True,
+               abort: Any = None) -> tuple[TimeHistory, dict[str, Any]]:
     """Play ``drive`` (the four ``drive_*_pos`` channels, m) on the simulated rig and return every
     measured response channel of a road target (names and units of
     :data:`rpc.targets.TARGET_CHANNELS`) at the drive's rate and length, and a summary (limits,
     valve current).  ``rig``: only ``"ideal"`` today (the model as identified, deterministic);
     ``seed`` is recorded.  A drive over the limits (:func:`rpc.iteration.check_drive`) is refused
-    unless ``check_limits=False``."""
+    unless ``check_limits=False``.  ``abort`` (:class:`innerloop.AbortLevels`): the rig watches
+    them; when one is left the response returned is the record up to it and the ramp-down to
+    rest (longer or shorter than the drive) and ``info["aborted"]`` says channel, value, level
+    and time."""
     from innerloop import Rig, controller_from_name, make_rig
 
     from .iteration import LIMITS, check_drive
@@ -113,8 +117,15 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal
     chk = check_drive(d.data, d.fs, r.actuator.half_stroke, LIMITS)
     if check_limits and not chk["ok"]:
         raise ExternalError("drive over the limit, not played: " + "; ".join(chk["over"]))
-    res = r.simulate(d)
-    out = res.responses(TARGET_CHANNELS, d.fs, d.n_samples)
+    from innerloop import RigAbortError
+
+    aborted = None
+    try:
+        res = r.simulate(d, abort=abort)
+        out = res.responses(TARGET_CHANNELS, d.fs, d.n_samples)
+    except RigAbortError as exc:           # the record up to the abort and the ramp-down, kept
+        res, aborted = exc.partial, exc.record()
+        out = res.responses(TARGET_CHANNELS, d.fs)
     imax = {c: float(np.max(np.abs(res.outputs[f"valve_{c}_current"]))) for c in ("FL", "FR", "RR", "RL")}
     info = {"controller": ctrl.name, "controller_description": ctrl.describe(), "rig": rig,
             "seed": seed, "fs": d.fs, "n_samples": d.n_samples, "duration_s": d.duration,
@@ -122,7 +133,7 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = "ideal
             "peak_position_m": chk["peak_position_m"], "peak_velocity_mps": chk["peak_velocity_mps"],
             "peak_acceleration_mps2": chk["peak_acceleration_mps2"],
             "max_current_mA": {c: v * 1e3 for c, v in imax.items()},
-            "rated_current_mA": r.actuator.rated_current * 1e3}
+            "rated_current_mA": r.actuator.rated_current * 1e3, "aborted": aborted}
     return out.with_meta(played_on=f"simulated rig ({rig}), {ctrl.describe()}", seed=seed), info
 
 

@@ -285,3 +285,26 @@ def test_no_abort_with_the_default_levels(short_target, linear_frf):
         res = iterate(short_target[0].responses, controller=Rig(ctrl), frf=linear_frf[0] if
                       isinstance(ctrl, NLC) else None, identify_target=short_target[0], max_iter=3)
         assert not res.meta.get("aborted") and res.limits_ok, res.message
+
+
+def test_cli_play_predicts_and_aborts(linear_frf, tmp_path):
+    from rpc.cli import main
+    from rpc.io import read_timehistory_any, write_timehistory_any
+    drv = tmp_path / "d.drv"
+    write_timehistory_any(drv, _drive(amp=0.005))
+    r = CliRunner().invoke(main, ["play", str(drv), "-o", str(tmp_path / "r.h5"), "--rig", "ideal",
+                                  "--frf", str(linear_frf[1]), "--json"])
+    assert r.exit_code == 0, r.output
+    p = json.loads(r.stdout)["preplay"]
+    # the rig linearised at rest takes the asymmetric dampers' mean slope: at this 2 Hz, 5 mm
+    # drive it predicts the peaks 20-25 % low (0.74 vs 0.94 m/s^2 at FL); the bound says "the same
+    # response", the accuracy of the prediction is tested on the linear stand-in above
+    for c in SPINDLE_CHANNELS:
+        assert 0.5 < p["predicted_peak"][c] / p["played_peak"][c] < 1.5
+        assert 0.5 < p["predicted_rms"][c] / p["played_rms"][c] < 1.5
+    out = tmp_path / "a.h5"
+    r = CliRunner().invoke(main, ["play", str(drv), "-o", str(out), "--rig", "ideal",
+                                  "--abort-level", "fl_spindle_acc=0.05m/s^2"])
+    assert r.exit_code == 6 and "abort at t = " in r.output and "spindle_FL_acc" in r.output
+    rec = read_timehistory_any(out)                 # the record up to the abort and the ramp-down
+    assert rec.duration < _drive().duration

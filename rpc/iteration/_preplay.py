@@ -34,7 +34,7 @@ from ._lines import apply_lines
 from ._settings import ABORT_FACTOR, PREPLAY_FACTOR, SERVO_ERROR_M, PlaySafety
 
 __all__ = ["PlaySafety", "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M", "abort_levels_for",
-           "predict", "preplay_line", "played_peaks", "check_recorded", "aborted_run"]
+           "predict", "preplay_line", "played_peaks", "check_recorded", "aborted_run", "predict_drive", "band_peaks"]
 
 def abort_levels_for(run: Any) -> AbortLevels:
     """The abort levels of a run (:class:`rpc.iteration._step.RunSetup`): the factor's level on
@@ -146,3 +146,34 @@ def aborted_run(run: Any, k: int, drive: Any, exc: Any) -> tuple[dict[str, Any],
         signals = {"drive_aborted": drive, "response_aborted": part.select(run.chans)}
     done = f"iterations 1-{k - 1} kept" if k > 1 else "no iteration completed"
     return rec, signals, f"iteration {k}: {exc}; the run stops ({done})"
+
+
+def predict_drive(frf: Any, drive: Any) -> dict[str, Any]:
+    """The response of the FRF's outputs to a drive file (``rpc play --frf``): ``H U`` on the
+    drive's own record (lines inside the FRF's frequency range; the record is taken as periodic,
+    which a drive at rest at both ends is), back to time.  Returns ``{"band_hz",
+    "predicted_peak", "predicted_rms"}`` (output channel -> value in its unit)."""
+    from ._lines import check_frf, interp_lines
+
+    f_lo, f_hi = float(frf.freq[0]), float(frf.freq[-1])
+    check_frf(frf, tuple(frf.output_names), (f_lo, f_hi))
+    n = drive.n_samples
+    f = np.fft.rfftfreq(n, 1 / drive.fs)
+    inb = (f >= f_lo) & (f <= f_hi)
+    H = interp_lines(np.asarray(frf.freq), np.asarray(frf.H), f, inb)
+    y = np.fft.irfft(apply_lines(H, np.fft.rfft(drive.data, axis=1)), n=n, axis=1)
+    names = tuple(frf.output_names)
+    return {"band_hz": [f_lo, f_hi], "predicted_peak": dict(zip(names, np.max(np.abs(y), axis=1).tolist())),
+            "predicted_rms": dict(zip(names, np.sqrt(np.mean(y ** 2, axis=1)).tolist()))}
+
+
+def band_peaks(th: Any, names, band: tuple[float, float]) -> dict[str, Any]:
+    """Peak and rms of channels ``names`` of ``th`` band-limited to ``band`` (Hz, brick-wall on
+    the record's FFT, as the prediction is)."""
+    x = th.select(tuple(names)).data
+    f = np.fft.rfftfreq(x.shape[1], 1 / th.fs)
+    X = np.fft.rfft(x, axis=1)
+    X[:, (f < band[0]) | (f > band[1])] = 0
+    y = np.fft.irfft(X, n=x.shape[1], axis=1)
+    return {"played_peak": dict(zip(names, np.max(np.abs(y), axis=1).tolist())),
+            "played_rms": dict(zip(names, np.sqrt(np.mean(y ** 2, axis=1)).tolist()))}
