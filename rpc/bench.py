@@ -75,7 +75,8 @@ def _best(fn: Callable[[], Any], repeats: int) -> float:
 def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats: int = 3,
               rig: str = "ideal", progress: Callable[[str], None] | None = None) -> BenchResult:
     """Run the benchmark (see module docstring).  ``progress`` receives one line per stage."""
-    from innerloop import NLC, PID, Rig, RigLimitError, make_rig
+    from innerloop import NLC, PID, AbortLevels, Rig, RigLimitError, make_rig
+    from plant.channels import SPINDLE_CHANNELS
     from innerloop.reference import simulate_reference
     from innerloop.references import reference_time_major
     from plant.on_road import simulate_road
@@ -88,6 +89,10 @@ def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats
     rig_name = rig
     prep = float("nan")
     kernel_per_s = float("nan")
+    # the cost of abort levels: 4 spindle channels and 4 servo errors, never reached (checked at
+    # every control sample all the same), timed against the same run without them
+    levels = AbortLevels({c: 1e4 for c in SPINDLE_CHANNELS}, servo_error=0.1)
+    abort_ratio: dict[str, float] = {}
     for name, ctrl in (("nlc", NLC.paper_road()), ("pid", PID.paper_road())):
         rig = Rig(ctrl) if rig_name == "ideal" else make_rig(ctrl, rig_name)
         ref_t = reference_time_major(drive.data, drive.fs, rig.fs)
@@ -104,6 +109,10 @@ def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats
             continue
         rtf[name] = duration / t_sim
         rtf_e2e[name] = duration / t_e2e
+        rig._run(ref_t, levels)                         # compile (or load) the kernel with levels
+        t_off, t_on = _best(lambda: rig._run(ref_t), repeats), _best(lambda: rig._run(ref_t, levels), repeats)
+        abort_ratio[name] = t_on / t_off
+        say(f"{name}: with 8 abort levels checked {abort_ratio[name]:.3f} x the time without")
         if name == "nlc":
             kernel_per_s = t_sim / duration
         say(f"{name}: {rtf[name]:.0f}x real time ({t_sim:.3f} s for {duration:g} s), "
@@ -133,4 +142,6 @@ def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats
                        extra={"drive": "default road (IRI 170 in/mile) at 55 mph",
                               "timing": f"best of {repeats} after a warm-up run",
                               "n_samples_at_control_rate": int(round(duration * rig.fs)) + 1,
-                              "numpy": np.__version__, **({"stopped": failed} if failed else {})})
+                              "numpy": np.__version__,
+                              "abort_check_ratio": abort_ratio,
+                              **({"stopped": failed} if failed else {})})
