@@ -13,13 +13,14 @@ import click
 from plant.errors import one_line
 from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 
-__all__ = ["fail", "rig_option", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED", "EXIT_WAITING",
-           "EXIT_INTERRUPTED"]
+__all__ = ["fail", "rig_option", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED",
+           "EXIT_WAITING", "EXIT_INTERRUPTED", "EXIT_ABORTED"]
 
 EXIT_ERROR = 1       # bad input: one line on stderr, nothing written
 EXIT_EXISTS = 3      # the output exists and --force was not given
 EXIT_NOT_CONVERGED = 4   # rpc iterate: not converged, or stopped at a limit
 EXIT_WAITING = 5     # external rig: waiting for a response file (the line names it)
+EXIT_ABORTED = 6     # a drive left an abort level while it played: stopped, ramped down to rest
 EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT)
 
 _META_ARGS = "rpc.args"
@@ -129,7 +130,7 @@ class ToolkitGroup(click.Group):
             return self._invoke(ctx)
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-            if code not in (0, 4) and self._wants_json(ctx):
+            if code not in (0, EXIT_NOT_CONVERGED, EXIT_ABORTED) and self._wants_json(ctx):   # those print their own JSON
                 msg = ctx.meta.get(_META_ERROR) or f"exit {code}"
                 click.echo(json.dumps({"error": msg, "exit_code": code}))
             raise
