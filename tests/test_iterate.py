@@ -121,7 +121,7 @@ def test_every_played_drive_is_within_the_limits():
         assert np.max(np.abs(np.diff(u, axis=1))) * FS <= 0.8
 
 
-def test_improved_backs_off_when_diverging():
+def test_improved_recovers_where_classic_diverges():
     rig = LinearRig()
     tg = _target(rig)
     bad = rig.frf(phase_error_deg=60.0)
@@ -130,11 +130,10 @@ def test_improved_backs_off_when_diverging():
     assert e_c[-1] > e_c[0]                    # the classic law diverges
     res = iterate(tg, frf=bad, simulate=rig, method="improved", gain=1.9, tol_pct=1e-9, max_iter=8, **STAND_IN)
     e = [h["max_error_pct"] for h in res.history]
-    assert any(not h["accepted"] for h in res.history)
-    steps = [h["step_next"] for h in res.history if not h["accepted"]]
-    assert steps[0] == pytest.approx(0.95)
-    best = min(e)
-    assert best < e[0] and best < 0.5 * e_c[-1]
+    # the first pair moves the model to the rig (the 60 deg are a per-line factor): the second
+    # drive is within 7 % (the taper's floor on this periodic stand-in is ~5.5 %)
+    assert e[1] < 7.0 and min(e) < 0.1 * e_c[-1]
+    # the back-off (a rig that changes under the law) is tested in test_improved_law.py
 
 
 def test_improved_needs_fewer_iterations_than_classic_on_linear():
@@ -308,7 +307,7 @@ def test_settings_object_gives_the_same_run_and_records_round_trip():
     assert list(b.history[0]) == ["iteration", "error_pct", "psd_error_pct", "peak_error_pct",
                                   "trac", "damage_ratio", "max_error_pct", "mean_error_pct", "step",
                                   "accepted", "limits", "max_current_a", "current_saturated",
-                                  "step_next"]
+                                  "step_next", "predicted_error_pct"]
     with pytest.raises(IterationError, match="not both"):
         iterate(tg, s, gain=0.3, frf=rig.frf(), simulate=rig, **STAND_IN)
 

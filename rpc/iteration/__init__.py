@@ -7,11 +7,12 @@ record, with either
 - ``method="classic"`` (:class:`ClassicLaw`): ``u0 = H+ yt``,
   ``u_{k+1} = u_k + gain * beta_line * H+ (yt - y_k)``, ``beta_line = 1`` in band, with a
   Tikhonov-regularised inverse per line and a fixed gain; or
-- ``method="improved"`` (:class:`ImprovedLaw`): a per-line gain from the FRF's nonlinear
-  distortion and coherence, a stronger Tikhonov term, a regularised re-estimation of the FRF from
-  the (du, dy) pairs the iterations produce, a step that starts at the gain and grows x1.5 while
-  the error falls (up to 1.0), and back-off (halve the step, restart from the best drive) when
-  the error grows.
+- ``method="improved"`` (:class:`ImprovedLaw`): full steps on a model of the rig fitted from
+  every (drive, response) pair played (the identified FRF moved to the test's operating point
+  by the first drive, then corrected for the gain of a change of the drive by the later ones:
+  ``_opmodel``), a per-line gain from the FRF's nonlinear distortion and coherence, a stronger
+  Tikhonov term, back-off (halve the step, restart from the best drive) when the error grows,
+  and the model's prediction of every drive's error beside the measured one.
 
 The settings are checked once, by :class:`IterationSettings`; each drive played gives an
 :class:`IterationRecord`.  Every drive is checked against the limits before it is played
@@ -21,12 +22,12 @@ The settings are checked once, by :class:`IterationSettings`; each drive played 
 docs/iteration.md.
 
 Modules: ``_settings`` (settings, limits, error), ``_target``, ``_metrics`` (limits check,
-metrics), ``_lines`` (FRF on the record grid, inverse), ``_laws``, ``_records``, ``_state`` (run
+metrics), ``_lines`` (FRF on the record grid, inverse), ``_laws``, ``_opmodel`` (the improved law's model), ``_records``, ``_state`` (run
 file), ``_rig`` (the rig as a simulate callable), ``_loop`` (:func:`iterate`).
 """
 
 from ._laws import (CLASSIC_TIKHONOV, IMPROVED_BACKOFF, IMPROVED_STEP_GROWTH, IMPROVED_STEP_MAX,
-                    IMPROVED_TIKHONOV, LAWS, PRIOR_WEIGHT, ClassicLaw, ImprovedLaw, LawStep)
+                    IMPROVED_TIKHONOV, LAWS, ClassicLaw, ImprovedLaw, LawStep)
 from ._loop import iterate
 from ._metrics import DAMAGE_EXPONENTS, check_drive, metrics
 from ._records import IterationRecord, IterationResult
@@ -38,4 +39,4 @@ __all__ = ["IterationResult", "IterationError", "iterate", "check_drive", "metri
            "prepare_target", "LIMITS", "FS", "DAMAGE_EXPONENTS", "rig_simulator",
            "IterationSettings", "IterationRecord", "ClassicLaw", "ImprovedLaw", "LawStep", "LAWS",
            "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV", "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX",
-           "IMPROVED_BACKOFF", "PRIOR_WEIGHT", "MIN_FS", "MIN_DURATION"]
+           "IMPROVED_BACKOFF", "MIN_FS", "MIN_DURATION"]

@@ -15,28 +15,31 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._lines import RecordFRF, apply_lines, tikhonov_inverse
+from ._opmodel import incremental_factor, operating_point_factor, predicted_response
+from ._settings import IterationError
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
-           "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF", "PRIOR_WEIGHT"]
+           "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF"]
 
 CLASSIC_TIKHONOV = 1e-3           # lambda / sigma_max per line (classic)
 IMPROVED_TIKHONOV = 1e-2          # lambda / sigma_max per line (improved)
-IMPROVED_STEP_GROWTH = 1.5        # step x this after an accepted iteration (not the first) ...
-IMPROVED_STEP_MAX = 1.0           # ... capped at this (whatever the starting gain)
+IMPROVED_STEP_MAX = 1.0           # the improved law's first step, and its cap
+IMPROVED_STEP_GROWTH = 1.5        # step x this after an accepted iteration (not the first)
 IMPROVED_BACKOFF = 0.5            # step x this when the error grew
-PRIOR_WEIGHT = 0.1                # weight of the identified H0 against the (du, dy) data
 
 
 @dataclass(frozen=True)
 class LawStep:
     """What a law made of a played drive: the next drive spectrum, whether the played one is
-    accepted, the step for the next drive (``None``: the law has no step control) and a note for
-    the progress line."""
+    accepted, the step for the next drive (``None``: the law has no step control), a note for
+    the progress line and, when the law has a model of the rig, the response it predicted for the
+    drive just played (spectrum (n_out, n_freq); ``None`` otherwise)."""
 
     U_next: np.ndarray
     accepted: bool = True
     step_next: float | None = None
     note: str = ""
+    Y_pred: np.ndarray | None = None      # the model's prediction of the played drive's response
 
 
 class _Law:
@@ -109,30 +112,36 @@ class ClassicLaw(_Law):
 
 
 class ImprovedLaw(_Law):
-    """Per-line gain, FRF update, step control and back-off.
+    """Newton-like steps on a model of the rig fitted from every (drive, response) pair played,
+    with back-off.
 
+    * the model (:mod:`rpc.iteration._opmodel`): after the first drive, the identified FRF moved
+      to the test's operating point, ``H_op = diag(c) H0`` (``c`` per response channel and line,
+      from ``(u0, y0)``); after every later drive, ``H = s H_op`` with ``s`` per line from the
+      consecutive differences of all pairs played (the rig's gain for a change of the drive);
     * next drive ``u_{k+1} = u_best + step * beta_line * H+ e_best``, from the best drive played
-      so far and its error;
-    * ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest multiple coherence of the
-      responses, the BLA's distortion of one realisation over its power), <= 1;
-    * ``step`` starts at the gain; after an accepted iteration other than the first it becomes
-      ``min(IMPROVED_STEP_MAX, 1.5 * step)`` (so a starting gain above 1.0 is cut to 1.0 at the
-      first growth); when the mean rms error grows over the best so far the iteration is
-      rejected and the step halved (back-off);
-    * after every accepted iteration but the first, ``H`` is re-estimated from all (du, dy) pairs
-      (regularised towards H0) and ``H+`` recomputed (``IMPROVED_TIKHONOV``).
+      so far and its error; ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest
+      multiple coherence of the responses, the BLA's distortion of one realisation over its
+      power), <= 1;
+    * ``step`` starts at ``IMPROVED_STEP_MAX`` (a full step on the model; the ``gain`` is the
+      classic law's); when the mean rms error grows over the best so far the iteration is
+      rejected and the step halved (back-off), after an accepted iteration it grows x1.5 up to
+      ``IMPROVED_STEP_MAX``;
+    * the model's prediction of each drive's response (``Y_ref + H (u - u_ref)`` from the pair
+      the step started from; ``H0 u0`` for the first drive) goes with the step
+      (:attr:`LawStep.Y_pred`), so the record says how much of the error the model predicted.
     """
 
     name: ClassVar[str] = "improved"
     tikhonov: ClassVar[float] = IMPROVED_TIKHONOV
 
     def __init__(self, *, weights: np.ndarray, band_lines: np.ndarray, U_best=None, E_best=None,
-                 U_prev=None, Y_prev=None, DU=None, DY=None, best_err: float = math.inf,
+                 H_op=None, U_pairs=None, Y_pairs=None, best_err: float = math.inf,
                  best_iter: int = 0, **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
-        self.U_best, self.E_best, self.U_prev, self.Y_prev = U_best, E_best, U_prev, Y_prev
-        self.DU, self.DY = DU, DY
+        self.U_best, self.E_best, self.H_op = U_best, E_best, H_op
+        self.U_pairs, self.Y_pairs = U_pairs, Y_pairs
         self.best_err, self.best_iter = best_err, best_iter
 
     @staticmethod
@@ -152,18 +161,32 @@ class ImprovedLaw(_Law):
         return beta_line
 
     @classmethod
+    def start(cls, model: RecordFRF, *, gain: float, weights: np.ndarray, band_lines: np.ndarray):
+        """The law for a fresh run: the step is ``IMPROVED_STEP_MAX`` whatever ``gain`` (the
+        classic law's step)."""
+        law = super().start(model, gain=gain, weights=weights, band_lines=band_lines)
+        law.step = IMPROVED_STEP_MAX
+        return law
+
+    @classmethod
     def _extra_start(cls, *, weights: np.ndarray, band_lines: np.ndarray) -> dict[str, Any]:
         return {"weights": weights, "band_lines": band_lines}
 
+    def predict(self, U: np.ndarray) -> np.ndarray:
+        """The model's response to the drive spectrum ``U`` (n_in, n_freq), as it stands: from
+        the best pair played (``Y_best + H (U - U_best)``), or ``H0 U`` before any."""
+        if self.U_best is None:
+            return predicted_response(self.H, U)
+        return predicted_response(self.H, U, self.U_best, self.Y_pairs[self.best_iter - 1])
+
     def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float) -> LawStep:
+        Y_pred = self.predict(U)              # with the model the drive was made with
+        self.U_pairs = U[None] if self.U_pairs is None else np.concatenate([self.U_pairs, U[None]])
+        self.Y_pairs = Y[None] if self.Y_pairs is None else np.concatenate([self.Y_pairs, Y[None]])
         accepted, note = True, ""
         if err <= self.best_err:
-            # accepted: update the model from this pair, grow the step
-            if self.U_prev is not None:
-                self.H = self._update_frf(U - self.U_prev, Y - self.Y_prev)
-                self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
+            if self.U_best is not None:
                 self.step = min(IMPROVED_STEP_MAX, self.step * IMPROVED_STEP_GROWTH)
-            self.U_prev, self.Y_prev = U, Y
             self.U_best, self.E_best = U, E
             self.best_err, self.best_iter = err, k
         else:
@@ -171,52 +194,41 @@ class ImprovedLaw(_Law):
             accepted = False
             self.step = IMPROVED_BACKOFF * self.step
             note = f" (error grew: back to iteration {self.best_iter}, step {self.step:.3g})"
+        self.H = self._fit()                  # every pair, rejected ones too
+        self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
         U_next = self.U_best + self.step * self.beta_line * apply_lines(self.Hinv, self.E_best)
-        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note)
+        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred)
 
-    def _update_frf(self, dU: np.ndarray, dY: np.ndarray) -> np.ndarray:
-        """Re-estimate H per line from all (du, dy) pairs so far, regularised towards the
-        identified H0 (no pooling of neighbouring lines):
-
-            H = (sum dy du^H + mu H0) (sum du du^H + mu I)^-1,   mu = PRIOR_WEIGHT trace(sum du du^H) / n_in.
-
-        Lines out of band are zero."""
-        DU = dU[None] if self.DU is None else np.concatenate([self.DU, dU[None]])
-        DY = dY[None] if self.DY is None else np.concatenate([self.DY, dY[None]])
-        self.DU, self.DY = DU, DY
-        H0 = self.H0
-        n_in = H0.shape[1]
-        Syu = np.einsum("pof,pif->foi", DY, DU.conj())     # (f, o, i)
-        Suu = np.einsum("pjf,pif->fji", DU, DU.conj())     # (f, i, i)
-        # einsum's output follows its inputs' memory layout, and the sums below round
-        # differently on another layout (a resumed run would then differ from an uninterrupted
-        # one in the last digits): C order, as the former pooling (convolve1d) returned them
-        Syu, Suu = np.ascontiguousarray(Syu), np.ascontiguousarray(Suu)
-        mu = PRIOR_WEIGHT * np.real(np.trace(Suu, axis1=1, axis2=2)) / n_in
-        mu = np.maximum(mu, 1e-300)
-        H0f = np.moveaxis(H0, -1, 0)
-        A = Suu + mu[:, None, None] * np.eye(n_in)
-        B = Syu + mu[:, None, None] * H0f
-        Hf = np.linalg.solve(np.swapaxes(A, 1, 2), np.swapaxes(B, 1, 2))     # solve H A = B
-        Hf = np.swapaxes(Hf, 1, 2)
-        H = np.moveaxis(Hf, 0, -1)
-        H[:, :, ~self.band_lines] = 0
-        return H
+    def _fit(self) -> np.ndarray:
+        """The model from the pairs played (see the class doc); out-of-band lines zero."""
+        if self.H_op is None:
+            c = operating_point_factor(self.H0, self.U_pairs[0], self.Y_pairs[0], self.band_lines)
+            self.H_op = self.H0 * c[:, None, :]
+        if self.U_pairs.shape[0] < 2:
+            return self.H_op.copy()
+        s = incremental_factor(self.H_op, np.diff(self.U_pairs, axis=0), np.diff(self.Y_pairs, axis=0),
+                               self.band_lines)
+        return self.H_op * s[None, None, :]
 
     def state(self) -> dict[str, Any]:
-        return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": self.U_prev, "Y_prev": self.Y_prev,
+        return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": None, "Y_prev": None,
                 "H": self.H, "H0": self.H0, "Hinv": self.Hinv, "beta_line": self.beta_line,
-                "DU": self.DU, "DY": self.DY, "step": float(self.step), "best_err": self.best_err,
+                "DU": None, "DY": None, "H_op": self.H_op, "U_pairs": self.U_pairs,
+                "Y_pairs": self.Y_pairs, "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter)}
 
     @classmethod
     def from_state(cls, st: dict[str, Any], *, weights: np.ndarray, band_lines: np.ndarray):
+        best_iter = int(st["best_iter"])
+        if best_iter > 0 and st.get("U_pairs") is None:
+            raise IterationError("the run file was made by the earlier improved law (no played pairs "
+                                 "in its state); start a new run (another -o, or --force)")
         best_err = math.inf if st.get("best_err") is None else float(st["best_err"])
         return cls(H0=st["H0"], H=st["H"], Hinv=st["Hinv"], beta_line=st["beta_line"],
                    step=float(st["step"]), weights=weights, band_lines=band_lines,
-                   U_best=st.get("U_best"), E_best=st.get("E_best"), U_prev=st.get("U_prev"),
-                   Y_prev=st.get("Y_prev"), DU=st.get("DU"), DY=st.get("DY"),
-                   best_err=best_err, best_iter=int(st["best_iter"]))
+                   U_best=st.get("U_best"), E_best=st.get("E_best"), H_op=st.get("H_op"),
+                   U_pairs=st.get("U_pairs"), Y_pairs=st.get("Y_pairs"),
+                   best_err=best_err, best_iter=best_iter)
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

@@ -9,7 +9,7 @@ import numpy as np
 from plant.channels import CORNERS
 
 
-__all__ = ["check_drive", "metrics", "trac", "DAMAGE_EXPONENTS"]
+__all__ = ["check_drive", "metrics", "trac", "rms_error_pct", "DAMAGE_EXPONENTS"]
 
 DAMAGE_EXPONENTS = (3, 5, 8)
 
@@ -90,6 +90,11 @@ def trac(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
 
 
+def rms_error_pct(e: np.ndarray, target_rms: np.ndarray) -> np.ndarray:
+    """Per-channel rms of the error ``e`` (o, n) as % of the target's rms (o,)."""
+    return 100 * np.sqrt(np.mean(e ** 2, axis=1)) / np.maximum(target_rms, 1e-300)
+
+
 def _damage(x: np.ndarray) -> np.ndarray:
     import rainflow
 
@@ -122,7 +127,7 @@ def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: f
         tc["peak"] = np.max(np.abs(yt_band), axis=1)
         tc["damage"] = np.array([_damage(row) for row in yt_band])
     e = y_band - yt_band
-    rms = 100 * np.sqrt(np.mean(e ** 2, axis=1)) / np.maximum(tc["rms"], 1e-300)
+    rms = rms_error_pct(e, tc["rms"])
     _, p = _welch(y_band, fs)
     p = p[:, tc["fmask"]]
     psd = 100 * np.linalg.norm(p - tc["psd"], axis=1) / np.maximum(np.linalg.norm(tc["psd"], axis=1), 1e-300)

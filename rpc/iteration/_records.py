@@ -22,7 +22,9 @@ class IterationRecord:
     with, ``accepted`` (improved: False when the error grew), ``limits`` (peak position, velocity
     and acceleration per corner), ``max_current_a`` (per corner, None when the simulation does
     not report it), ``current_saturated``, ``max_force_n`` (per corner max |A_b p_b - A_t p_t|,
-    None when not reported) and, improved only, ``step_next``.
+    None when not reported) and, improved only, ``step_next`` and ``predicted_error_pct`` (channel
+    -> the rms error % the law's model predicted for this drive, on the same test part and band
+    as ``error_pct``; see :class:`rpc.iteration.ImprovedLaw`).
     """
 
     iteration: int
@@ -40,6 +42,7 @@ class IterationRecord:
     step_next: float | None = None
     trac: Mapping[str, float] | None = None
     max_force_n: list[float] | None = None
+    predicted_error_pct: Mapping[str, float] | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
@@ -56,6 +59,8 @@ class IterationRecord:
             out["step_next"] = self.step_next
         if self.max_force_n is not None:
             out["max_force_n"] = self.max_force_n
+        if self.predicted_error_pct is not None:
+            out["predicted_error_pct"] = self.predicted_error_pct
         return out
 
     @classmethod
@@ -63,7 +68,7 @@ class IterationRecord:
         """Inverse of :meth:`to_dict` (a run file's history entry; one without ``trac``, written
         before it, gives ``trac=None``)."""
         return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"),
-                   max_force_n=d.get("max_force_n"))
+                   max_force_n=d.get("max_force_n"), predicted_error_pct=d.get("predicted_error_pct"))
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,8 @@ from ._settings import IterationError
 
 __all__ = ["save_state", "load_state"]
 
-_STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY")
+_STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
+                 "H_op", "U_pairs", "Y_pairs")
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
@@ -28,6 +29,10 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
     err = np.array([[h["error_pct"].get(n, np.nan) for n in names] for h in history]) if history \
         else np.zeros((0, len(names)))
     arrays["rms_error_pct"] = err
+    if any(h.get("predicted_error_pct") for h in history):
+        # the model's prediction of each drive's error (NaN where it made none)
+        arrays["predicted_error_pct"] = np.array([[(h.get("predicted_error_pct") or {}).get(n, np.nan)
+                                                   for n in names] for h in history])
     signals = {"target": target}
     if drive is not None:
         signals["drive_final"] = drive

@@ -18,7 +18,7 @@ from plant.channels import CORNERS, drive_channels
 from plant.signals import TimeHistory, resample_history
 
 from ._laws import LAWS
-from ._metrics import check_drive, metrics
+from ._metrics import check_drive, metrics, rms_error_pct
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
 from ._taper import pad_target, taper_window
@@ -182,10 +182,13 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
                                         "peak_plate_velocity_mps")},
         max_current_a=None if imax is None else [float(v) for v in imax],
         current_saturated=saturated, step_next=nxt.step_next,
-        max_force_n=None if fmax is None else [float(v) for v in fmax])
+        max_force_n=None if fmax is None else [float(v) for v in fmax],
+        predicted_error_pct=_predicted(run, nxt.Y_pred))
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
         line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
+    if record.predicted_error_pct:
+        line += f" (model predicted max {max(record.predicted_error_pct.values()):.2f}%)"
     line = f"iteration {k}: {line}{nxt.note}"
     msgs = []
     if not cur_ok:
@@ -203,6 +206,18 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
                        response=TimeHistory(y, fs, chans, run.target.units), line=line,
                        current_message=cur_msg,
                        converged=bool(cur_ok and force_ok and m["max_error_pct"] <= run.cfg.tol_pct))
+
+
+def _predicted(run: RunSetup, Y_pred: np.ndarray | None) -> dict[str, float] | None:
+    """The rms error % (test part, band) of the response the law's model predicted, per
+    channel, measured like ``error_pct``; None when the law made no prediction."""
+    if Y_pred is None:
+        return None
+    Y = np.array(Y_pred, copy=True)
+    Y[:, ~run.inb] = 0
+    y = np.fft.irfft(Y, n=run.n, axis=1)[:, run.test]
+    pct = rms_error_pct(y - run.yt_band, run.tcache["rms"])
+    return {c: float(v) for c, v in zip(run.chans, pct)}
 
 
 def _at(out: TimeHistory, key: str, j: int) -> str:

@@ -1,0 +1,157 @@
+"""The improved law (rpc.iteration.ImprovedLaw, its model in rpc.iteration._opmodel): the model
+fitted from the played pairs, the prediction it records, back-off when the error grows, resume,
+and that it beats classic RPC on the nonlinear rig."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from plant.signals import TimeHistory
+from rpc.iteration import IterationError, iterate
+from rpc.iteration._opmodel import incremental_factor, operating_point_factor, pool_lines
+
+from test_iterate import STAND_IN, LinearRig, _target
+
+
+def test_pool_lines_sums_the_neighbours():
+    x = np.arange(10.0) + 1j
+    p = pool_lines(x, 1)
+    assert p[3] == pytest.approx(x[2] + x[3] + x[4])
+    assert p[0] == pytest.approx(x[0] + x[1])          # beyond the ends counts as zero
+    np.testing.assert_array_equal(pool_lines(x, 0), x)
+
+
+def test_factors_recover_a_known_gain():
+    # y = c (H0 u) with c a smooth per-channel factor: recovered where the drive has energy
+    rng = np.random.default_rng(0)
+    nf, band = 400, np.ones(400, bool)
+    H0 = rng.standard_normal((3, 2, nf)) + 1j * rng.standard_normal((3, 2, nf))
+    U = rng.standard_normal((2, nf)) + 1j * rng.standard_normal((2, nf))
+    c_true = np.array([1.2, 0.8 * np.exp(0.5j), np.exp(-1j)])[:, None] * np.ones(nf)
+    Y = c_true * np.einsum("oif,if->of", H0, U)
+    c = operating_point_factor(H0, U, Y, band)
+    # shrinkage towards 1 by 1 % of the band's mean pooled energy: within 3 % where the pooled
+    # energy is at least a third of the mean (the record's inner lines, not the halved ends)
+    inner = slice(8, -8)
+    np.testing.assert_allclose(c[:, inner], c_true[:, inner], rtol=0.03)
+    dU = rng.standard_normal((2, 2, nf)) + 0j
+    s = incremental_factor(H0, dU, 1.3 * np.einsum("oif,pif->pof", H0, dU), band)
+    np.testing.assert_allclose(s[inner], 1.3, rtol=0.03)
+
+
+def test_prediction_is_recorded_and_exact_on_an_exact_linear_model(tmp_path):
+    # exact FRF, a periodic problem (taper off): the model's prediction is the measurement
+    rig = LinearRig()
+    state = tmp_path / "run.h5"
+    res = iterate(_target(rig), frf=rig.frf(), simulate=rig, method="improved", tol_pct=1e-9,
+                  max_iter=3, taper_s=0, state_path=state, **STAND_IN)
+    for h in res.history:
+        assert set(h["predicted_error_pct"]) == set(h["error_pct"])
+    h0 = res.history[0]
+    for c in h0["error_pct"]:
+        assert h0["predicted_error_pct"][c] == pytest.approx(h0["error_pct"][c], rel=1e-6, abs=1e-9)
+    s = json.loads(json.dumps(res.summary()))
+    assert "predicted_error_pct" in s["history"][1]
+    from rpc.io import read_run
+    arr = read_run(state).arrays["predicted_error_pct"]
+    assert arr.shape == (3, 4)
+    np.testing.assert_allclose(arr[0], list(h0["predicted_error_pct"].values()))
+
+
+def test_classic_records_no_prediction():
+    rig = LinearRig()
+    res = iterate(_target(rig), frf=rig.frf(), simulate=rig, method="classic", max_iter=2, **STAND_IN)
+    assert all("predicted_error_pct" not in h for h in res.history)
+
+
+class GlitchRig(LinearRig):
+    """The linear stand-in whose response to drive number ``at`` (only) is ``jump`` x too large
+    (a disturbed run)."""
+
+    def __init__(self, at: int = 3, jump: float = 1.8) -> None:
+        super().__init__()
+        self.at, self.jump = at, jump
+
+    def __call__(self, drive: TimeHistory) -> TimeHistory:
+        out = super().__call__(drive)
+        g = self.jump if self.calls == self.at else 1.0
+        return TimeHistory(out.data * g, out.fs, out.names, out.units)
+
+
+def test_backs_off_when_the_error_grows_and_returns_the_best_drive():
+    base = LinearRig()
+    tg = _target(base)
+    rig = GlitchRig()
+    res = iterate(tg, frf=base.frf(phase_error_deg=20.0), simulate=rig, method="improved",
+                  tol_pct=1e-9, max_iter=6, taper_s=0, **STAND_IN)
+    h = res.history
+    e = [r["max_error_pct"] for r in h]
+    assert h[0]["accepted"] and h[1]["accepted"]
+    assert not h[2]["accepted"] and e[2] > e[1]          # the jump: the error grew
+    assert h[2]["step_next"] == pytest.approx(0.5)        # the step halved
+    k_best = int(np.argmin(e))
+    assert h[k_best]["accepted"]
+    np.testing.assert_array_equal(res.drive.data, rig.drives[k_best])    # never a rejected drive
+    # the next drive starts from the best one (with the model refitted to every pair, the
+    # rejected one too): it does better than the rejected drive, and the run goes on
+    assert e[3] < 0.1 * e[2] and h[3]["step"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("split", [2, 4])
+def test_resume_is_identical_to_an_uninterrupted_run(tmp_path, split):
+    tg = _target(LinearRig())
+    frf = LinearRig().frf(phase_error_deg=45.0)
+    full = iterate(tg, frf=frf, simulate=LinearRig(), method="improved", tol_pct=1e-9, max_iter=6,
+                   **STAND_IN)
+    state = tmp_path / "state.h5"
+    iterate(tg, frf=frf, simulate=LinearRig(), method="improved", tol_pct=1e-9, max_iter=split,
+            state_path=state, **STAND_IN)
+    rest = iterate(tg, frf=None, simulate=LinearRig(), method="improved", tol_pct=1e-9, max_iter=6,
+                   state_path=state, resume=True, **STAND_IN)
+    assert rest.history == full.history                   # errors, predictions, steps
+    np.testing.assert_array_equal(full.drive.data, rest.drive.data)
+
+
+def test_a_run_file_of_the_earlier_improved_law_is_refused(tmp_path):
+    from rpc.io import read_run, write_run
+    tg = _target(LinearRig())
+    state = tmp_path / "state.h5"
+    iterate(tg, frf=LinearRig().frf(), simulate=LinearRig(), method="improved", tol_pct=1e-9,
+            max_iter=2, state_path=state, **STAND_IN)
+    run = read_run(state)
+    arrays = {k: v for k, v in run.arrays.items() if k not in ("U_pairs", "Y_pairs", "H_op")}
+    write_run(state, arrays=arrays, signals=run.signals, meta=run.meta, force=True)
+    before = state.read_bytes()
+    with pytest.raises(IterationError, match="earlier improved law"):
+        iterate(tg, simulate=LinearRig(), method="improved", tol_pct=1e-9, max_iter=4,
+                state_path=state, resume=True, **STAND_IN)
+    assert state.read_bytes() == before
+
+
+# -- the nonlinear rig -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def short_case():
+    from rpc.identify import identify_rig
+    from rpc.targets import make_road_target
+    from innerloop import controller_from_name, make_rig
+
+    tg = make_road_target(length_m=100.0, speed_mps=20.0, fs=1024.0)
+    rig = make_rig(controller_from_name("nlc"), "ideal")       # the numbers depend on the rig
+    frf = identify_rig(rig, target=tg, band=(0.5, 50.0), seed=0, n_realisations=2).frf
+    return tg, rig, frf
+
+
+def test_improved_beats_classic_on_the_nonlinear_rig(short_case):
+    tg, rig, frf = short_case
+    runs = {m: iterate(tg.responses, frf=frf, controller=rig, method=m, tol_pct=2.0, max_iter=6)
+            for m in ("classic", "improved")}
+    c, i = runs["classic"], runs["improved"]
+    assert i.converged and i.limits_ok, i.message
+    assert i.iterations < (c.iterations if c.converged else 7)
+    # the model explains part of the error: its prediction of the second drive is below the
+    # first drive's measured error (what an unchanged drive would give)
+    h = i.history
+    assert max(h[1]["predicted_error_pct"].values()) < h[0]["max_error_pct"]
