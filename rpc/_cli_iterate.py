@@ -27,12 +27,10 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
               type=click.Choice(["nlc", "pid"], case_sensitive=False), help="Inner loop of the rig.")
 @click.option("--frf", "frf_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file from 'rpc identify' (default: identify the rig first, shaped by the target).")
-@click.option("--gain", default=0.5, show_default=True, type=float,
-              help="Iteration gain in (0, 2).  classic: u_next = u + gain * H+ e on every in-band "
-                   "line.  improved: the starting step; it grows x1.5 after every accepted "
-                   "iteration but the first, up to 1.0 (also when the gain is above 1), halves "
-                   "when the error grows, and is scaled per line by the coherence/distortion "
-                   "weight (<= 1).")
+@click.option("--gain", default=None, type=float,
+              help="The classic law's gain in (0, 2), default 0.5: u_next = u + gain * H+ e on "
+                   "every in-band line.  Not for the improved law (it takes full steps on its "
+                   "model of the rig and halves them when the error grows).")
 @click.option("--tol", default="2%", show_default=True,
               help="Converged when every channel's rms error is below this, in % (the % is "
                    "required; 0 < tol < 100).")
@@ -41,7 +39,8 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--band", default="0.5-50Hz", show_default=True, help="Control band, LOW-HIGH in Hz.")
 @click.option("--channels", default=None, help="Comma-separated response channels (default the four spindle_*_acc).")
 @click.option("--method", default="classic", show_default=True, type=click.Choice(["classic", "improved"]),
-              help="Classic RPC law or the improved one (per-line gain, FRF update, back-off).")
+              help="Classic RPC law or the improved one (a model fitted from every played pair, "
+                   "full steps, back-off, the predicted error recorded).")
 @click.option("--resume", is_flag=True, help="Continue the run saved in OUTPUT.")
 @click.option("--external", "external", default=None, type=click.Path(file_okay=False, path_type=str),
               help="Iterate a lab's rig through files in this folder: each call writes the next "
@@ -99,6 +98,10 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             _fail(f"{drive_path}: file exists; refusing to overwrite (use --force)", 3)
         if external is not None:
             _fail("--drive is for the simulated rig; the external loop writes DIR/drive_final.drv")
+    if gain is not None and method == "improved":
+        _fail("--gain is the classic law's step; the improved law takes full steps on its model "
+              "and halves them when the error grows (leave --gain out)")
+    gain = 0.5 if gain is None else gain
     taper_s = _parse_seconds(taper, "--taper")
     tol_pct = parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
@@ -121,7 +124,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     acquire_output_lock(output)      # a second writer of OUTPUT is refused until this command ends
     if external is not None:
         _iterate_external(tg, settings, frf, external, output, as_json, force)
-    click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
+    step = f"gain {gain:g}" if method == "classic" else "full model steps"
+    click.echo(f"rpc iterate: {method} law, {controller.lower()}, {step}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, taper {taper_s:g} s, target {tpath}", err=True)
     from innerloop import controller_from_name, make_rig
     sim = controller.lower() if rig_name == "ideal" else make_rig(controller_from_name(controller), rig_name)

@@ -138,9 +138,10 @@ def _why_not_half(rs: list[dict], gain: float) -> list[str]:
         text = (f"* {c.upper()} {sp}: u0 = H⁺ yt with the identified FRF gives a worst error of "
                 f"{ec[0]:.2f} % (classic) and {ei[0]:.2f} % (improved)")
         if len(ec) > 1 and len(ei) > 1:
-            text += (f"; the first step (gain β = {gain:g} for both laws) contracts it by "
-                     f"{ec[1] / ec[0]:.2f} (classic) and {ei[1] / ei[0]:.2f} (improved), "
-                     f"against 1 − β = {1 - gain:.2f}")
+            text += (f"; the first step (classic: gain β = {gain:g}; improved: a full step on its "
+                     f"model moved to the operating point by u0's pair) contracts it by "
+                     f"{ec[1] / ec[0]:.2f} (classic, against 1 − β = {1 - gain:.2f}) and "
+                     f"{ei[1] / ei[0]:.2f} (improved)")
         part = _first_difference(ec, ei)
         text += (f"; the laws part at iteration {part}." if part is not None and part > 1 else
                  "; the laws differ from iteration 1." if part == 1 else "; the laws never part.")
@@ -159,6 +160,40 @@ def _why_not_half(rs: list[dict], gain: float) -> list[str]:
             text += f" Halving classic's {n} iterations to {tol:g} % would need {need}."
         lines.append(text)
     return lines
+
+
+def _prediction_section(rs: list[dict]) -> list[str]:
+    """Per improved run, per iteration and channel: the rms error % the law's model predicted
+    for the drive beside the one measured, and the share of the error change it predicted."""
+    runs = [r for r in rs if r.get("predicted_error_pct")]
+    if not runs:
+        return []
+    L = ["## The improved law's model: predicted vs measured error", "",
+         "Before a drive is played the law's model predicts its response (the identified FRF for "
+         "u0; then the model fitted from the pairs played so far, from the drive the step starts "
+         "at). Per channel: measured / predicted rms error %. *Predicted share* = (e_start − "
+         "e_measured) / (e_start − e_predicted), worst channel, e_start the error of the drive "
+         "the step started from: 1 when the model predicted the whole change, < 1 when the rig "
+         "moved less than predicted.", ""]
+    for r in runs:
+        chans = list(r["error_pct"][0])
+        L += [f"**{r['controller'].upper()} {r['speed']}**", "",
+              "| iteration | " + " | ".join(chans) + " | predicted share |",
+              "|---|" + "---|" * (len(chans) + 1)]
+        best = None
+        for k, (meas, pred, acc) in enumerate(zip(r["error_pct"], r["predicted_error_pct"],
+                                                  r["accepted"]), 1):
+            cells = [f"{meas[c]:.2f} / {pred[c]:.2f}" if pred else f"{meas[c]:.2f} / -" for c in chans]
+            share = "-"
+            if best is not None and pred:
+                e0 = max(best.values())
+                dp = e0 - max(pred.values())
+                share = f"{(e0 - max(meas.values())) / dp:.2f}" if abs(dp) > 1e-12 else "-"
+            L.append(f"| {k}{'' if acc else ' (rejected)'} | " + " | ".join(cells) + f" | {share} |")
+            if acc:
+                best = meas
+        L.append("")
+    return L
 
 
 def _window_note(rs) -> str:
@@ -184,7 +219,7 @@ def write_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc
     L: list[str] = []
     L += ["# Drive iteration: inner controllers and laws compared", "",
           f"Command: `{command}`. Wall time {res.wall_time_s:.1f} s on {s['cpu_count']} cores "
-          f"({s['jobs']} worker processes). Band {s['band_hz'][0]:g}-{s['band_hz'][1]:g} Hz, gain "
+          f"({s['jobs']} worker processes). Band {s['band_hz'][0]:g}-{s['band_hz'][1]:g} Hz, classic gain "
           f"{s['gain']:g}, at most {s['max_iter']} drives per run; each run continues below 2 % "
           f"until {s['floor_tol_pct']:g} % to find the error floor. Iterations count the drives "
           "played: playing u0 is iteration 1. Errors: rms error of each spindle acceleration in "
@@ -225,6 +260,7 @@ def write_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc
         L.append(f"* {r['controller'].upper()} {r['speed']} {r['method']}: "
                  + ", ".join(f"{c:.2f}" for c in r["contraction_per_iteration"]))
     L += ["", "![contraction](contraction.png)", ""]
+    L += _prediction_section(rs)
     L += ["## BLA distortion of the identified FRF", "",
           "Nonlinear distortion of one realisation relative to the BLA, power average over the band (dB), per channel:", "",
           "| controller | speed | " + " | ".join(CORNERS) + " |", "|---|---|" + "---|" * len(CORNERS)]

@@ -139,9 +139,23 @@ def test_report_reading_is_computed_from_the_runs():
     rs = [run("classic", [30.0, 12.0, 6.0, 4.0, 1.5], 4, 5), run("improved", [30.0, 9.0, 3.0, 1.0], 3, 4)]
     (line,) = _why_not_half(rs, 0.7)
     assert "β = 0.7" in line and "1 − β = 0.30" in line
-    assert "contracts it by 0.40 (classic) and 0.30 (improved)" in line
+    assert "contracts it by 0.40 (classic, against 1 − β = 0.30) and 0.30 (improved)" in line
     assert "the laws part at iteration 2" in line
     assert "Halving classic's 4 iterations to 5 % would need iteration 2 within 5 %" in line
     # 5 to 2 %: halving needs iteration 2 within 2 %, one step of 2/30 from u0's 30 %
     assert "Halving classic's 5 iterations to 2 % would need iteration 2 within 2 %" in line
     assert f"a contraction of {2.0 / 30.0:.2f} per iteration" in line
+
+
+def test_report_shows_the_models_prediction_beside_the_measurement():
+    from rpc._compare_report import _prediction_section
+
+    r = {"controller": "nlc", "speed": "55mph", "method": "improved", "accepted": [True, True],
+         "error_pct": [{"a": 20.0, "b": 10.0}, {"a": 6.0, "b": 3.0}],
+         "predicted_error_pct": [{"a": 0.1, "b": 0.1}, {"a": 2.0, "b": 1.0}]}
+    L = _prediction_section([r, {**r, "method": "classic", "predicted_error_pct": None}])
+    text = "\n".join(L)
+    assert "| 1 | 20.00 / 0.10 | 10.00 / 0.10 | - |" in text
+    # (20 - 6) / (20 - 2): the model predicted more change than the rig made
+    assert f"| 2 | 6.00 / 2.00 | 3.00 / 1.00 | {14 / 18:.2f} |" in text
+    assert text.count("**NLC 55mph**") == 1

@@ -131,6 +131,16 @@ def test_a_run_file_of_the_earlier_improved_law_is_refused(tmp_path):
     assert state.read_bytes() == before
 
 
+def test_cli_refuses_a_gain_for_the_improved_law(tmp_path):
+    from click.testing import CliRunner
+    from rpc.cli import main
+
+    out = tmp_path / "run.h5"
+    r = CliRunner().invoke(main, ["iterate", "--method", "improved", "--gain", "0.7", "-o", str(out)])
+    assert r.exit_code == 1 and "--gain is the classic law's step" in r.output
+    assert len(r.output.strip().splitlines()) == 1 and not out.exists()
+
+
 # -- the nonlinear rig -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def short_case():

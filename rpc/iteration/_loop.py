@@ -58,10 +58,9 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     method : "classic" or "improved"
     gain : float in (0, 2)
         Classic: ``u_{k+1} = u_k + gain * beta_line * H+ e_k`` with ``beta_line = 1`` in band.
-        Improved: the starting step; it grows x1.5 after every accepted iteration but the first,
-        up to ``IMPROVED_STEP_MAX`` = 1.0 (not the gain: a gain above 1 is cut to 1.0 at the
-        first growth), halves on back-off, and is multiplied per line by the
-        distortion/coherence weight ``beta_line`` <= 1.
+        Improved: not used (recorded with the settings); the law's step starts at
+        ``IMPROVED_STEP_MAX`` = 1.0, a full step on its model, halves on back-off and is
+        multiplied per line by the distortion/coherence weight ``beta_line`` <= 1.
     tol_pct : float
         Converged when every channel's rms error (% of target rms, in band) is <= this.
     max_iter : int

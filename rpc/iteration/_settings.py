@@ -75,8 +75,8 @@ class IterationSettings:
 
     method : "classic" or "improved" (case and spaces ignored)
     gain : in (0, 2).  Classic: ``u_{k+1} = u_k + gain * beta_line * H+ e_k`` with
-        ``beta_line = 1`` on every in-band line the FRF covers.  Improved: the starting step
-        (see :class:`rpc.iteration.ImprovedLaw`).
+        ``beta_line = 1`` on every in-band line the FRF covers.  Improved: not used (full steps
+        on its model, see :class:`rpc.iteration.ImprovedLaw`).
     tol_pct : > 0; converged when every channel's in-band rms error (% of target rms) is <= this
     max_iter : >= 1 drives played at most (u0 is iteration 1)
     band : (low, high) Hz, 0 < low < high < FS/2
