@@ -11,7 +11,7 @@ import pytest
 
 from plant.signals import TimeHistory
 from rpc.iteration import IterationError, iterate
-from rpc.iteration._opmodel import incremental_factor, operating_point_factor, pool_lines
+from rpc.iteration._opmodel import pool_lines
 
 from test_iterate import STAND_IN, LinearRig, _target
 
@@ -24,22 +24,63 @@ def test_pool_lines_sums_the_neighbours():
     np.testing.assert_array_equal(pool_lines(x, 0), x)
 
 
-def test_factors_recover_a_known_gain():
-    # y = c (H0 u) with c a smooth per-channel factor: recovered where the drive has energy
-    rng = np.random.default_rng(0)
-    nf, band = 400, np.ones(400, bool)
+def _grey_case(seed=0, n=2048, fs=1024.0):
+    """A known grey-box rig: y = c (H0 u) + g B|v(y)| (solved by fixed point; g small)."""
+    from rpc.iteration._opmodel import GreyBox, even_feature
+
+    rng = np.random.default_rng(seed)
+    f = np.fft.rfftfreq(n, 1 / fs)
+    grid = GreyBox(n, fs, (f >= 20.0) & (f <= 200.0))
+    nf = grid.band_lines.size
     H0 = rng.standard_normal((3, 2, nf)) + 1j * rng.standard_normal((3, 2, nf))
-    U = rng.standard_normal((2, nf)) + 1j * rng.standard_normal((2, nf))
-    c_true = np.array([1.2, 0.8 * np.exp(0.5j), np.exp(-1j)])[:, None] * np.ones(nf)
-    Y = c_true * np.einsum("oif,if->of", H0, U)
-    c = operating_point_factor(H0, U, Y, band)
-    # shrinkage towards 1 by 1 % of the band's mean pooled energy: within 3 % where the pooled
-    # energy is at least a third of the mean (the record's inner lines, not the halved ends)
-    inner = slice(8, -8)
-    np.testing.assert_allclose(c[:, inner], c_true[:, inner], rtol=0.03)
-    dU = rng.standard_normal((2, 2, nf)) + 0j
-    s = incremental_factor(H0, dU, 1.3 * np.einsum("oif,pif->pof", H0, dU), band)
-    np.testing.assert_allclose(s[inner], 1.3, rtol=0.03)
+    H0[:, :, ~grid.band_lines] = 0                          # as the iteration's FRF on its grid
+    c = np.array([1.2, 0.8 * np.exp(0.5j), np.exp(-1j)])[:, None] * np.ones(nf)
+    # 1/s: |g|/omega <= 80/(2 pi 20 Hz) = 0.64, so that the rig's own fixed point contracts
+    g = np.array([80.0, -60.0j, 40.0])[:, None] * np.ones(nf)
+
+    def rig(U):
+        lin = c * np.einsum("oif,if->of", H0, U)
+        lin[:, ~grid.band_lines] = 0
+        Y = lin
+        for _ in range(80):
+            Y = lin + g * even_feature(Y, grid)
+        assert np.linalg.norm(Y - lin - g * even_feature(Y, grid)) < 1e-9 * np.linalg.norm(Y)
+        return Y
+
+    U = np.fft.rfft(rng.standard_normal((2, n)), axis=1)
+    return grid, H0, c, g, rig, U
+
+
+def test_grey_box_fit_recovers_a_known_rig():
+    from rpc.iteration._opmodel import fit_grey_box
+
+    grid, H0, c_true, g_true, rig, U = _grey_case()
+    c, g = fit_grey_box(H0, U[None], rig(U)[None], grid)
+    inner = np.flatnonzero(grid.band_lines)[10:-10]       # not the pooled window's halved ends
+    # shrinkage towards c = 1, g = 0 by 1 % of the band's mean pooled energy: c within 5 %;
+    # g within 10 % on the lines where the even term has energy (|v| falls as 1/f: 20-60 Hz)
+    np.testing.assert_allclose(c[:, inner], c_true[:, inner], rtol=0.05)
+    low = inner[grid.iw[inner].imag < 2 * np.pi * 60]
+    np.testing.assert_allclose(g[:, low], g_true[:, low], rtol=0.1)
+    assert np.all(c[:, ~grid.band_lines] == 1) and np.all(g[:, ~grid.band_lines] == 0)
+
+
+def test_newton_step_on_the_model_reaches_a_target_the_linear_step_misses():
+    from rpc.iteration._lines import tikhonov_inverse
+    from rpc.iteration._opmodel import fit_grey_box, newton_step
+
+    grid, H0, c_true, g_true, rig, U = _grey_case(1)
+    U0 = U
+    Y0 = rig(U0)
+    c, g = fit_grey_box(H0, U0[None], Y0[None], grid)
+    H = H0 * c[:, None, :]
+    Hinv = tikhonov_inverse(H, 1e-6, np.ones(3))
+    Yt = rig(1.3 * U0)                                     # a target the rig can make
+    E = Yt - Y0
+    lin = rig(U0 + np.einsum("ijf,jf->if", Hinv, E))
+    new = rig(U0 + newton_step(H, Hinv, g, E, Y0, grid))
+    r = lambda X: np.linalg.norm(X[:, grid.band_lines])  # noqa: E731
+    assert r(Yt - new) < 0.2 * r(Yt - lin) and r(Yt - new) < 0.05 * r(E)
 
 
 def test_prediction_is_recorded_and_exact_on_an_exact_linear_model(tmp_path):
@@ -57,7 +98,7 @@ def test_prediction_is_recorded_and_exact_on_an_exact_linear_model(tmp_path):
     assert "predicted_error_pct" in s["history"][1]
     from rpc.io import read_run
     arr = read_run(state).arrays["predicted_error_pct"]
-    assert arr.shape == (3, 4)
+    assert arr.shape == (len(res.history), 4) and len(res.history) >= 2
     np.testing.assert_allclose(arr[0], list(h0["predicted_error_pct"].values()))
 
 
@@ -122,8 +163,9 @@ def test_a_run_file_of_the_earlier_improved_law_is_refused(tmp_path):
     iterate(tg, frf=LinearRig().frf(), simulate=LinearRig(), method="improved", tol_pct=1e-9,
             max_iter=2, state_path=state, **STAND_IN)
     run = read_run(state)
-    arrays = {k: v for k, v in run.arrays.items() if k not in ("U_pairs", "Y_pairs", "H_op")}
-    write_run(state, arrays=arrays, signals=run.signals, meta=run.meta, force=True)
+    arrays = {k: v for k, v in run.arrays.items() if k not in ("U_pairs", "Y_pairs", "H_op", "grey_g")}
+    meta = dict(run.meta, scalars={k: v for k, v in run.meta["scalars"].items() if k != "n_record"})
+    write_run(state, arrays=arrays, signals=run.signals, meta=meta, force=True)
     before = state.read_bytes()
     with pytest.raises(IterationError, match="earlier improved law"):
         iterate(tg, simulate=LinearRig(), method="improved", tol_pct=1e-9, max_iter=4,

@@ -15,8 +15,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._lines import RecordFRF, apply_lines, tikhonov_inverse
-from ._opmodel import incremental_factor, operating_point_factor, predicted_response
-from ._settings import IterationError
+from ._opmodel import GreyBox, fit_grey_box, newton_step, response_change
+from ._settings import FS, IterationError
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
            "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF"]
@@ -65,10 +65,15 @@ class _Law:
         beta_line = cls.line_gain(model)
         Hinv = tikhonov_inverse(model.H0, cls.tikhonov, weights)
         return cls(H0=model.H0, H=model.H0.copy(), Hinv=Hinv, beta_line=beta_line, step=float(gain),
-                   **cls._extra_start(weights=weights, band_lines=band_lines))
+                   **cls._extra_start(weights=weights, band_lines=band_lines),
+                   **cls._start_kwargs(model))
 
     @classmethod
     def _extra_start(cls, **_: Any) -> dict[str, Any]:
+        return {}
+
+    @classmethod
+    def _start_kwargs(cls, model: RecordFRF) -> dict[str, Any]:
         return {}
 
     def first_drive(self, Yt: np.ndarray) -> np.ndarray:
@@ -112,35 +117,37 @@ class ClassicLaw(_Law):
 
 
 class ImprovedLaw(_Law):
-    """Newton-like steps on a model of the rig fitted from every (drive, response) pair played,
-    with back-off.
+    """Newton steps on a grey-box model of the rig fitted from every (drive, response) pair
+    played, with back-off.
 
-    * the model (:mod:`rpc.iteration._opmodel`): after the first drive, the identified FRF moved
-      to the test's operating point, ``H_op = diag(c) H0`` (``c`` per response channel and line,
-      from ``(u0, y0)``); after every later drive, ``H = s H_op`` with ``s`` per line from the
-      consecutive differences of all pairs played (the rig's gain for a change of the drive);
-    * next drive ``u_{k+1} = u_best + step * beta_line * H+ e_best``, from the best drive played
-      so far and its error; ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest
+    * the model (:mod:`rpc.iteration._opmodel`): ``y = c (H0 u) + g B|∫y|`` per response channel
+      and line, ``c`` and ``g`` fitted from all pairs played (from u0's on; rejected ones too),
+      i.e. the identified FRF moved to the test's operating point plus an even term of each
+      channel's velocity, which carries the rebound/bump switching of asymmetric dampers;
+    * next drive ``u_{k+1} = u_best + step * beta_line * du``, ``du`` the Newton step on the
+      model from the best pair played so far (the drive change whose predicted response change
+      is its error ``e_best``); ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest
       multiple coherence of the responses, the BLA's distortion of one realisation over its
       power), <= 1;
-    * ``step`` starts at ``IMPROVED_STEP_MAX`` (a full step on the model; the ``gain`` is the
-      classic law's); when the mean rms error grows over the best so far the iteration is
-      rejected and the step halved (back-off), after an accepted iteration it grows x1.5 up to
+    * ``step`` starts at ``IMPROVED_STEP_MAX`` (a full step; ``gain`` is the classic law's);
+      when the mean rms error grows over the best so far the iteration is rejected and the
+      step halved (back-off); after an accepted iteration it grows x1.5 up to
       ``IMPROVED_STEP_MAX``;
-    * the model's prediction of each drive's response (``Y_ref + H (u - u_ref)`` from the pair
-      the step started from; ``H0 u0`` for the first drive) goes with the step
-      (:attr:`LawStep.Y_pred`), so the record says how much of the error the model predicted.
+    * the model's prediction of each drive's response (from the pair the step started from;
+      ``H0 u0`` for the first drive) goes with the step (:attr:`LawStep.Y_pred`), so the record
+      says how much of the error the model predicted.
     """
 
     name: ClassVar[str] = "improved"
     tikhonov: ClassVar[float] = IMPROVED_TIKHONOV
 
-    def __init__(self, *, weights: np.ndarray, band_lines: np.ndarray, U_best=None, E_best=None,
-                 H_op=None, U_pairs=None, Y_pairs=None, best_err: float = math.inf,
-                 best_iter: int = 0, **kw: Any) -> None:
+    def __init__(self, *, weights: np.ndarray, band_lines: np.ndarray, n_record: int,
+                 U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
+                 best_err: float = math.inf, best_iter: int = 0, **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
-        self.U_best, self.E_best, self.H_op = U_best, E_best, H_op
+        self.grid = GreyBox(n_record, FS, band_lines)
+        self.U_best, self.E_best, self.H_op, self.g = U_best, E_best, H_op, grey_g
         self.U_pairs, self.Y_pairs = U_pairs, Y_pairs
         self.best_err, self.best_iter = best_err, best_iter
 
@@ -172,12 +179,18 @@ class ImprovedLaw(_Law):
     def _extra_start(cls, *, weights: np.ndarray, band_lines: np.ndarray) -> dict[str, Any]:
         return {"weights": weights, "band_lines": band_lines}
 
+    @classmethod
+    def _start_kwargs(cls, model: RecordFRF) -> dict[str, Any]:
+        return {"n_record": int(round(FS / model.f[1]))}      # f[1] = fs / n
+
     def predict(self, U: np.ndarray) -> np.ndarray:
         """The model's response to the drive spectrum ``U`` (n_in, n_freq), as it stands: from
-        the best pair played (``Y_best + H (U - U_best)``), or ``H0 U`` before any."""
+        the best pair played (:func:`~rpc.iteration._opmodel.response_change`), or ``H0 U``
+        before any."""
         if self.U_best is None:
-            return predicted_response(self.H, U)
-        return predicted_response(self.H, U, self.U_best, self.Y_pairs[self.best_iter - 1])
+            return predicted_linear(self.H, U)
+        Y_ref = self.Y_pairs[self.best_iter - 1]
+        return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
 
     def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float) -> LawStep:
         Y_pred = self.predict(U)              # with the model the drive was made with
@@ -194,41 +207,40 @@ class ImprovedLaw(_Law):
             accepted = False
             self.step = IMPROVED_BACKOFF * self.step
             note = f" (error grew: back to iteration {self.best_iter}, step {self.step:.3g})"
-        self.H = self._fit()                  # every pair, rejected ones too
+        # the model from every pair, the rejected ones too
+        c, self.g = fit_grey_box(self.H0, self.U_pairs, self.Y_pairs, self.grid)
+        self.H_op = self.H0 * c[:, None, :]
+        self.H = self.H_op
         self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
-        U_next = self.U_best + self.step * self.beta_line * apply_lines(self.Hinv, self.E_best)
+        dU = newton_step(self.H, self.Hinv, self.g, self.E_best, self.Y_pairs[self.best_iter - 1],
+                         self.grid)
+        U_next = self.U_best + self.step * self.beta_line * dU
         return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred)
-
-    def _fit(self) -> np.ndarray:
-        """The model from the pairs played (see the class doc); out-of-band lines zero."""
-        if self.H_op is None:
-            c = operating_point_factor(self.H0, self.U_pairs[0], self.Y_pairs[0], self.band_lines)
-            self.H_op = self.H0 * c[:, None, :]
-        if self.U_pairs.shape[0] < 2:
-            return self.H_op.copy()
-        s = incremental_factor(self.H_op, np.diff(self.U_pairs, axis=0), np.diff(self.Y_pairs, axis=0),
-                               self.band_lines)
-        return self.H_op * s[None, None, :]
 
     def state(self) -> dict[str, Any]:
         return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": None, "Y_prev": None,
                 "H": self.H, "H0": self.H0, "Hinv": self.Hinv, "beta_line": self.beta_line,
-                "DU": None, "DY": None, "H_op": self.H_op, "U_pairs": self.U_pairs,
+                "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g, "U_pairs": self.U_pairs,
                 "Y_pairs": self.Y_pairs, "step": float(self.step), "best_err": self.best_err,
-                "best_iter": int(self.best_iter)}
+                "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
 
     @classmethod
     def from_state(cls, st: dict[str, Any], *, weights: np.ndarray, band_lines: np.ndarray):
         best_iter = int(st["best_iter"])
-        if best_iter > 0 and st.get("U_pairs") is None:
+        if st.get("n_record") is None or (best_iter > 0 and st.get("U_pairs") is None):
             raise IterationError("the run file was made by the earlier improved law (no played pairs "
                                  "in its state); start a new run (another -o, or --force)")
         best_err = math.inf if st.get("best_err") is None else float(st["best_err"])
         return cls(H0=st["H0"], H=st["H"], Hinv=st["Hinv"], beta_line=st["beta_line"],
                    step=float(st["step"]), weights=weights, band_lines=band_lines,
-                   U_best=st.get("U_best"), E_best=st.get("E_best"), H_op=st.get("H_op"),
-                   U_pairs=st.get("U_pairs"), Y_pairs=st.get("Y_pairs"),
-                   best_err=best_err, best_iter=best_iter)
+                   n_record=int(st["n_record"]), U_best=st.get("U_best"), E_best=st.get("E_best"),
+                   H_op=st.get("H_op"), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
+                   Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter)
+
+
+def predicted_linear(H: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """``H U`` per line: the response an FRF predicts for the drive spectrum ``U``."""
+    return apply_lines(H, U)
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

@@ -1,27 +1,30 @@
 """The improved law's model of the rig, fitted from the (drive, response) pairs the iteration plays.
 
-Everything is per line of the record's spectrum (``rfft`` of the whole record, see
-docs/iteration.md); spectra are ``(n_channels, n_freq)``, FRFs ``(n_outputs, n_inputs, n_freq)``,
-a stack of pairs ``(n_pairs, n_channels, n_freq)``.
+A grey-box model: the identified FRF ``H0`` with one complex factor per response channel and
+line, plus an even term of each channel's own velocity,
 
-Two corrections of the identified FRF ``H0``, both complex factors estimated by least squares
-over a window of ``2 POOL_HALF_WIDTH + 1`` neighbouring lines (one record gives one pair per
-line; pooling the neighbours is what makes a factor estimable from a single drive):
+    y_o = c_o (H0 u)_o + g_o B|v_o|,        v_o = ∫ y_o dt (in band),
 
-* the **operating point** (from the first drive's absolute pair ``(u0, y0)``): one factor per
-  response channel and line, ``H_op = diag(c) H0`` with ``c_o = sum y_o conj(p_o) / sum |p_o|^2``,
-  ``p = H0 u0`` the identified model's prediction.  ``u0`` is played at the test's own amplitude
-  and spectrum, so ``c`` moves the identification's FRF to the test's operating point;
-* the **incremental gain** (from the consecutive differences ``(du, dy)`` of every pair played
-  after it, accepted or not): one factor per line common to all channels,
-  ``H = s H_op`` with ``s = sum dy . conj(H_op du) / sum |H_op du|^2`` (a secant update of the
-  model's gain along the directions the iteration moved in; the rig's response to a change of
-  the drive is not its response to the drive: the specimen's asymmetric dampers make the
-  secant gain of the record differ from the gain of a step).
+per line of the record's spectrum, ``B`` the band limit (brick-wall on the record's FFT, as the
+iteration does).  For a spindle acceleration ``v_o`` is the wheel's vertical velocity, at the
+wheel-hop frequencies the velocity across the corner's damper; an asymmetric damper,
+``F = c̄ v + Δc |v|``, adds exactly such an even term, and its Jacobian ``c̄ + Δc sign(v)``
+switches with the sign of the motion (rebound vs bump), which no per-line FRF represents.  The
+model is fitted from the drives and responses the rig produced, never from the plant's
+parameters.
 
-Each factor is shrunk towards 1 where its pooled energy is small against the band's mean
-(``+ MODEL_SHRINK x mean energy`` in numerator and denominator), so lines without drive energy
-keep the identified FRF.
+Shapes: spectra ``(n_channels, n_freq)``, FRFs ``(n_outputs, n_inputs, n_freq)``, a stack of
+pairs ``(n_pairs, n_channels, n_freq)``, time signals ``(n_channels, n_samples)``; ``n`` the
+record's samples, ``fs`` its rate in Hz (spectra of ``numpy.fft.rfft`` of the whole record).
+
+* :func:`fit_grey_box`: ``c`` and ``g`` by least squares over all pairs played, each line
+  pooled with its ``POOL_HALF_WIDTH`` neighbours each side (one record gives one pair per line;
+  pooling makes the two factors estimable from u0's pair alone), shrunk towards ``c = 1``,
+  ``g = 0`` where the pooled energy is small against the band's mean (``MODEL_SHRINK``);
+* :func:`response_change`: the model's response change for a drive change from a played
+  pair (implicit in ``v``: ``MODEL_SWEEPS`` fixed-point sweeps);
+* :func:`newton_step`: the drive change whose predicted response change is the error
+  (``NEWTON_SWEEPS`` sweeps of ``du += H+ (e - dy_model(du))``).
 """
 
 from __future__ import annotations
@@ -29,11 +32,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-__all__ = ["POOL_HALF_WIDTH", "MODEL_SHRINK", "pool_lines", "operating_point_factor",
-           "incremental_factor", "predicted_response"]
+__all__ = ["POOL_HALF_WIDTH", "MODEL_SHRINK", "MODEL_SWEEPS", "NEWTON_SWEEPS", "GreyBox",
+           "pool_lines", "velocity", "even_feature", "fit_grey_box", "response_change",
+           "newton_step"]
 
-POOL_HALF_WIDTH = 8     # lines each side pooled into one factor (0.39 Hz each side at 22.6 s)
+POOL_HALF_WIDTH = 8     # lines each side pooled into one estimate (0.39 Hz each side at 22.6 s)
 MODEL_SHRINK = 0.01     # regularisation energy, x the band's mean pooled energy
+MODEL_SWEEPS = 3        # fixed-point sweeps of the model's implicit velocity term
+NEWTON_SWEEPS = 8       # sweeps of the Newton step on the model
 
 
 def pool_lines(x: np.ndarray, half_width: int = POOL_HALF_WIDTH) -> np.ndarray:
@@ -41,45 +47,92 @@ def pool_lines(x: np.ndarray, half_width: int = POOL_HALF_WIDTH) -> np.ndarray:
     beyond the record's ends count as zero).  Real or complex."""
     if half_width <= 0:
         return np.array(x, copy=True)
-    n = 2 * half_width + 1
+    w = 2 * half_width + 1
     if np.iscomplexobj(x):
-        return (uniform_filter1d(np.ascontiguousarray(x.real), n, axis=-1, mode="constant")
-                + 1j * uniform_filter1d(np.ascontiguousarray(x.imag), n, axis=-1, mode="constant")) * n
-    return uniform_filter1d(np.ascontiguousarray(x), n, axis=-1, mode="constant") * n
+        return (uniform_filter1d(np.ascontiguousarray(x.real), w, axis=-1, mode="constant")
+                + 1j * uniform_filter1d(np.ascontiguousarray(x.imag), w, axis=-1, mode="constant")) * w
+    return uniform_filter1d(np.ascontiguousarray(x), w, axis=-1, mode="constant") * w
 
 
-def _factor(num: np.ndarray, den: np.ndarray, band_lines: np.ndarray) -> np.ndarray:
-    """``(num + m) / (den + m)`` with ``m = MODEL_SHRINK`` x the band's mean ``den`` (per row),
-    1 outside the band."""
-    m = MODEL_SHRINK * np.mean(den[..., band_lines], axis=-1, keepdims=True) + 1e-300
-    c = (num + m) / (den + m)
-    c[..., ~band_lines] = 1.0
-    return c
+class GreyBox:
+    """The record's grid and band for the model: ``n`` samples at ``fs`` Hz, ``band_lines``
+    (n_freq,) the in-band lines."""
+
+    def __init__(self, n: int, fs: float, band_lines: np.ndarray) -> None:
+        self.n, self.fs, self.band_lines = int(n), float(fs), np.asarray(band_lines, bool)
+        f = np.fft.rfftfreq(self.n, 1.0 / self.fs)
+        if f.size != self.band_lines.size:
+            raise ValueError(f"{self.band_lines.size} band lines for a record of {n} samples")
+        self.lines = self.band_lines & (f > 0)              # the lines integrated (no mean)
+        self.iw = np.where(self.lines, 2j * np.pi * f, 1.0)  # rad/s; 1 elsewhere (unused)
+
+    def band(self, x: np.ndarray) -> np.ndarray:
+        """Spectrum of the time signals ``x`` (o, n), band-limited."""
+        X = np.fft.rfft(x, axis=-1)
+        X[..., ~self.band_lines] = 0
+        return X
 
 
-def operating_point_factor(H0: np.ndarray, U: np.ndarray, Y: np.ndarray,
-                           band_lines: np.ndarray) -> np.ndarray:
-    """Per-channel factor ``c (n_out, n_freq)`` with ``Y ~ c * (H0 U)`` pooled over neighbouring
-    lines; ``U`` (n_in, n_freq) the drive played, ``Y`` (n_out, n_freq) its response."""
-    P = np.einsum("oif,if->of", H0, U)
-    return _factor(pool_lines(Y * P.conj()), pool_lines(np.abs(P) ** 2), band_lines)
+def velocity(Y: np.ndarray, grid: GreyBox) -> np.ndarray:
+    """``v = ∫ y dt`` in time (o, n) from the response spectrum ``Y`` (o, n_freq) (m/s^2 ->
+    m/s), in band (the integral's mean and the out-of-band lines are zero)."""
+    V = np.where(grid.lines, Y / grid.iw, 0.0)
+    return np.fft.irfft(V, n=grid.n, axis=-1)
 
 
-def incremental_factor(H: np.ndarray, dU: np.ndarray, dY: np.ndarray,
-                       band_lines: np.ndarray) -> np.ndarray:
-    """Factor ``s (n_freq,)`` common to the channels with ``dY ~ s * (H dU)`` over all the
-    difference pairs ``dU (n_pairs, n_in, n_freq)``, ``dY (n_pairs, n_out, n_freq)``, pooled over
-    neighbouring lines."""
-    P = np.einsum("oif,pif->pof", H, dU)
-    num = pool_lines(np.sum(dY * P.conj(), axis=(0, 1)))
-    den = pool_lines(np.sum(np.abs(P) ** 2, axis=(0, 1)))
-    return _factor(num, den, band_lines)
+def even_feature(Y: np.ndarray, grid: GreyBox) -> np.ndarray:
+    """``B|v|`` (o, n_freq), the band-limited spectrum of the velocity's magnitude."""
+    return grid.band(np.abs(velocity(Y, grid)))
 
 
-def predicted_response(H: np.ndarray, U: np.ndarray, U_ref: np.ndarray | None = None,
-                       Y_ref: np.ndarray | None = None) -> np.ndarray:
-    """The model's response to the drive ``U``: ``Y_ref + H (U - U_ref)`` from a played pair, or
-    ``H U`` without one (spectra)."""
-    if U_ref is None:
-        return np.einsum("oif,if->of", H, U)
-    return Y_ref + np.einsum("oif,if->of", H, U - U_ref)
+def fit_grey_box(H0: np.ndarray, U_pairs: np.ndarray, Y_pairs: np.ndarray,
+                 grid: GreyBox) -> tuple[np.ndarray, np.ndarray]:
+    """``c`` (o, n_freq) and ``g`` (o, n_freq) with ``Y ~ c (H0 U) + g B|v(Y)|`` over every pair
+    (``U_pairs`` (p, i, n_freq) drives played, ``Y_pairs`` (p, o, n_freq) their band-limited
+    responses): per channel and line a 2x2 least-squares problem pooled over neighbouring
+    lines, regularised towards ``c = 1``, ``g = 0``; ``c = 1``, ``g = 0`` out of band."""
+    P = np.einsum("oif,pif->pof", H0, U_pairs)
+    F = np.array([even_feature(Y, grid) for Y in Y_pairs])
+    a11 = pool_lines(np.sum(np.abs(P) ** 2, axis=0))
+    a22 = pool_lines(np.sum(np.abs(F) ** 2, axis=0))
+    a12 = pool_lines(np.sum(P.conj() * F, axis=0))
+    b1 = pool_lines(np.sum(P.conj() * Y_pairs, axis=0))
+    b2 = pool_lines(np.sum(F.conj() * Y_pairs, axis=0))
+    bl = grid.band_lines
+    c = np.ones(a11.shape, complex)
+    g = np.zeros(a11.shape, complex)
+    # the shrinkage energies (per channel); a channel without energy keeps c = 1, g = 0
+    m1 = MODEL_SHRINK * np.mean(a11[:, bl], axis=1, keepdims=True)
+    m2 = MODEL_SHRINK * np.mean(a22[:, bl], axis=1, keepdims=True)
+    m1 = np.where(m1 > 0, m1, 1.0)
+    m2 = np.where(m2 > 0, m2, 1.0)
+    A11, A22 = a11[:, bl] + m1, a22[:, bl] + m2
+    a12, b1, b2 = a12[:, bl], b1[:, bl] + m1, b2[:, bl]        # prior c = 1 (the m1 term), g = 0
+    det = A11 * A22 - np.abs(a12) ** 2                         # >= m1 m2 > 0 (Cauchy-Schwarz)
+    c[:, bl] = (A22 * b1 - a12 * b2) / det
+    g[:, bl] = (A11 * b2 - a12.conj() * b1) / det
+    return c, g
+
+
+def response_change(H: np.ndarray, g: np.ndarray, dU: np.ndarray, Y_ref: np.ndarray,
+                    grid: GreyBox) -> np.ndarray:
+    """The model's response change (o, n_freq) for the drive change ``dU`` (i, n_freq) from the
+    played pair whose response is ``Y_ref``: ``dy = H du + g B(|v_ref + ∫dy| - |v_ref|)``."""
+    v_ref = velocity(Y_ref, grid)
+    lin = np.einsum("oif,if->of", H, dU)
+    dY = lin
+    for _ in range(MODEL_SWEEPS):
+        dY = lin + g * grid.band(np.abs(v_ref + velocity(dY, grid)) - np.abs(v_ref))
+    return dY
+
+
+def newton_step(H: np.ndarray, Hinv: np.ndarray, g: np.ndarray, E: np.ndarray, Y_ref: np.ndarray,
+                grid: GreyBox) -> np.ndarray:
+    """The drive change (i, n_freq) whose model response change (:func:`response_change`) is
+    the error ``E`` (o, n_freq) of the pair with response ``Y_ref``: ``du = H+ e``, then
+    ``du += H+ (e - dy(du))``, ``NEWTON_SWEEPS`` times (``Hinv`` (i, o, n_freq) the regularised
+    inverse of ``H``)."""
+    dU = np.einsum("ijf,jf->if", Hinv, E)
+    for _ in range(NEWTON_SWEEPS):
+        dU = dU + np.einsum("ijf,jf->if", Hinv, E - response_change(H, g, dU, Y_ref, grid))
+    return dU

@@ -14,7 +14,7 @@ from ._settings import IterationError
 __all__ = ["save_state", "load_state"]
 
 _STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
-                 "H_op", "U_pairs", "Y_pairs")
+                 "H_op", "grey_g", "U_pairs", "Y_pairs")
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
@@ -40,7 +40,7 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
         signals["response_final"] = resp
     meta = {"settings": settings, "history": history,
             "scalars": {k: (None if isinstance(state[k], float) and not math.isfinite(state[k]) else state[k])
-                        for k in ("step", "best_err", "best_iter", "k") if k in state},
+                        for k in ("step", "best_err", "best_iter", "k", "n_record") if k in state},
             "done": state.get("done", False), "message": state.get("message", ""),
             "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False)}
     if extra_meta:
