@@ -7,12 +7,12 @@ record, with either
 - ``method="classic"`` (:class:`ClassicLaw`): ``u0 = H+ yt``,
   ``u_{k+1} = u_k + gain * beta_line * H+ (yt - y_k)``, ``beta_line = 1`` in band, with a
   Tikhonov-regularised inverse per line and a fixed gain; or
-- ``method="improved"`` (:class:`ImprovedLaw`): full steps on a model of the rig fitted from
-  every (drive, response) pair played (the identified FRF moved to the test's operating point
-  by the first drive, then corrected for the gain of a change of the drive by the later ones:
-  ``_opmodel``), a per-line gain from the FRF's nonlinear distortion and coherence, a stronger
-  Tikhonov term, back-off (halve the step, restart from the best drive) when the error grows,
-  and the model's prediction of every drive's error beside the measured one.
+- ``method="improved"`` (:class:`ImprovedLaw`): Newton steps on a grey-box model of the rig
+  fitted from every (drive, response) pair played (the identified FRF with a factor per channel
+  and line, plus an even term of each channel's velocity: ``_opmodel``), a per-line gain from
+  the FRF's nonlinear distortion and coherence, a stronger Tikhonov term, back-off (halve the
+  step, restart from the best drive) when the error grows, and the model's prediction of every
+  drive's error beside the measured one.
 
 The settings are checked once, by :class:`IterationSettings`; each drive played gives an
 :class:`IterationRecord`.  Every drive is checked against the limits before it is played

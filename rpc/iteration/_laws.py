@@ -188,7 +188,7 @@ class ImprovedLaw(_Law):
         the best pair played (:func:`~rpc.iteration._opmodel.response_change`), or ``H0 U``
         before any."""
         if self.U_best is None:
-            return predicted_linear(self.H, U)
+            return apply_lines(self.H, U)
         Y_ref = self.Y_pairs[self.best_iter - 1]
         return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
 
@@ -236,11 +236,6 @@ class ImprovedLaw(_Law):
                    n_record=int(st["n_record"]), U_best=st.get("U_best"), E_best=st.get("E_best"),
                    H_op=st.get("H_op"), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
                    Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter)
-
-
-def predicted_linear(H: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """``H U`` per line: the response an FRF predicts for the drive spectrum ``U``."""
-    return apply_lines(H, U)
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

@@ -32,6 +32,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from ._lines import apply_lines
+
 __all__ = ["POOL_HALF_WIDTH", "MODEL_SHRINK", "MODEL_SWEEPS", "NEWTON_SWEEPS", "GreyBox",
            "pool_lines", "velocity", "even_feature", "fit_grey_box", "response_change",
            "newton_step"]
@@ -119,7 +121,7 @@ def response_change(H: np.ndarray, g: np.ndarray, dU: np.ndarray, Y_ref: np.ndar
     """The model's response change (o, n_freq) for the drive change ``dU`` (i, n_freq) from the
     played pair whose response is ``Y_ref``: ``dy = H du + g B(|v_ref + ∫dy| - |v_ref|)``."""
     v_ref = velocity(Y_ref, grid)
-    lin = np.einsum("oif,if->of", H, dU)
+    lin = apply_lines(H, dU)
     dY = lin
     for _ in range(MODEL_SWEEPS):
         dY = lin + g * grid.band(np.abs(v_ref + velocity(dY, grid)) - np.abs(v_ref))
@@ -132,7 +134,7 @@ def newton_step(H: np.ndarray, Hinv: np.ndarray, g: np.ndarray, E: np.ndarray, Y
     the error ``E`` (o, n_freq) of the pair with response ``Y_ref``: ``du = H+ e``, then
     ``du += H+ (e - dy(du))``, ``NEWTON_SWEEPS`` times (``Hinv`` (i, o, n_freq) the regularised
     inverse of ``H``)."""
-    dU = np.einsum("ijf,jf->if", Hinv, E)
+    dU = apply_lines(Hinv, E)
     for _ in range(NEWTON_SWEEPS):
-        dU = dU + np.einsum("ijf,jf->if", Hinv, E - response_change(H, g, dU, Y_ref, grid))
+        dU = dU + apply_lines(Hinv, E - response_change(H, g, dU, Y_ref, grid))
     return dU
