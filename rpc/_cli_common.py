@@ -11,14 +11,16 @@ from typing import NoReturn
 import click
 
 from plant.errors import one_line
+from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 
-__all__ = ["fail", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED", "EXIT_WAITING",
-           "EXIT_INTERRUPTED"]
+__all__ = ["fail", "rig_option", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED",
+           "EXIT_WAITING", "EXIT_INTERRUPTED", "EXIT_ABORTED"]
 
 EXIT_ERROR = 1       # bad input: one line on stderr, nothing written
 EXIT_EXISTS = 3      # the output exists and --force was not given
 EXIT_NOT_CONVERGED = 4   # rpc iterate: not converged, or stopped at a limit
 EXIT_WAITING = 5     # external rig: waiting for a response file (the line names it)
+EXIT_ABORTED = 6     # a drive left an abort level while it played: stopped, ramped down to rest
 EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT)
 
 _META_ARGS = "rpc.args"
@@ -34,6 +36,16 @@ _RESUME_HINT = {
 _TMP_NAME = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{6,}\.(tmp|old)$")
 
 
+
+
+def rig_option(f):
+    """``--rig realistic|ideal`` (parameter ``rig_name``), the same on every command that runs the
+    simulated rig."""
+    return click.option(
+        "--rig", "rig_name", default=DEFAULT_RIG, show_default=True, type=click.Choice(RIG_NAMES),
+        help="Simulated rig: 'realistic' (data/realistic.toml: valve spool, control delay, noisy "
+             "sensors, DAQ chain, oil warm-up, the inner loops tuned for it; docs/realistic.md) or "
+             "'ideal' (the model as the paper states it, deterministic).")(f)
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
@@ -118,7 +130,7 @@ class ToolkitGroup(click.Group):
             return self._invoke(ctx)
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-            if code not in (0, 4) and self._wants_json(ctx):
+            if code not in (0, EXIT_NOT_CONVERGED, EXIT_ABORTED) and self._wants_json(ctx):   # those print their own JSON
                 msg = ctx.meta.get(_META_ERROR) or f"exit {code}"
                 click.echo(json.dumps({"error": msg, "exit_code": code}))
             raise

@@ -96,6 +96,9 @@ def test_prediction_is_recorded_and_exact_on_an_exact_linear_model(tmp_path):
         assert h0["predicted_error_pct"][c] == pytest.approx(h0["error_pct"][c], rel=1e-6, abs=1e-9)
     s = json.loads(json.dumps(res.summary()))
     assert "predicted_error_pct" in s["history"][1]
+    # the pre-play check uses the same model: the FRF for u0, the law's own model after it
+    assert h0["preplay"]["basis"] == "frf"
+    assert all(h["preplay"]["basis"] == "played + law model step" for h in res.history[1:])
     from rpc.io import read_run
     arr = read_run(state).arrays["predicted_error_pct"]
     assert arr.shape == (len(res.history), 4) and len(res.history) >= 2

@@ -183,17 +183,19 @@ class ImprovedLaw(_Law):
     def _start_kwargs(cls, model: RecordFRF) -> dict[str, Any]:
         return {"n_record": int(round(FS / model.f[1]))}      # f[1] = fs / n
 
-    def predict(self, U: np.ndarray) -> np.ndarray:
-        """The model's response to the drive spectrum ``U`` (n_in, n_freq), as it stands: from
-        the best pair played (:func:`~rpc.iteration._opmodel.response_change`), or ``H0 U``
-        before any."""
+    def predict(self, U: np.ndarray) -> np.ndarray | None:
+        """The model's response to the drive spectrum ``U`` (n_in, n_freq), as it stands, from
+        the best pair played (:func:`~rpc.iteration._opmodel.response_change`); None before any
+        pair (the identified FRF alone then predicts it, ``H0 U``)."""
         if self.U_best is None:
-            return apply_lines(self.H, U)
+            return None
         Y_ref = self.Y_pairs[self.best_iter - 1]
         return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
 
     def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float) -> LawStep:
         Y_pred = self.predict(U)              # with the model the drive was made with
+        if Y_pred is None:
+            Y_pred = apply_lines(self.H, U)
         self.U_pairs = U[None] if self.U_pairs is None else np.concatenate([self.U_pairs, U[None]])
         self.Y_pairs = Y[None] if self.Y_pairs is None else np.concatenate([self.Y_pairs, Y[None]])
         accepted, note = True, ""
