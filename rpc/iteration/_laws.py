@@ -15,28 +15,31 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._lines import RecordFRF, apply_lines, tikhonov_inverse
+from ._opmodel import GreyBox, fit_grey_box, newton_step, response_change
+from ._settings import FS, IterationError
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
-           "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF", "PRIOR_WEIGHT"]
+           "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF"]
 
 CLASSIC_TIKHONOV = 1e-3           # lambda / sigma_max per line (classic)
 IMPROVED_TIKHONOV = 1e-2          # lambda / sigma_max per line (improved)
-IMPROVED_STEP_GROWTH = 1.5        # step x this after an accepted iteration (not the first) ...
-IMPROVED_STEP_MAX = 1.0           # ... capped at this (whatever the starting gain)
+IMPROVED_STEP_MAX = 1.0           # the improved law's first step, and its cap
+IMPROVED_STEP_GROWTH = 1.5        # step x this after an accepted iteration (not the first)
 IMPROVED_BACKOFF = 0.5            # step x this when the error grew
-PRIOR_WEIGHT = 0.1                # weight of the identified H0 against the (du, dy) data
 
 
 @dataclass(frozen=True)
 class LawStep:
     """What a law made of a played drive: the next drive spectrum, whether the played one is
-    accepted, the step for the next drive (``None``: the law has no step control) and a note for
-    the progress line."""
+    accepted, the step for the next drive (``None``: the law has no step control), a note for
+    the progress line and, when the law has a model of the rig, the response it predicted for the
+    drive just played (spectrum (n_out, n_freq); ``None`` otherwise)."""
 
     U_next: np.ndarray
     accepted: bool = True
     step_next: float | None = None
     note: str = ""
+    Y_pred: np.ndarray | None = None      # the model's prediction of the played drive's response
 
 
 class _Law:
@@ -62,10 +65,15 @@ class _Law:
         beta_line = cls.line_gain(model)
         Hinv = tikhonov_inverse(model.H0, cls.tikhonov, weights)
         return cls(H0=model.H0, H=model.H0.copy(), Hinv=Hinv, beta_line=beta_line, step=float(gain),
-                   **cls._extra_start(weights=weights, band_lines=band_lines))
+                   **cls._extra_start(weights=weights, band_lines=band_lines),
+                   **cls._start_kwargs(model))
 
     @classmethod
     def _extra_start(cls, **_: Any) -> dict[str, Any]:
+        return {}
+
+    @classmethod
+    def _start_kwargs(cls, model: RecordFRF) -> dict[str, Any]:
         return {}
 
     def first_drive(self, Yt: np.ndarray) -> np.ndarray:
@@ -109,30 +117,38 @@ class ClassicLaw(_Law):
 
 
 class ImprovedLaw(_Law):
-    """Per-line gain, FRF update, step control and back-off.
+    """Newton steps on a grey-box model of the rig fitted from every (drive, response) pair
+    played, with back-off.
 
-    * next drive ``u_{k+1} = u_best + step * beta_line * H+ e_best``, from the best drive played
-      so far and its error;
-    * ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest multiple coherence of the
-      responses, the BLA's distortion of one realisation over its power), <= 1;
-    * ``step`` starts at the gain; after an accepted iteration other than the first it becomes
-      ``min(IMPROVED_STEP_MAX, 1.5 * step)`` (so a starting gain above 1.0 is cut to 1.0 at the
-      first growth); when the mean rms error grows over the best so far the iteration is
-      rejected and the step halved (back-off);
-    * after every accepted iteration but the first, ``H`` is re-estimated from all (du, dy) pairs
-      (regularised towards H0) and ``H+`` recomputed (``IMPROVED_TIKHONOV``).
+    * the model (:mod:`rpc.iteration._opmodel`): ``y = c (H0 u) + g B|∫y|`` per response channel
+      and line, ``c`` and ``g`` fitted from all pairs played (from u0's on; rejected ones too),
+      i.e. the identified FRF moved to the test's operating point plus an even term of each
+      channel's velocity, which carries the rebound/bump switching of asymmetric dampers;
+    * next drive ``u_{k+1} = u_best + step * beta_line * du``, ``du`` the Newton step on the
+      model from the best pair played so far (the drive change whose predicted response change
+      is its error ``e_best``); ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest
+      multiple coherence of the responses, the BLA's distortion of one realisation over its
+      power), <= 1;
+    * ``step`` starts at ``IMPROVED_STEP_MAX`` (a full step; ``gain`` is the classic law's);
+      when the mean rms error grows over the best so far the iteration is rejected and the
+      step halved (back-off); after an accepted iteration it grows x1.5 up to
+      ``IMPROVED_STEP_MAX``;
+    * the model's prediction of each drive's response (from the pair the step started from;
+      ``H0 u0`` for the first drive) goes with the step (:attr:`LawStep.Y_pred`), so the record
+      says how much of the error the model predicted.
     """
 
     name: ClassVar[str] = "improved"
     tikhonov: ClassVar[float] = IMPROVED_TIKHONOV
 
-    def __init__(self, *, weights: np.ndarray, band_lines: np.ndarray, U_best=None, E_best=None,
-                 U_prev=None, Y_prev=None, DU=None, DY=None, best_err: float = math.inf,
-                 best_iter: int = 0, **kw: Any) -> None:
+    def __init__(self, *, weights: np.ndarray, band_lines: np.ndarray, n_record: int,
+                 U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
+                 best_err: float = math.inf, best_iter: int = 0, **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
-        self.U_best, self.E_best, self.U_prev, self.Y_prev = U_best, E_best, U_prev, Y_prev
-        self.DU, self.DY = DU, DY
+        self.grid = GreyBox(n_record, FS, band_lines)
+        self.U_best, self.E_best, self.H_op, self.g = U_best, E_best, H_op, grey_g
+        self.U_pairs, self.Y_pairs = U_pairs, Y_pairs
         self.best_err, self.best_iter = best_err, best_iter
 
     @staticmethod
@@ -152,18 +168,40 @@ class ImprovedLaw(_Law):
         return beta_line
 
     @classmethod
+    def start(cls, model: RecordFRF, *, gain: float, weights: np.ndarray, band_lines: np.ndarray):
+        """The law for a fresh run: the step is ``IMPROVED_STEP_MAX`` whatever ``gain`` (the
+        classic law's step)."""
+        law = super().start(model, gain=gain, weights=weights, band_lines=band_lines)
+        law.step = IMPROVED_STEP_MAX
+        return law
+
+    @classmethod
     def _extra_start(cls, *, weights: np.ndarray, band_lines: np.ndarray) -> dict[str, Any]:
         return {"weights": weights, "band_lines": band_lines}
 
+    @classmethod
+    def _start_kwargs(cls, model: RecordFRF) -> dict[str, Any]:
+        return {"n_record": int(round(FS / model.f[1]))}      # f[1] = fs / n
+
+    def predict(self, U: np.ndarray) -> np.ndarray | None:
+        """The model's response to the drive spectrum ``U`` (n_in, n_freq), as it stands, from
+        the best pair played (:func:`~rpc.iteration._opmodel.response_change`); None before any
+        pair (the identified FRF alone then predicts it, ``H0 U``)."""
+        if self.U_best is None:
+            return None
+        Y_ref = self.Y_pairs[self.best_iter - 1]
+        return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
+
     def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float) -> LawStep:
+        Y_pred = self.predict(U)              # with the model the drive was made with
+        if Y_pred is None:
+            Y_pred = apply_lines(self.H, U)
+        self.U_pairs = U[None] if self.U_pairs is None else np.concatenate([self.U_pairs, U[None]])
+        self.Y_pairs = Y[None] if self.Y_pairs is None else np.concatenate([self.Y_pairs, Y[None]])
         accepted, note = True, ""
         if err <= self.best_err:
-            # accepted: update the model from this pair, grow the step
-            if self.U_prev is not None:
-                self.H = self._update_frf(U - self.U_prev, Y - self.Y_prev)
-                self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
+            if self.U_best is not None:
                 self.step = min(IMPROVED_STEP_MAX, self.step * IMPROVED_STEP_GROWTH)
-            self.U_prev, self.Y_prev = U, Y
             self.U_best, self.E_best = U, E
             self.best_err, self.best_iter = err, k
         else:
@@ -171,52 +209,35 @@ class ImprovedLaw(_Law):
             accepted = False
             self.step = IMPROVED_BACKOFF * self.step
             note = f" (error grew: back to iteration {self.best_iter}, step {self.step:.3g})"
-        U_next = self.U_best + self.step * self.beta_line * apply_lines(self.Hinv, self.E_best)
-        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note)
-
-    def _update_frf(self, dU: np.ndarray, dY: np.ndarray) -> np.ndarray:
-        """Re-estimate H per line from all (du, dy) pairs so far, regularised towards the
-        identified H0 (no pooling of neighbouring lines):
-
-            H = (sum dy du^H + mu H0) (sum du du^H + mu I)^-1,   mu = PRIOR_WEIGHT trace(sum du du^H) / n_in.
-
-        Lines out of band are zero."""
-        DU = dU[None] if self.DU is None else np.concatenate([self.DU, dU[None]])
-        DY = dY[None] if self.DY is None else np.concatenate([self.DY, dY[None]])
-        self.DU, self.DY = DU, DY
-        H0 = self.H0
-        n_in = H0.shape[1]
-        Syu = np.einsum("pof,pif->foi", DY, DU.conj())     # (f, o, i)
-        Suu = np.einsum("pjf,pif->fji", DU, DU.conj())     # (f, i, i)
-        # einsum's output follows its inputs' memory layout, and the sums below round
-        # differently on another layout (a resumed run would then differ from an uninterrupted
-        # one in the last digits): C order, as the former pooling (convolve1d) returned them
-        Syu, Suu = np.ascontiguousarray(Syu), np.ascontiguousarray(Suu)
-        mu = PRIOR_WEIGHT * np.real(np.trace(Suu, axis1=1, axis2=2)) / n_in
-        mu = np.maximum(mu, 1e-300)
-        H0f = np.moveaxis(H0, -1, 0)
-        A = Suu + mu[:, None, None] * np.eye(n_in)
-        B = Syu + mu[:, None, None] * H0f
-        Hf = np.linalg.solve(np.swapaxes(A, 1, 2), np.swapaxes(B, 1, 2))     # solve H A = B
-        Hf = np.swapaxes(Hf, 1, 2)
-        H = np.moveaxis(Hf, 0, -1)
-        H[:, :, ~self.band_lines] = 0
-        return H
+        # the model from every pair, the rejected ones too
+        c, self.g = fit_grey_box(self.H0, self.U_pairs, self.Y_pairs, self.grid)
+        self.H_op = self.H0 * c[:, None, :]
+        self.H = self.H_op
+        self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
+        dU = newton_step(self.H, self.Hinv, self.g, self.E_best, self.Y_pairs[self.best_iter - 1],
+                         self.grid)
+        U_next = self.U_best + self.step * self.beta_line * dU
+        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred)
 
     def state(self) -> dict[str, Any]:
-        return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": self.U_prev, "Y_prev": self.Y_prev,
+        return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": None, "Y_prev": None,
                 "H": self.H, "H0": self.H0, "Hinv": self.Hinv, "beta_line": self.beta_line,
-                "DU": self.DU, "DY": self.DY, "step": float(self.step), "best_err": self.best_err,
-                "best_iter": int(self.best_iter)}
+                "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g, "U_pairs": self.U_pairs,
+                "Y_pairs": self.Y_pairs, "step": float(self.step), "best_err": self.best_err,
+                "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
 
     @classmethod
     def from_state(cls, st: dict[str, Any], *, weights: np.ndarray, band_lines: np.ndarray):
+        best_iter = int(st["best_iter"])
+        if st.get("n_record") is None or (best_iter > 0 and st.get("U_pairs") is None):
+            raise IterationError("the run file was made by the earlier improved law (no played pairs "
+                                 "in its state); start a new run (another -o, or --force)")
         best_err = math.inf if st.get("best_err") is None else float(st["best_err"])
         return cls(H0=st["H0"], H=st["H"], Hinv=st["Hinv"], beta_line=st["beta_line"],
                    step=float(st["step"]), weights=weights, band_lines=band_lines,
-                   U_best=st.get("U_best"), E_best=st.get("E_best"), U_prev=st.get("U_prev"),
-                   Y_prev=st.get("Y_prev"), DU=st.get("DU"), DY=st.get("DY"),
-                   best_err=best_err, best_iter=int(st["best_iter"]))
+                   n_record=int(st["n_record"]), U_best=st.get("U_best"), E_best=st.get("E_best"),
+                   H_op=st.get("H_op"), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
+                   Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter)
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

@@ -49,7 +49,8 @@ def abort_levels_for(run: Any) -> AbortLevels:
 
 
 def predict(run: Any, H: np.ndarray, U_played: np.ndarray, k: int,
-            base: tuple[Any, Any] | None = None) -> tuple[dict[str, Any], str]:
+            base: tuple[Any, Any] | None = None,
+            Y_model: np.ndarray | None = None) -> tuple[dict[str, Any], str]:
     """The predicted response of a drive (spectrum ``U_played`` of the tapered drive, (4, f)) with
     the model ``H`` (o, 4, f) on the record's lines, beside the target, and the refusal message
     (empty when the drive may be played).
@@ -62,21 +63,28 @@ def predict(run: Any, H: np.ndarray, U_played: np.ndarray, k: int,
     Returns ``{"basis", "predicted_peak", "predicted_rms", "frf_peak", "target_peak",
     "target_rms"}`` (channel -> value in the channel's unit, band-limited, on the test part;
     ``frf_peak`` the peak of ``H U`` alone; ``basis`` "frf" or "played + frf step") and the
-    message."""
+    message.  ``Y_model`` (o, f): the law's own prediction of the response (a law with a model of
+    its own, :meth:`rpc.iteration.ImprovedLaw.predict`, from the best drive played), used instead
+    (``basis`` "played + law model step")."""
     Yf = apply_lines(H, U_played)
     Yp = Yf
-    if base is not None:
+    if Y_model is not None:
+        Yp = np.array(Y_model, copy=True)
+        Yp[:, ~run.inb] = 0
+    elif base is not None:
         Ub = np.fft.rfft(base[0].data[:, :run.n], axis=1)
         Yb = np.fft.rfft(base[1].select(run.chans).data[:, :run.n], axis=1)
         Yb[:, ~run.inb] = 0
         Yp = Yb + apply_lines(H, U_played - Ub)
     y = np.fft.irfft(Yp, n=run.n, axis=1)[:, run.test]
-    yf = np.fft.irfft(Yf, n=run.n, axis=1)[:, run.test] if base is not None else y
+    yf = np.fft.irfft(Yf, n=run.n, axis=1)[:, run.test] if (base is not None or Y_model is not None) else y
     yt = run.yt_band
     pk, rms = np.max(np.abs(y), axis=1), np.sqrt(np.mean(y ** 2, axis=1))
     tpk, trms = np.max(np.abs(yt), axis=1), np.sqrt(np.mean(yt ** 2, axis=1))
     chans, units = run.chans, run.target.units
-    rec = {"basis": "frf" if base is None else "played + frf step",
+    basis = ("played + law model step" if Y_model is not None else "frf" if base is None
+             else "played + frf step")
+    rec = {"basis": basis,
            "predicted_peak": dict(zip(chans, pk.tolist())), "predicted_rms": dict(zip(chans, rms.tolist())),
            "frf_peak": dict(zip(chans, np.max(np.abs(yf), axis=1).tolist())),
            "target_peak": dict(zip(chans, tpk.tolist())), "target_rms": dict(zip(chans, trms.tolist()))}

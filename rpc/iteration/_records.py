@@ -25,7 +25,9 @@ class IterationRecord:
     None when not reported), ``preplay`` (the drive's predicted response beside the target's and
     the played one: ``predicted_peak``, ``predicted_rms``, ``target_peak``, ``target_rms``,
     ``played_peak``, ``played_rms``, each channel -> value, band-limited on the test part; None
-    in run files written before it) and, improved only, ``step_next``.
+    in run files written before it) and, improved only, ``step_next`` and ``predicted_error_pct``
+    (channel -> the rms error % the law's model predicted for this drive, on the same test part
+    and band as ``error_pct``; see :class:`rpc.iteration.ImprovedLaw`).
     """
 
     iteration: int
@@ -44,6 +46,7 @@ class IterationRecord:
     trac: Mapping[str, float] | None = None
     max_force_n: list[float] | None = None
     preplay: Mapping[str, Mapping[str, float]] | None = None
+    predicted_error_pct: Mapping[str, float] | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
@@ -62,6 +65,8 @@ class IterationRecord:
             out["max_force_n"] = self.max_force_n
         if self.preplay is not None:
             out["preplay"] = self.preplay
+        if self.predicted_error_pct is not None:
+            out["predicted_error_pct"] = self.predicted_error_pct
         return out
 
     @classmethod
@@ -69,7 +74,8 @@ class IterationRecord:
         """Inverse of :meth:`to_dict` (a run file's history entry; one without ``trac``, written
         before it, gives ``trac=None``)."""
         return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"),
-                   max_force_n=d.get("max_force_n"), preplay=d.get("preplay"))
+                   max_force_n=d.get("max_force_n"), preplay=d.get("preplay"),
+                   predicted_error_pct=d.get("predicted_error_pct"))
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from plant.channels import CORNERS, drive_channels
 from plant.signals import TimeHistory, resample_history
 
 from ._laws import LAWS
-from ._metrics import check_drive, metrics
+from ._metrics import check_drive, metrics, rms_error_pct
 from ._preplay import abort_levels_for, played_peaks, predict
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
@@ -147,7 +147,8 @@ def check_next(run: RunSetup, U: np.ndarray, k: int, law=None,
     and at-rest check; the message is empty when the drive may be played, else it names the limit
     (the drive is then neither played nor written).  With the taper off (``taper_s = 0``) the
     at-rest check is reported in ``chk['at_rest']`` but does not stop the run.  With ``law``,
-    the response predicted by its model ``law.H`` beside the target's (``chk['preplay']``,
+    the response predicted by its model (``law.predict`` when the law has one, the improved
+    law's grey-box model; else ``law.H``) beside the target's (``chk['preplay']``,
     :func:`rpc.iteration._preplay.predict`; ``base`` the best drive played and its response, when
     there is one), which may refuse the drive too."""
     u, Up = played_drive(run, U)
@@ -155,7 +156,8 @@ def check_next(run: RunSetup, U: np.ndarray, k: int, law=None,
                       deliverable_velocity=run.deliverable_velocity, plate_transfer=run.plate_transfer)
     msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
     if law is not None:
-        chk["preplay"], refused = predict(run, law.H, Up, k, base)
+        own = law.predict(Up) if hasattr(law, "predict") else None     # the law's own model, if any
+        chk["preplay"], refused = predict(run, law.H, Up, k, base, own)
         msg = msg or refused
     return u, chk, msg
 
@@ -195,10 +197,13 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
         max_current_a=None if imax is None else [float(v) for v in imax],
         current_saturated=saturated, step_next=nxt.step_next,
         max_force_n=None if fmax is None else [float(v) for v in fmax],
-        preplay=played_peaks(chk.get("preplay"), y_band[:, run.test], chans))
+        preplay=played_peaks(chk.get("preplay"), y_band[:, run.test], chans),
+        predicted_error_pct=_predicted(run, nxt.Y_pred))
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
         line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
+    if record.predicted_error_pct:
+        line += f" (model predicted max {max(record.predicted_error_pct.values()):.2f}%)"
     line = f"iteration {k}: {line}{nxt.note}"
     msgs = []
     if not cur_ok:
@@ -216,6 +221,18 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
                        response=TimeHistory(y, fs, chans, run.target.units), line=line,
                        current_message=cur_msg,
                        converged=bool(cur_ok and force_ok and m["max_error_pct"] <= run.cfg.tol_pct))
+
+
+def _predicted(run: RunSetup, Y_pred: np.ndarray | None) -> dict[str, float] | None:
+    """The rms error % (test part, band) of the response the law's model predicted, per
+    channel, measured like ``error_pct``; None when the law made no prediction."""
+    if Y_pred is None:
+        return None
+    Y = np.array(Y_pred, copy=True)
+    Y[:, ~run.inb] = 0
+    y = np.fft.irfft(Y, n=run.n, axis=1)[:, run.test]
+    pct = rms_error_pct(y - run.yt_band, run.tcache["rms"])
+    return {c: float(v) for c, v in zip(run.chans, pct)}
 
 
 def _at(out: TimeHistory, key: str, j: int) -> str:
