@@ -21,7 +21,7 @@ def safety_options(f: Callable) -> Callable:
         click.option("--abort-factor", default="2", show_default=True,
                      help="Default abort level of each response channel: this times the target's "
                           "peak ('off': none)."),
-        click.option("--abort-servo-error", default="10mm", show_default=True,
+        click.option("--abort-servo-error", default=None, show_default="30mm",
                      help="Abort level on the servo error |x_d - x_p| of every actuator ('off': "
                           "not checked)."),
         click.option("--preplay-factor", default="1.5", show_default=True,
@@ -54,11 +54,15 @@ def safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_fa
     from innerloop.abort import parse_abort_level
     from plant.units import parse_level
 
-    from .iteration import IterationError, PlaySafety
+    from .iteration import SERVO_ERROR_M, IterationError, PlaySafety
 
     levels = dict(parse_abort_level(a) for a in abort_level)
-    servo = None if str(abort_servo_error).strip().lower() in ("off", "none") else \
-        parse_level(abort_servo_error, "m", "--abort-servo-error")
+    if abort_servo_error is None:
+        servo = SERVO_ERROR_M
+    elif str(abort_servo_error).strip().lower() in ("off", "none"):
+        servo = None
+    else:
+        servo = parse_level(abort_servo_error, "m", "--abort-servo-error")
     ramp = str(abort_ramp).strip().lower()
     ramp = ramp[:-1].strip() if ramp.endswith("s") else ramp
     try:

@@ -85,7 +85,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         :meth:`IterationResult.test_part` cuts them to the target's span.
     safety : :class:`rpc.iteration.PlaySafety`: the pre-play refusal and the abort levels
         (default: refuse above 1.5 x the target's predicted peak, abort at 2 x its peak and at
-        10 mm servo error).  A drive that aborts stops the run (``meta['aborted']``, the run file
+        30 mm servo error).  A drive that aborts stops the run (``meta['aborted']``, the run file
         keeps the earlier iterations and the aborted record; ``resume`` plays it again).
     """
     say = progress or (lambda m: None)

@@ -49,7 +49,10 @@ class IterationError(ToolkitError, ValueError):
 
 PREPLAY_FACTOR = 1.5    # refuse a drive whose predicted peak exceeds 1.5 x the target's peak
 ABORT_FACTOR = 2.0      # default abort level: 2 x the target's peak per response channel
-SERVO_ERROR_M = 0.010   # m: default servo-error abort level, |x_d - x_p| per actuator
+# m: default servo-error abort level, |x_d - x_p| per actuator: a quarter of the 125 mm half stroke.
+# 10 mm stopped PID + dp's first drive on rough generated roads (IRI 300 in/mile) and on the
+# measured profile, where its lagging loop is 10-30 mm behind a normal drive (docs/iteration.md)
+SERVO_ERROR_M = 0.030
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,7 @@ class IterationSettings:
         :mod:`rpc.iteration._taper`).  Off, the drive is the periodic inverse over the record and
         does not start at rest.
     safety : :class:`PlaySafety` (default: refuse a drive predicted above 1.5 x the target's
-        peak, abort at 2 x the target's peak per response channel and at 10 mm servo error);
+        peak, abort at 2 x the target's peak per response channel and at 30 mm servo error);
         not part of what a resumed run must match.
 
     Raises :class:`IterationError` naming the bad value.
