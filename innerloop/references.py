@@ -13,7 +13,7 @@ import numpy as np
 from plant.drive import drive_peaks, quintic_taylor, sample_quintic
 from plant.signals import SignalError
 
-__all__ = ["reference_from_drive", "tanh_step", "step_reference", "reference_time_major", "sample_quintic", "quintic_taylor",
+__all__ = ["reference_from_drive", "tanh_step", "step_reference", "reference_time_major", "control_samples", "check_drive_array", "sample_quintic", "quintic_taylor",
            "drive_peaks"]
 
 
@@ -24,6 +24,13 @@ def reference_time_major(drive: np.ndarray, fs: float, fs_ctrl: float) -> np.nda
     interval (six scipy evaluations at the knots) and evaluated at the control instants by a
     compiled Horner loop: a few ms per minute of drive.
     """
+    drive = check_drive_array(drive)
+    n = drive.shape[1]
+    return sample_quintic(drive, fs, fs_ctrl, control_samples(n, fs, fs_ctrl))
+
+
+def check_drive_array(drive: np.ndarray) -> np.ndarray:
+    """``drive`` as a float array (4, n >= 6) of finite samples; SignalError otherwise."""
     drive = np.asarray(drive, float)
     if drive.ndim != 2 or drive.shape[0] != 4:
         raise SignalError(f"drive must have shape (4, n_samples), got {drive.shape}")
@@ -32,8 +39,12 @@ def reference_time_major(drive: np.ndarray, fs: float, fs_ctrl: float) -> np.nda
         raise SignalError(f"drive has {n} samples; at least 6 are needed for the quintic spline")
     if not np.all(np.isfinite(drive)):
         raise SignalError("drive holds NaN or Inf samples")
-    n_ctrl = int(np.floor((n - 1) / fs * fs_ctrl + 1e-9)) + 1
-    return sample_quintic(drive, fs, fs_ctrl, n_ctrl)
+    return drive
+
+
+def control_samples(n: int, fs: float, fs_ctrl: float) -> int:
+    """Control samples t_k = k / fs_ctrl within the span [0, (n - 1) / fs] of ``n`` drive samples."""
+    return int(np.floor((n - 1) / fs * fs_ctrl + 1e-9)) + 1
 
 
 def reference_from_drive(drive: np.ndarray, fs: float, fs_ctrl: float) -> np.ndarray:

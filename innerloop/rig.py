@@ -25,13 +25,12 @@ from plant.equilibrium import RigEquilibrium, rig_equilibrium
 from plant.parameters import (ActuatorParameters, ParameterError, BusParameters, RigSettings, default_actuator,
                               default_bus, default_rig_settings, pack_actuator, pack_bus)
 from plant.signals import SignalError, TimeHistory, resample_history
-from plant.imperfections import (ACC_CHANNEL_UNIT, RigImperfections, actuator_at_temperature, daq_chain,
-                                 default_imperfections, feedback_noise)
+from plant.imperfections import RigImperfections, actuator_at_temperature, default_imperfections
 
-from ._kernel import run_rig
+from ._stream import SEGMENT_SAMPLES, RigStream, drive_reference
 from ._laws import N_CTRL_STATE, nlc_terms
 from .controllers import NLC, PID, Controller, OpenLoop
-from .references import reference_time_major
+from .references import check_drive_array, reference_time_major
 from plant.errors import ToolkitError
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
@@ -345,91 +344,65 @@ class Rig:
             When the run leaves the physical envelope.
         """
         if reference is None:
-            if drive is None:
-                raise SignalError("give a drive or a reference")
-            if isinstance(drive, TimeHistory):
-                if drive.n_channels != 4:
-                    raise SignalError(f"a drive needs 4 channels (FL, FR, RR, RL), got {drive.n_channels}")
-                data, fs_d = drive.data, drive.fs
-            else:
-                if fs is None:
-                    raise SignalError("an array drive needs fs")
-                data, fs_d = np.asarray(drive, float), float(fs)
+            data, fs_d = self._drive_data(drive, fs)
             ref_t = reference_time_major(data, fs_d, self.fs)
         else:
-            reference = np.asarray(reference, float)
-            if reference.ndim != 3 or reference.shape[:2] != (4, 4):
-                raise SignalError(f"reference must have shape (4, 4, n), got {reference.shape}")
-            ref_t = np.ascontiguousarray(reference.transpose(2, 0, 1))
+            ref_t = self._reference_data(reference)
         return self._run(ref_t)
 
-    def _run(self, ref_t: np.ndarray) -> RigResult:
-        """Run the compiled kernel on a time-major reference (n, 4, 4) from the equilibrium."""
-        if self.imperfections is not None:
-            return self._run_realistic(ref_t)
-        eq = self.equilibrium()
-        y = eq.y.copy()
-        cs = self._initial_controller_state(eq)
-        n = ref_t.shape[0]
-        out = np.empty((n, len(RIG_CHANNELS)))
-        info = np.zeros(3)
-        liftoff = np.zeros(4)
-        args = (y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
-                cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
-                np.ascontiguousarray(eq.deflection), out, info, liftoff)
-        if self._model is not None and isinstance(self.controller, NLC):
-            status = run_rig(*args, self._model)
-        else:   # the perfect-knowledge kernel (the model argument omitted: no extra work)
-            status = run_rig(*args)
-        n_ok = n if status == ph.STATUS_OK else int(info[2])
-        result = self._result(out[:n_ok].T, ref_t[:n_ok, :, 0].T, liftoff, y)
-        if status != ph.STATUS_OK:
-            raise self._limit_error(status, info, result)
-        return result
-
-    def _run_realistic(self, ref_t: np.ndarray) -> RigResult:
-        """The kernel with the imperfections: plant at the oil's temperature, feedback noise and
-        quantisation, control delay; the DAQ chain on the accelerometer channels afterwards."""
-        imp = self.imperfections
-        temp = self.oil_temperature
-        self._set_temperature(temp)
-        eq = self.equilibrium()
-        y = eq.y.copy()
-        cs = self._initial_controller_state(eq)
-        n = ref_t.shape[0]
-        rng = np.random.default_rng([self.seed, self._runs])
-        self._runs += 1
-        if imp.sensors:
-            noise = feedback_noise(imp, n, rng)
-            steps = np.array([imp.lvdt_step, imp.pressure_step, imp.pressure_step])
+    def stream(self, drive: TimeHistory | np.ndarray | None = None, *, fs: float | None = None,
+               reference: np.ndarray | None = None, segment: int = SEGMENT_SAMPLES) -> RigStream:
+        """The run :meth:`simulate` makes, played segment by segment at memory bounded by the
+        segment (a :class:`~innerloop._stream.RigStream`: iterate it for one
+        :class:`~innerloop._stream.RigSegment` per ``segment`` control samples, a multiple of
+        64).  Every state of the run is carried across the segments, so the concatenated
+        segments equal :meth:`simulate`'s outputs (to rounding of the reference's spline, which
+        is built per segment for a drive; bit for bit with one segment).  Arguments as
+        :meth:`simulate`; raises :class:`RigLimitError` while it is iterated."""
+        if reference is None:
+            data, fs_d = self._drive_data(drive, fs)
+            n, block = drive_reference(data, fs_d, self.fs)
         else:
-            noise = np.zeros((n, 4, 3))
-            steps = np.zeros(3)
-        n_delay = imp.delay_samples if imp.delay else 0
-        delay_buf = np.tile(cs[:, 0] + self._act.i_off, (n_delay, 1))
-        model = self._model if self._model is not None and isinstance(self.controller, NLC) else self._nominal
-        out = np.empty((n, len(RIG_CHANNELS)))
-        info = np.zeros(3)
-        liftoff = np.zeros(4)
-        status = run_rig(y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
-                         cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
-                         np.ascontiguousarray(eq.deflection), out, info, liftoff, model, noise, steps,
-                         delay_buf)
-        self._played += n / self.fs
-        n_ok = n if status == ph.STATUS_OK else int(info[2])
-        out = out[:n_ok].T
-        if imp.daq and n_ok > 0:
-            acc = [i for i, u in enumerate(RIG_UNITS) if u == ACC_CHANNEL_UNIT]
-            out[acc] = daq_chain(out[acc], self.fs, imp, rng)
-        result = self._result(out, ref_t[:n_ok, :, 0].T, liftoff, y,
-                              dict(rig="realistic", oil_temperature_c=temp, seed=self.seed,
-                                   run=self._runs - 1, imperfections=imp.summary()))
-        if status != ph.STATUS_OK:
-            raise self._limit_error(status, info, result)
-        return result
+            ref_t = self._reference_data(reference)
+            n = ref_t.shape[0]
 
-    def _result(self, out: np.ndarray, ref: np.ndarray, liftoff: np.ndarray, y: np.ndarray,
-                extra: dict | None = None) -> RigResult:
+            def block(k0: int, m: int) -> np.ndarray:
+                return ref_t[k0:k0 + m]
+        return RigStream(self, n, block, segment=segment)
+
+    def _drive_data(self, drive, fs) -> tuple[np.ndarray, float]:
+        """(4, n) drive samples and their rate from a TimeHistory or an array (checked)."""
+        if drive is None:
+            raise SignalError("give a drive or a reference")
+        if isinstance(drive, TimeHistory):
+            if drive.n_channels != 4:
+                raise SignalError(f"a drive needs 4 channels (FL, FR, RR, RL), got {drive.n_channels}")
+            data, fs_d = drive.data, drive.fs
+        else:
+            if fs is None:
+                raise SignalError("an array drive needs fs")
+            data, fs_d = np.asarray(drive, float), float(fs)
+        return check_drive_array(data), fs_d
+
+    @staticmethod
+    def _reference_data(reference: np.ndarray) -> np.ndarray:
+        reference = np.asarray(reference, float)
+        if reference.ndim != 3 or reference.shape[:2] != (4, 4):
+            raise SignalError(f"reference must have shape (4, 4, n), got {reference.shape}")
+        return np.ascontiguousarray(reference.transpose(2, 0, 1))
+
+    def _run(self, ref_t: np.ndarray) -> RigResult:
+        """Run the compiled kernel on a time-major reference (n, 4, 4) from the equilibrium: the
+        stream (:meth:`stream`) in one segment."""
+        n = ref_t.shape[0]
+        stream = RigStream(self, n, lambda k0, m: ref_t[k0:k0 + m], segment=max(64, -(-n // 64) * 64))
+        segs = list(stream)
+        out = segs[0].outputs if segs else np.empty((len(RIG_CHANNELS), 0))
+        return self._result(out, ref_t[:, :, 0].T, stream.liftoff_time * self.fs, stream.final_state,
+                            stream.extra)
+
+    def _meta(self, extra: dict | None = None) -> dict[str, Any]:
+        """A run's metadata (:class:`RigResult` ``meta``; ``extra`` the realistic rig's)."""
         meta = {"controller": self.controller.describe(), "bus_file": self.bus.source_file,
                 "bus_sha256": self.bus.source_hash, "actuator_file": self.actuator.source_file,
                 "actuator_sha256": self.actuator.source_hash, "control_rate_hz": self.fs,
@@ -437,6 +410,11 @@ class Rig:
                 "nlc_model": None if self.nlc_model is None else self.nlc_model.name}
         if extra:
             meta.update(extra)
+        return meta
+
+    def _result(self, out: np.ndarray, ref: np.ndarray, liftoff: np.ndarray, y: np.ndarray,
+                extra: dict | None = None) -> RigResult:
+        meta = self._meta(extra)
         outputs = TimeHistory(out, self.fs, RIG_CHANNELS, RIG_UNITS, meta=meta)
         names = drive_channels() if not isinstance(self.controller, OpenLoop) else \
             tuple(f"valve_{c}_command" for c in CORNERS)

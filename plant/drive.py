@@ -16,7 +16,12 @@ import numpy as np
 from numba import njit
 from scipy.interpolate import make_interp_spline
 
-__all__ = ["quintic_taylor", "sample_quintic", "drive_peaks"]
+__all__ = ["quintic_taylor", "sample_quintic", "sample_quintic_window", "drive_peaks", "SPLINE_CONTEXT"]
+
+#: Input samples of context each side of a window's local quintic spline
+#: (:func:`sample_quintic_window`): the interpolating spline's dependence on a sample decays by
+#: ~0.43 per knot, 0.43**128 ~ 1e-47.
+SPLINE_CONTEXT = 128
 
 
 @njit(cache=True)
@@ -64,6 +69,23 @@ def sample_quintic(data: np.ndarray, fs: float, rate: float, n_out: int) -> np.n
     breaks, coef = quintic_taylor(data, fs)
     out = np.empty((n_out, data.shape[0], 4))
     _eval_taylor(breaks, coef, float(rate), n_out, out)
+    return out
+
+
+def sample_quintic_window(data: np.ndarray, fs: float, rate: float, m0: int, n_out: int,
+                          context: int = SPLINE_CONTEXT) -> np.ndarray:
+    """:func:`sample_quintic` at t = k/rate for k in [m0, m0 + n_out) only, at memory bounded by
+    the window: the spline is built over the input samples the window spans plus ``context``
+    samples each side (equal to the whole record's spline up to rounding; when the window's
+    inputs reach both ends of the record it *is* the whole record's spline, and the result is
+    :func:`sample_quintic`'s bit for bit).  Returns (n_out, n_ch, 4), time-major."""
+    n_in = data.shape[1]
+    i_lo = max(0, int(np.floor(m0 / rate * fs)) - context)
+    i_hi = min(n_in, int(np.ceil((m0 + n_out - 1) / rate * fs)) + 1 + context)
+    breaks, coef = quintic_taylor(np.ascontiguousarray(data[:, i_lo:i_hi]), fs)
+    shift = i_lo / fs - m0 / rate          # local spline time 0 is input sample i_lo
+    out = np.empty((n_out, data.shape[0], 4))
+    _eval_taylor(breaks + shift if shift != 0.0 else breaks, coef, float(rate), n_out, out)
     return out
 
 

@@ -22,7 +22,7 @@ from .parameters import (ActuatorParameters, ParameterError, _boolean, _is_numbe
                          _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
 
 __all__ = ["RigImperfections", "load_imperfections", "default_imperfections", "oil_viscosity",
-           "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "ACC_CHANNEL_UNIT"]
+           "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "daq_block", "ACC_CHANNEL_UNIT"]
 
 ACC_CHANNEL_UNIT = "m/s^2"   # the DAQ chain acts on the accelerometer channels
 
@@ -251,15 +251,36 @@ def daq_chain(data: np.ndarray, fs: float, imp: RigImperfections, rng: np.random
     """The measured-response chain on accelerometer records ``data`` (channels, n) at ``fs``:
     accelerometer noise (white, ``noise_scale`` x rms), the causal Butterworth anti-alias filter
     (as the conditioner's analogue filter does; its initial state is the record's first value, so
-    a signal at rest stays at rest), then clipping to the range and ADC quantisation."""
+    a signal at rest stays at rest), then clipping to the range and ADC quantisation.
+
+    The noise is ``rng.standard_normal(data.shape)`` (channel after channel); the chain itself is
+    :func:`daq_block`, which a segmented run (``innerloop.Rig.stream``) calls block by block."""
+    x = np.asarray(data, float)
+    return daq_block(x, rng.standard_normal(x.shape), fs, imp)[0]
+
+
+def daq_block(data: np.ndarray, normals: np.ndarray, fs: float, imp: RigImperfections,
+              state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """One block of :func:`daq_chain`: records ``data`` (channels, m) at ``fs``, ``normals``
+    (channels, m) standard normal draws for the accelerometer noise, ``state`` the anti-alias
+    filter's state (channels, n_sections, 2) after the previous block (None: the first block,
+    the filter starts at rest at the record's first value).  Returns the measured block and the
+    filter state after it (None without the filter); blocks fed in order give the whole record's
+    chain sample for sample."""
     from scipy.signal import butter, sosfilt, sosfilt_zi
 
     x = np.array(data, float, copy=True)
-    x += rng.standard_normal(x.shape) * imp.accelerometer_noise_rms * imp.noise_scale
+    x += normals * imp.accelerometer_noise_rms * imp.noise_scale
+    zf = None
     if imp.antialias_order > 0 and imp.antialias_cutoff < 0.5 * fs:
         sos = butter(imp.antialias_order, imp.antialias_cutoff, fs=fs, output="sos")
-        zi = sosfilt_zi(sos)
-        x = np.vstack([sosfilt(sos, row, zi=zi * row[0])[0] for row in x]) if x.size else x
+        if state is None:
+            zi = sosfilt_zi(sos)
+            state = np.array([zi * row[0] for row in x]) if x.size else np.zeros((0,) + zi.shape)
+        zf = np.empty_like(state)
+        if x.size:
+            for r in range(x.shape[0]):
+                x[r], zf[r] = sosfilt(sos, x[r], zi=state[r])
     half = 0.5 * imp.accelerometer_range
     x = np.clip(x, -half, half)
-    return quantise(x, imp.accelerometer_step)
+    return quantise(x, imp.accelerometer_step), zf

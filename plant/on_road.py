@@ -107,11 +107,6 @@ def simulate_road(wheel_inputs: TimeHistory | np.ndarray, *, fs: float | None = 
 #: Simulated seconds per segment of :func:`simulate_road_segments` (a multiple of 0.125 s, so
 #: that each segment starts on a sample of the 1024 Hz file rate: 625 steps at 5 kHz).
 SEGMENT_S = 30.0
-#: Input samples of context each side of a segment's local quintic spline: the interpolating
-#: spline's dependence on a sample decays by ~0.43 per knot, 0.43**128 ~ 1e-47.
-SPLINE_CONTEXT = 128
-
-
 def road_steps(n_in: int, fs_in: float, fs_sim: float) -> int:
     """Steps of the on-the-road run over ``n_in`` input samples at ``fs_in`` (as simulate_road)."""
     t_end = (n_in - 1) / fs_in
@@ -126,12 +121,12 @@ def simulate_road_segments(wheel_inputs: TimeHistory, *, bus: BusParameters | No
     Yields ``(k0, block)``: the first step of the segment and the requested ``channels`` at the
     simulation rate, shape (n_channels, n_steps_of_segment).  The bus state is carried across
     segments (the kernel's RK4 continues where it stopped); the wheel-input spline is built per
-    segment over the segment plus :data:`SPLINE_CONTEXT` input samples each side, so the contact
+    segment over the segment plus :data:`plant.drive.SPLINE_CONTEXT` input samples each side, so the contact
     motion equals the whole-record spline's up to rounding.  After the last block,
     ``liftoff`` (s, per tyre) is in the generator's return value (``StopIteration.value``); the
     usual way is :class:`RoadSegments`.
     """
-    from .drive import _eval_taylor, quintic_taylor
+    from .drive import sample_quintic_window
 
     data, fs_in = wheel_inputs.data, wheel_inputs.fs
     _check_wheel_data(data)
@@ -143,23 +138,16 @@ def simulate_road_segments(wheel_inputs: TimeHistory, *, bus: BusParameters | No
     idx = [ROAD_CHANNELS.index(c) for c in channels]
     packed = pack_bus(bus)
     rate = 2.0 * fs_sim
-    n_in = data.shape[1]
     liftoff = np.zeros(4)
     info = np.zeros(3)
     y = None
     defl = None
     for k0 in range(0, n, seg):
         k1 = min(n, k0 + seg)
-        m0, n_half = 2 * k0, 2 * (k1 - k0) + 1
-        i_lo = max(0, int(np.floor(m0 / rate * fs_in)) - SPLINE_CONTEXT)
-        i_hi = min(n_in, int(np.ceil((m0 + n_half - 1) / rate * fs_in)) + 1 + SPLINE_CONTEXT)
-        breaks, coef = quintic_taylor(np.ascontiguousarray(data[:, i_lo:i_hi]), fs_in)
-        shift = i_lo / fs_in - m0 / rate          # local spline time 0 is input sample i_lo
-        s = np.empty((n_half, 4, 4))
-        _eval_taylor(breaks + shift, coef, rate, n_half, s)
+        s = sample_quintic_window(data, fs_in, rate, 2 * k0, 2 * (k1 - k0) + 1)
         w = np.ascontiguousarray(s[:, :, 0]).ravel()
         wd = np.ascontiguousarray(s[:, :, 1]).ravel()
-        del s, coef, breaks
+        del s
         if y is None:
             eq = bus_equilibrium(packed, w[:4])
             y = eq.state.copy()
