@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -38,9 +38,6 @@ from plant.imperfections import ACC_CHANNEL_UNIT, daq_block, feedback_noise
 from ._kernel import run_rig
 from .controllers import NLC
 from .references import control_samples
-
-if TYPE_CHECKING:
-    from .rig import Rig
 
 __all__ = ["RigStream", "RigSegment", "SEGMENT_SAMPLES", "ACC_INDEX"]
 
@@ -88,7 +85,7 @@ class RigStream:
     :attr:`final_state` are set.  :attr:`meta` is what :class:`innerloop.RigResult` carries.
     """
 
-    def __init__(self, rig: "Rig", n: int, reference_block: Callable[[int, int], np.ndarray], *,
+    def __init__(self, rig: Any, n: int, reference_block: Callable[[int, int], np.ndarray], *,
                  segment: int = SEGMENT_SAMPLES) -> None:
         if segment < 1 or segment % 64:
             raise ValueError(f"segment={segment} must be a positive multiple of 64 control samples")

@@ -24,7 +24,7 @@ from plant.channels import CORNERS, RIG_CHANNELS, RIG_UNITS, drive_channels
 from plant.equilibrium import RigEquilibrium, rig_equilibrium
 from plant.parameters import (ActuatorParameters, ParameterError, BusParameters, RigSettings, default_actuator,
                               default_bus, default_rig_settings, pack_actuator, pack_bus)
-from plant.signals import SignalError, TimeHistory, resample_history
+from plant.signals import SignalError, TimeHistory, fit_length, resample_history
 from plant.imperfections import RigImperfections, actuator_at_temperature, default_imperfections
 
 from ._stream import SEGMENT_SAMPLES, RigStream, drive_reference
@@ -164,11 +164,7 @@ class RigResult:
         out = resample_history(self.outputs.select(names), fs)
         if n_samples is None or out.n_samples == n_samples:
             return out
-        data = out.data[:, :n_samples]
-        if data.shape[1] < n_samples:
-            pad = np.repeat(data[:, -1:], n_samples - data.shape[1], axis=1)
-            data = np.hstack([data, pad])
-        return TimeHistory(data, fs, out.names, out.units, out.t0, out.meta)
+        return TimeHistory(fit_length(out.data, n_samples), fs, out.names, out.units, out.t0, out.meta)
 
 
 class Rig:

@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import ToolkitError
 
-__all__ = ["TimeHistory", "SignalError", "resample_history"]
+__all__ = ["TimeHistory", "SignalError", "resample_history", "fit_length"]
 
 
 class SignalError(ToolkitError, ValueError):
@@ -178,6 +178,15 @@ def resample_history(th: TimeHistory, fs: float) -> TimeHistory:
     meta = dict(th.meta)
     meta["resampled_from_hz"] = th.fs
     return TimeHistory(data, fs, th.names, th.units, th.t0, meta)
+
+
+def fit_length(data: np.ndarray, n_samples: int) -> np.ndarray:
+    """``data`` (channels, m) cut or padded with its last value to ``n_samples``.  The rig plays
+    up to the drive's last sample, so its record at the drive's rate may be one sample short."""
+    data = data[:, :n_samples]
+    if data.shape[1] < n_samples:
+        data = np.hstack([data, np.repeat(data[:, -1:], n_samples - data.shape[1], axis=1)])
+    return data
 
 
 class StreamResampler:

@@ -112,3 +112,34 @@ def test_limit_error_time_is_the_runs():
 def test_segment_must_be_a_multiple_of_64():
     with pytest.raises(ValueError, match="multiple of 64"):
         make_rig(NLC.paper_road(), "ideal").stream(drive(), segment=100)
+
+
+def test_play_drive_keeps_what_simulate_gives():
+    """play_drive (the iteration's rig): one segment gives simulate's responses and peaks exactly,
+    several the same to rounding; the current/force peaks and their times are those of the whole
+    record at the control rate."""
+    from innerloop import play_drive
+    from innerloop.rig import actuator_force
+    from plant.channels import CORNERS
+
+    d = drive()
+    chans = ["spindle_FL_acc", "spindle_RR_acc", "body_bounce_acc"]
+    rig = make_rig(PID.paper_road(), "ideal")
+    full = rig.simulate(d)
+    ref = full.responses(chans, d.fs, d.n_samples)
+    o = full.outputs
+    cur = np.array([np.abs(o[f"valve_{c}_current"]) for c in CORNERS])
+    force = np.array([np.abs(actuator_force(rig.actuator, o[f"chamber_{c}_pb"], o[f"chamber_{c}_pt"]))
+                      for c in CORNERS])
+    one = play_drive(rig, d, chans)
+    assert np.array_equal(one.responses.data, ref.data) and one.responses.names == tuple(chans)
+    assert one.responses.units == ref.units and one.responses.n_samples == d.n_samples
+    assert np.array_equal(one.max_current_a, cur.max(axis=1))
+    assert np.array_equal(one.max_current_time_s, np.argmax(cur, axis=1) / o.fs)
+    assert np.array_equal(one.max_force_n, force.max(axis=1))
+    assert np.array_equal(one.max_force_time_s, np.argmax(force, axis=1) / o.fs)
+    many = play_drive(rig, d, chans, segment=64 * 50)
+    assert close(many.responses.data, ref.data) < 1e-9
+    np.testing.assert_allclose(many.max_current_a, one.max_current_a, rtol=1e-9)
+    np.testing.assert_allclose(many.max_force_n, one.max_force_n, rtol=1e-9)
+    np.testing.assert_allclose(many.max_current_time_s, one.max_current_time_s, atol=1e-12)

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 from typing import Any, Callable, Sequence
 
-import numpy as np
-
-from plant.channels import CORNERS
 from plant.signals import TimeHistory
 
 __all__ = ["rig_simulator", "Simulate"]
@@ -22,23 +19,18 @@ def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, A
 
     ``controller``: ``"nlc"``/``"pid"`` (the shipped rig, paper gains) or an
     :class:`innerloop.Rig` (used as built)."""
-    from innerloop import Rig, controller_from_name
-
-    from innerloop.rig import actuator_force
+    from innerloop import Rig, controller_from_name, play_drive
 
     rig = controller if isinstance(controller, Rig) else Rig(controller_from_name(controller))
-    cur = [f"valve_{c}_current" for c in CORNERS]
 
     def simulate(drive: TimeHistory) -> TimeHistory:
-        res = rig.simulate(drive)
-        o = res.outputs
-        i_abs = [np.abs(o[n]) for n in cur]
-        f_abs = [np.abs(actuator_force(rig.actuator, o[f"chamber_{c}_pb"], o[f"chamber_{c}_pt"]))
-                 for c in CORNERS]
-        return res.responses(channels, drive.fs, drive.n_samples).with_meta(
-            max_current_a=[float(np.max(a)) for a in i_abs],
-            max_current_time_s=[float(np.argmax(a)) / o.fs for a in i_abs],
-            max_force_n=[float(np.max(a)) for a in f_abs],
-            max_force_time_s=[float(np.argmax(a)) / o.fs for a in f_abs])
+        # segment by segment: only the chosen channels at the drive's rate and the peaks are
+        # kept, so a long drive costs memory at 1024 Hz x the channels, not 5 kHz x 39
+        p = play_drive(rig, drive, channels)
+        return p.responses.with_meta(
+            max_current_a=[float(v) for v in p.max_current_a],
+            max_current_time_s=[float(v) for v in p.max_current_time_s],
+            max_force_n=[float(v) for v in p.max_force_n],
+            max_force_time_s=[float(v) for v in p.max_force_time_s])
 
     return simulate, rig
