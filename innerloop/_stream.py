@@ -7,8 +7,10 @@ plant state ``y``, the controller states ``cs`` (last current, PID integrator, t
 the realistic rig's control-delay line (rolled so that its slots follow the global sample index)
 and the lift-off counters; the kernel's full NaN check runs every 64 samples, so segments are
 multiples of 64 samples and that check falls on the same samples.  The reference (x_d and three
-derivatives) of each segment comes from a quintic spline of the drive over the segment plus
-:data:`plant.drive.SPLINE_CONTEXT` samples each side (:func:`plant.drive.sample_quintic_window`).
+derivatives) of each segment comes from the quintic spline of the whole drive up to
+:data:`WHOLE_SPLINE_SAMPLES` drive samples, beyond from a quintic spline of the drive over the
+segment plus :data:`plant.drive.SPLINE_CONTEXT` samples each side
+(:func:`plant.drive.sample_quintic_window`).
 
 The realistic rig's noise follows the one convention of a run, whatever the segments:
 ``rng = numpy.random.default_rng([seed, run])`` draws the feedback noise first, ``(n, 4, 3)``
@@ -18,8 +20,8 @@ of the DAQ chain, one whole record per accelerometer channel in the order of
 generator in order, and its DAQ noise from one generator per accelerometer channel, each a copy
 of the run's generator moved to that channel's place in the stream; the anti-alias filter's state
 is carried (:func:`plant.imperfections.daq_block`).  So a run in segments equals the run in one
-piece: bit for bit with one segment (which is what :meth:`Rig.simulate` plays), and to rounding
-of the reference spline with several (tests/test_rig_stream.py).
+piece: bit for bit with one segment (which is what :meth:`Rig.simulate` plays) or with the
+whole drive's spline, and to rounding of the per-segment splines beyond (tests/test_rig_stream.py).
 """
 
 from __future__ import annotations
@@ -32,20 +34,25 @@ import numpy as np
 
 from plant import _physics as ph
 from plant.channels import RIG_CHANNELS, RIG_UNITS
-from plant.drive import sample_quintic_window
+from plant.drive import quintic_taylor, sample_quintic_window, sample_taylor
 from plant.imperfections import ACC_CHANNEL_UNIT, daq_block, feedback_noise
 
 from ._kernel import run_rig
 from .controllers import NLC
 from .references import control_samples
 
-__all__ = ["RigStream", "RigSegment", "SEGMENT_SAMPLES", "ACC_INDEX"]
+__all__ = ["RigStream", "RigSegment", "SEGMENT_SAMPLES", "WHOLE_SPLINE_SAMPLES", "ACC_INDEX",
+           "drive_reference"]
 
 #: Control samples per segment: 2**17 (26.2 s at 5 kHz), a multiple of 64 (the kernel's full
 #: state check).  About 70 MB of reference, outputs and noise per segment.
 SEGMENT_SAMPLES = 2 ** 17
 #: Indices of the accelerometer channels (the DAQ chain's) in RIG_CHANNELS.
 ACC_INDEX = tuple(i for i, u in enumerate(RIG_UNITS) if u == ACC_CHANNEL_UNIT)
+#: Drive samples up to which the reference's spline is built once for the whole drive (4.3 min
+#: at 1024 Hz; its Taylor table is 192 bytes per drive sample, 50 MB), so that a run in
+#: segments is the run in one piece bit for bit; beyond, one spline per segment.
+WHOLE_SPLINE_SAMPLES = 2 ** 18
 _SKIP_CHUNK = 1 << 20       # normals drawn at a time when a generator is moved along its stream
 
 
@@ -181,10 +188,20 @@ class RigStream:
 
 def drive_reference(data: np.ndarray, fs: float, fs_ctrl: float) -> tuple[int, Callable[[int, int], np.ndarray]]:
     """The control samples of a drive (4, n) at ``fs`` (as :func:`innerloop.references.
-    reference_time_major` counts them) and its reference blocks, spline per window."""
-    n_ctrl = control_samples(data.shape[1], fs, fs_ctrl)
+    reference_time_major` counts them) and its reference blocks ``block(k0, m)`` (m, 4, 4).
 
-    def block(k0: int, m: int) -> np.ndarray:
-        return sample_quintic_window(data, fs, fs_ctrl, k0, m)
+    A drive up to :data:`WHOLE_SPLINE_SAMPLES` samples has its quintic spline built once and
+    evaluated block by block (the same numbers as the whole record's reference, bit for bit); a
+    longer one gets a spline per block (:func:`plant.drive.sample_quintic_window`: equal to
+    rounding, memory bounded by the block)."""
+    n_ctrl = control_samples(data.shape[1], fs, fs_ctrl)
+    if data.shape[1] <= WHOLE_SPLINE_SAMPLES:
+        breaks, coef = quintic_taylor(data, fs)
+
+        def block(k0: int, m: int) -> np.ndarray:
+            return sample_taylor(breaks, coef, fs_ctrl, k0, m)
+    else:
+        def block(k0: int, m: int) -> np.ndarray:
+            return sample_quintic_window(data, fs, fs_ctrl, k0, m)
 
     return n_ctrl, block

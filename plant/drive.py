@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 from scipy.interpolate import make_interp_spline
 
-__all__ = ["quintic_taylor", "sample_quintic", "sample_quintic_window", "drive_peaks", "SPLINE_CONTEXT"]
+__all__ = ["quintic_taylor", "sample_quintic", "sample_taylor", "sample_quintic_window", "drive_peaks", "SPLINE_CONTEXT"]
 
 #: Input samples of context each side of a window's local quintic spline
 #: (:func:`sample_quintic_window`): the interpolating spline's dependence on a sample decays by
@@ -25,15 +25,15 @@ SPLINE_CONTEXT = 128
 
 
 @njit(cache=True)
-def _eval_taylor(breaks, coef, fs_ctrl, n_ctrl, out):
-    """Evaluate piecewise quintics and three derivatives at t_k = k/fs_ctrl.
+def _eval_taylor(breaks, coef, fs_ctrl, n_ctrl, out, k0=0):
+    """Evaluate piecewise quintics and three derivatives at t_k = (k0 + k)/fs_ctrl.
 
     ``coef[i, c, m]`` = f_c^(m)(breaks[i]) / m! on interval i; writes ``out[k, c, order]``.
     """
     n_int = coef.shape[0]
     i = 0
     for k in range(n_ctrl):
-        t = k / fs_ctrl
+        t = (k0 + k) / fs_ctrl
         while i < n_int - 1 and t >= breaks[i + 1]:
             i += 1
         dx = t - breaks[i]
@@ -69,6 +69,15 @@ def sample_quintic(data: np.ndarray, fs: float, rate: float, n_out: int) -> np.n
     breaks, coef = quintic_taylor(data, fs)
     out = np.empty((n_out, data.shape[0], 4))
     _eval_taylor(breaks, coef, float(rate), n_out, out)
+    return out
+
+
+def sample_taylor(breaks: np.ndarray, coef: np.ndarray, rate: float, k0: int, n_out: int) -> np.ndarray:
+    """Taylor pieces (:func:`quintic_taylor`) and three derivatives at t = k/rate for k in
+    [k0, k0 + n_out): (n_out, n_ch, 4), time-major; the same numbers as rows k0... of
+    :func:`sample_quintic` on the same pieces."""
+    out = np.empty((n_out, coef.shape[1], 4))
+    _eval_taylor(breaks, coef, float(rate), n_out, out, k0)
     return out
 
 

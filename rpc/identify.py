@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
-from plant.channels import RIG_CHANNELS, SPINDLE_CHANNELS, drive_channels
+from plant.channels import CORNERS, RIG_CHANNELS, SPINDLE_CHANNELS, drive_channels
 from plant.parameters import default_rig_settings
 from plant.signals import TimeHistory, resample_history
 from plant.units import parse_band
@@ -327,7 +327,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
     IdentificationError
         Bad options, or the drive cannot be made to respect the limits.
     """
-    from innerloop import Rig, RigLimitError, controller_from_name
+    from innerloop import Rig, RigLimitError, controller_from_name, play_drive
 
     say = progress or (lambda m: None)
     t_start = time.perf_counter()
@@ -362,7 +362,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
                           period=duration if excitation == "multisine" else None,
                           n_realisations=n_realisations, n_periods=n_periods, n_transient=n_transient)
     vmax = rig.deliverable_velocity()
-    from innerloop.rig import actuator_force, rated_force
+    from innerloop.rig import rated_force
 
     f_rated = rated_force(act) * FORCE_FRACTION
     limits = check_drive_limits(ex.signal, act.half_stroke, vmax)
@@ -382,7 +382,8 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
         drive = TimeHistory(ex.signal.data * scale, fs, ex.signal.names, ex.signal.units)
         say(f"playing {drive.duration:.1f} s of drive on the rig ({ctrl.describe()}), scale {scale:.3f} ...")
         try:
-            res = rig.simulate(drive)
+            # segment by segment: the chosen responses at the drive's rate and the peaks
+            res = play_drive(rig, drive, responses)
         except RigLimitError as exc:
             if attempt == MAX_RETRIES:
                 raise IdentificationError(f"rig limit even at scale {scale:.3g}: {exc}") from None
@@ -390,14 +391,11 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
             history.append({"scale": scale, "reason": str(exc)})
             say(f"{exc}; scaling the drive down to {scale:.3f}")
             continue
-        imax = {n: float(np.max(np.abs(res.outputs[n]))) for n in i_names}
-        force = {c: np.abs(actuator_force(act, res.outputs[f"chamber_{c}_pb"], res.outputs[f"chamber_{c}_pt"]))
-                 for c in ("FL", "FR", "RR", "RL")}
-        c_f = max(force, key=lambda c: float(np.max(force[c])))
-        if float(np.max(force[c_f])) > f_rated:
-            t_f = float(np.argmax(force[c_f])) / res.outputs.fs
-            why = (f"actuator force {float(np.max(force[c_f])) / 1e3:.1f} kN at {c_f} at t = {t_f:.4f} s "
-                   f"beyond the rated {f_rated / 1e3:.1f} kN")
+        imax = {n: float(v) for n, v in zip(i_names, res.max_current_a)}
+        j_f = int(np.argmax(res.max_force_n))
+        if float(res.max_force_n[j_f]) > f_rated:
+            why = (f"actuator force {float(res.max_force_n[j_f]) / 1e3:.1f} kN at {CORNERS[j_f]} at "
+                   f"t = {float(res.max_force_time_s[j_f]):.4f} s beyond the rated {f_rated / 1e3:.1f} kN")
             if attempt == MAX_RETRIES:
                 raise IdentificationError(f"rig limit even at scale {scale:.3g}: {why}")
             scale *= SCALE_STEP
@@ -414,7 +412,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
     final_limits = check_drive_limits(drive, act.half_stroke, vmax)
     final_limits["scale"] = float(scale)
 
-    out = res.responses(responses, fs, drive.n_samples)
+    out = res.responses
     return identify_from_records(drive, out, ex.design if excitation == "multisine" else None,
                                  band=band, estimator=estimator, controller=controller.strip().lower(),
                                  controller_description=ctrl.describe(), plan=plan, limits=final_limits,

@@ -1,10 +1,11 @@
 """The rig played in segments (innerloop.Rig.stream) equals the rig played in one piece.
 
-Tolerances: with one segment the stream *is* what Rig.simulate runs (bit for bit); with several,
-each segment's reference comes from a local quintic spline over the segment plus 128 drive
+Tolerances: with one segment the stream *is* what Rig.simulate runs, and with several segments
+on the whole drive's spline (drives up to WHOLE_SPLINE_SAMPLES) every state is carried, so both
+are bit for bit.  A longer drive gets a spline per segment over the segment plus 128 drive
 samples each side, which differs from the whole drive's spline by rounding (~1e-16 relative),
 and the closed loop carries that through: 1e-9 of each channel's range bounds it with margin
-(measured ~1e-12)."""
+(measured ~5e-13); the tests force that path with WHOLE_SPLINE_SAMPLES = 0."""
 
 import dataclasses
 
@@ -43,8 +44,20 @@ def close(a, b):
     return np.max(np.abs(a - b) / scale)
 
 
+@pytest.fixture(params=["whole", "window"])
+def spline(request, monkeypatch):
+    """The reference's spline: the whole drive's (runs in segments bit for bit) or per segment."""
+    if request.param == "window":
+        monkeypatch.setattr("innerloop._stream.WHOLE_SPLINE_SAMPLES", 0)
+    return request.param
+
+
+def same(a, b, spline):
+    return np.array_equal(a, b) if spline == "whole" else close(a, b) < 1e-9
+
+
 @pytest.mark.parametrize("ctrl", [NLC.paper_road, PID.paper_road])
-def test_segments_equal_one_piece_ideal(ctrl):
+def test_segments_equal_one_piece_ideal(ctrl, spline):
     d = drive()
     one = make_rig(ctrl(), "ideal").simulate(d)
     rig = make_rig(ctrl(), "ideal")
@@ -52,8 +65,8 @@ def test_segments_equal_one_piece_ideal(ctrl):
     out, ref, segs = played(stream)
     assert len(segs) == 4 and [s.k0 for s in segs] == [0, 6208, 12416, 18624]
     assert out.shape == one.outputs.data.shape
-    assert close(out, one.outputs.data) < 1e-9
-    assert close(ref, one.reference.data) < 1e-12
+    assert same(out, one.outputs.data, spline)
+    assert same(ref, one.reference.data, spline)
     np.testing.assert_allclose(stream.liftoff_time, one.liftoff_time)
     np.testing.assert_allclose(stream.final_state, one.final_state, rtol=1e-9, atol=1e-12)
 
@@ -67,7 +80,7 @@ def test_one_segment_is_simulate_bit_for_bit():
 
 
 @pytest.mark.parametrize("ctrl", [PID.paper_road])
-def test_segments_equal_one_piece_realistic(ctrl):
+def test_segments_equal_one_piece_realistic(ctrl, spline):
     """The realistic rig: feedback noise, quantisation, control delay, the DAQ chain's noise and
     filter state and the oil's run counter carried across segments (two runs: the second draws
     new noise at a warmer oil)."""
@@ -82,20 +95,20 @@ def test_segments_equal_one_piece_realistic(ctrl):
         assert len(segs) == 4
         assert stream.meta["run"] == run == one.meta["run"]
         assert stream.meta["oil_temperature_c"] == one.meta["oil_temperature_c"]
-        assert close(out, one.outputs.data) < 1e-9
+        assert same(out, one.outputs.data, spline)
     # the noise is the run's own: a segment boundary that dropped or repeated draws would show
     # as a difference of the order of the noise (1e-3 of the range), far above the tolerance
     assert a.oil_temperature == b.oil_temperature
 
 
-def test_delay_line_follows_the_global_sample():
+def test_delay_line_follows_the_global_sample(spline):
     """A segment length that is not a multiple of the delay keeps the delay line in order."""
     d = drive(seconds=2.0)
     imp = dataclasses.replace(default_imperfections(), delay_samples=3)
     a = realistic_rig(PID.paper_road(), imp)
     assert a.imperfections.delay and (64 * 5) % 3
     out, _, _ = played(realistic_rig(PID.paper_road(), imp).stream(d, segment=64 * 5))
-    assert close(out, a.simulate(d).outputs.data) < 1e-9
+    assert same(out, a.simulate(d).outputs.data, spline)
 
 
 def test_limit_error_time_is_the_runs():
@@ -114,7 +127,7 @@ def test_segment_must_be_a_multiple_of_64():
         make_rig(NLC.paper_road(), "ideal").stream(drive(), segment=100)
 
 
-def test_play_drive_keeps_what_simulate_gives():
+def test_play_drive_keeps_what_simulate_gives(monkeypatch):
     """play_drive (the iteration's rig): one segment gives simulate's responses and peaks exactly,
     several the same to rounding; the current/force peaks and their times are those of the whole
     record at the control rate."""
@@ -138,7 +151,11 @@ def test_play_drive_keeps_what_simulate_gives():
     assert np.array_equal(one.max_current_time_s, np.argmax(cur, axis=1) / o.fs)
     assert np.array_equal(one.max_force_n, force.max(axis=1))
     assert np.array_equal(one.max_force_time_s, np.argmax(force, axis=1) / o.fs)
-    many = play_drive(rig, d, chans, segment=64 * 50)
+    many = play_drive(rig, d, chans, segment=64 * 50)      # the whole drive's spline: exact
+    assert np.array_equal(many.responses.data, ref.data)
+    assert np.array_equal(many.max_current_time_s, one.max_current_time_s)
+    monkeypatch.setattr("innerloop._stream.WHOLE_SPLINE_SAMPLES", 0)
+    many = play_drive(rig, d, chans, segment=64 * 50)      # a spline per segment: to rounding
     assert close(many.responses.data, ref.data) < 1e-9
     np.testing.assert_allclose(many.max_current_a, one.max_current_a, rtol=1e-9)
     np.testing.assert_allclose(many.max_force_n, one.max_force_n, rtol=1e-9)
