@@ -61,7 +61,8 @@ class _Law:
         """The law for a fresh run on the identified FRF ``model``."""
         beta_line = cls.line_gain(model)
         Hinv = tikhonov_inverse(model.H0, cls.tikhonov, weights)
-        return cls(H0=model.H0, H=model.H0.copy(), Hinv=Hinv, beta_line=beta_line, step=float(gain),
+        # H is H0 until a law replaces it (never changed in place): no copy of the record-grid FRF
+        return cls(H0=model.H0, H=model.H0, Hinv=Hinv, beta_line=beta_line, step=float(gain),
                    **cls._extra_start(weights=weights, band_lines=band_lines))
 
     @classmethod

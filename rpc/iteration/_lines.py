@@ -28,13 +28,22 @@ def interp_lines(freq: np.ndarray, values: np.ndarray, f: np.ndarray, inb: np.nd
 
 
 def tikhonov_inverse(H: np.ndarray, rel: float, w: np.ndarray) -> np.ndarray:
-    """Weighted, Tikhonov-regularised pseudo-inverse per line: (W H)+_lambda W, H (o, i, f)."""
-    A = np.moveaxis(H * w[:, None, None], -1, 0)           # (f, o, i)
+    """Weighted, Tikhonov-regularised pseudo-inverse per line: (W H)+_lambda W, H (o, i, f).
+
+    Lines where H is zero (outside the band) have a zero inverse; only the others are
+    decomposed (the SVD of a line does not depend on the other lines, so this is the whole
+    grid's result at a tenth of the temporary memory on a long record's grid)."""
+    live = np.flatnonzero(np.any(H != 0, axis=(0, 1)))
+    out = np.zeros((H.shape[1], H.shape[0], H.shape[2]), dtype=np.result_type(H, w, 1j))
+    if live.size == 0:
+        return out
+    A = np.moveaxis(H[:, :, live] * w[:, None, None], -1, 0)           # (f, o, i)
     U, s, Vh = np.linalg.svd(A, full_matrices=False)
     lam = rel * s[:, :1]
     sinv = np.where(s > 0, s / (s ** 2 + lam ** 2 + 1e-300), 0.0)
     inv = np.einsum("fji,fj,fkj->fik", Vh.conj(), sinv, U.conj())   # V diag U^H: (f, i, o)
-    return np.moveaxis(inv * w[None, None, :], 0, -1)      # (i, o, f)
+    out[:, :, live] = np.moveaxis(inv * w[None, None, :], 0, -1)      # (i, o, f)
+    return out
 
 
 def apply_lines(M: np.ndarray, X: np.ndarray) -> np.ndarray:
