@@ -13,6 +13,8 @@ above half of the machine's available memory (:func:`available_memory`, ``/proc/
 ``rpc road`` (making a target) no longer keeps the 5 kHz record: it simulates in segments and
 keeps the target at the file rate (:func:`road_target_bytes`, measured in ``docs/roads.md``:
 about 0.4 MB per simulated second above a base of ~330 MB, e.g. ~0.5 GB for a 10-minute road).
+``rpc iterate`` plays its drives in segments too and keeps the record at 1024 Hz
+(:func:`iteration_bytes`, measured in ``docs/iteration.md``).
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from plant.errors import InputError
 __all__ = ["SIM_RATE_HZ", "BYTES_PER_SIM_SECOND", "MEMORY_FRACTION", "available_memory",
            "format_bytes", "simulation_bytes", "check_memory", "check_sim_seconds",
            "ROAD_TARGET_BASE_BYTES", "ROAD_TARGET_BYTES_PER_SIM_SECOND", "road_target_bytes",
-           "check_road_target_seconds",
+           "check_road_target_seconds", "ITERATION_BASE_BYTES", "ITERATION_BYTES_PER_SECOND",
+           "iteration_bytes", "check_iteration_seconds",
            "refuse_same_file", "check_writable_folder"]
 
 SIM_RATE_HZ = 5000.0                       # the rig's control rate (data/rig.toml [simulation])
@@ -38,6 +41,12 @@ BASE_BYTES = 500e6                         # the process itself: numba, LLVM, nu
 #: the file written (measured 0.31 GB at 30 s, 0.52 GB at 10 min: docs/roads.md; with margin).
 ROAD_TARGET_BASE_BYTES = 350e6
 ROAD_TARGET_BYTES_PER_SIM_SECOND = 0.45e6
+#: ``rpc iterate`` (the drives played in segments: innerloop.play_drive): the process, the
+#: identification and one segment, then per second of target the record at the iteration's
+#: 1024 Hz: the target file, the spectra and the per-line 4x4 FRF and inverse on the record's grid
+#: (measured 0.85 GB at 10 min, 3.59 GB at 60 min: docs/iteration.md; with margin).
+ITERATION_BASE_BYTES = 400e6
+ITERATION_BYTES_PER_SECOND = 1.0e6
 MEMORY_FRACTION = 0.5                      # refuse above this share of the available memory
 
 
@@ -109,6 +118,19 @@ def check_road_target_seconds(sim_seconds: float, what: str, hint: str = "") -> 
     if not (s == s) or s == float("inf"):
         raise InputError(f"{what}: the simulated time {s} s is not finite")
     check_memory(road_target_bytes(s), f"{what} ({s:.6g} s simulated in segments)", hint)
+
+
+def iteration_bytes(seconds: float) -> float:
+    """Estimated peak bytes of ``rpc iterate`` on a target of ``seconds`` (drives in segments)."""
+    return ITERATION_BASE_BYTES + float(seconds) * ITERATION_BYTES_PER_SECOND
+
+
+def check_iteration_seconds(seconds: float, what: str, hint: str = "") -> None:
+    """:func:`check_memory` for iterating a target of ``seconds`` (:func:`iteration_bytes`)."""
+    s = float(seconds)
+    if not (s == s) or s == float("inf"):
+        raise InputError(f"{what}: the target's length {s} s is not finite")
+    check_memory(iteration_bytes(s), f"{what} (drives played in segments)", hint)
 
 
 def _same(a: str | os.PathLike, b: str | os.PathLike) -> bool:

@@ -90,3 +90,85 @@ def test_long_road_at_bounded_memory():
     assert long["s"] > 200
     growth_mb = (long["rss_kb"] - short["rss_kb"]) / 1e3
     assert growth_mb < 0.35 * long["s"] * 3.2, (short, long)
+
+
+# -- the iteration side: drives played segment by segment ------------------------------------
+
+def _random_drive(seconds: float, fs: float = 1024.0, rms: float = 1e-3, seed: int = 3):
+    from plant.channels import drive_channels
+    from plant.signals import TimeHistory
+
+    rng = np.random.default_rng(seed)
+    n = int(seconds * fs)
+    x = signal.sosfiltfilt(signal.butter(4, 15, fs=fs, output="sos"), rng.standard_normal((4, n)), axis=1)
+    w = np.ones(n)
+    r = np.arange(int(fs)) / fs
+    w[:r.size] = r ** 3 * (10 - 15 * r + 6 * r * r)
+    w[-r.size:] = w[:r.size][::-1]
+    return TimeHistory(rms * x / x.std() * w, fs, drive_channels(), ("m",) * 4)
+
+
+def test_iteration_plays_long_drives_in_segments(monkeypatch):
+    """The iteration's rig (rig_simulator) plays a drive longer than a segment through
+    Rig.stream in several segments, never Rig.simulate (the whole 5 kHz record), and gives the
+    one-piece responses and peaks bit for bit (the whole drive's spline up to 2**18 samples)."""
+    from innerloop import Rig
+    from innerloop._stream import SEGMENT_SAMPLES
+    from plant.channels import SPINDLE_CHANNELS
+    from rpc.iteration._rig import rig_simulator
+
+    d = _random_drive(30.0)
+    simulate, rig = rig_simulator("nlc", SPINDLE_CHANNELS)
+    one = rig.simulate(d)
+    ref = one.responses(SPINDLE_CHANNELS, d.fs, d.n_samples)
+
+    def refuse(*_a, **_k):
+        raise AssertionError("the iteration played the drive in one piece")
+
+    streams = []
+    orig = Rig.stream
+
+    def spy(self, *a, **k):
+        streams.append(orig(self, *a, **k))
+        return streams[-1]
+
+    monkeypatch.setattr(Rig, "simulate", refuse)
+    monkeypatch.setattr(Rig, "stream", spy)
+    out = simulate(d)
+    assert len(streams) == 1 and streams[0].n > SEGMENT_SAMPLES      # two segments at least
+    assert streams[0].final_state is not None                         # played to the end
+    assert np.array_equal(out.data, ref.data) and out.names == SPINDLE_CHANNELS
+    cur = np.abs(one.outputs.select([f"valve_{c}_current" for c in ("FL", "FR", "RR", "RL")]).data)
+    assert out.meta["max_current_a"] == [float(v) for v in cur.max(axis=1)]
+
+
+_PLAY_PEAK = """
+import json, resource, sys
+import numpy as np
+sys.path.insert(0, sys.argv[2])
+from test_long_targets import _random_drive
+from plant.channels import SPINDLE_CHANNELS
+from rpc.iteration._rig import rig_simulator
+simulate, rig = rig_simulator("nlc", SPINDLE_CHANNELS)
+out = simulate(_random_drive(float(sys.argv[1])))
+print(json.dumps({"rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "s": out.duration}))
+"""
+
+
+def test_long_drive_at_bounded_memory():
+    """A 300 s drive played by the iteration's rig: in one piece the run held ~2.2 MB per played
+    second (39 channels and the reference at 5 kHz: ~0.6 GB more than a 30 s drive); in segments
+    the growth is the drive and the responses at 1024 Hz (~0.07 MB/s), well below a quarter."""
+    from pathlib import Path
+
+    here = str(Path(__file__).parent)
+
+    def peak(seconds):
+        res = subprocess.run([sys.executable, "-c", _PLAY_PEAK, str(seconds), here], capture_output=True,
+                             text=True, timeout=300, check=True)
+        return json.loads(res.stdout.strip().splitlines()[-1])
+
+    short, long = peak(30.0), peak(300.0)
+    growth_mb = (long["rss_kb"] - short["rss_kb"]) / 1e3
+    assert long["s"] == 300.0
+    assert growth_mb < 0.25 * (long["s"] - short["s"]) * 2.2, (short, long)
