@@ -107,16 +107,21 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
         if wi.fs != fs:
             wi = resample_history(wi, fs)
         nper = min(int(4 * fs), wi.n_samples)
-        f, psd = sps.welch(wi.data, fs=fs, window="hann", nperseg=nper, axis=-1)
+        # one channel at a time (the same numbers as the four at once): a long target's Welch
+        # segments and spectra are then a quarter of the record, not all four channels
+        f = np.fft.rfftfreq(nper, 1 / fs)
+        psd = np.array([sps.welch(row, fs=fs, window="hann", nperseg=nper)[1] for row in wi.data])
         inband = (f >= f_lo) & (f <= f_hi)
         if inband.sum() < 2:
             raise IdentificationError(f"{target}: record too short to resolve the band {f_lo:g}-{f_hi:g} Hz")
         # in-band rms from the whole record's FFT (brick-wall band): a road's displacement PSD
         # rises steeply towards 0 Hz, and Welch's Hann segments would leak that into the band
-        X = np.fft.rfft(wi.data - wi.data.mean(axis=1, keepdims=True), axis=1)
         fk = np.fft.rfftfreq(wi.n_samples, 1 / fs)
         kb = (fk >= f_lo) & (fk <= f_hi)
-        rms = np.sqrt(2 * np.sum(np.abs(X[:, kb]) ** 2, axis=1)) / wi.n_samples
+        power = np.array([np.abs(np.fft.rfft(row - row.mean())[kb]) ** 2 for row in wi.data])
+        # summed in the memory order the four-channel FFT's slice had (channel fastest), so the
+        # rms is the same to the last bit as before
+        rms = np.sqrt(2 * np.sum(np.asfortranarray(power), axis=1)) / wi.n_samples
         # 1/3-octave smoothing of the PSD on a log grid, then amplitude = sqrt(PSD)
         grid = np.geomspace(f_lo, f_hi, max(8, int(3 * math.log2(f_hi / f_lo)) + 1))
         amp = np.empty((grid.size, 4))
