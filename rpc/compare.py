@@ -115,8 +115,8 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
                                "drive_vs_road_inner": run.drive_vs_road_inner}
         signals: dict[str, Any] = {}
         if res.drive is not None:
-            pad = int(res.meta.get("pad_samples", 0))        # plots: the target's span only
-            resp = band_limit(res.responses.data, fs, band)[:, pad:res.responses.n_samples - pad]
+            cut = res.test_slice(res.responses.n_samples)     # plots: the target's span only
+            resp = band_limit(res.responses.data, fs, band)[:, cut]
             signals = {"drive": res.test_part(res.drive).data.astype(np.float32),
                        "response_band": resp.astype(np.float32)}
         rec["_signals"] = signals

@@ -221,6 +221,7 @@ def _result(cfg: IterationSettings, controller: str, records: list[IterationReco
     if run is not None:
         meta["error_window_s"] = run.error_window_s
         meta["pad_samples"] = int(run.pad)
+        meta["test_samples"] = int(run.target.n_samples)
         meta["half_stroke_m"] = run.half_stroke     # the stroke the drives were checked against
     return IterationResult(converged=bool(converged), iterations=len(records), method=cfg.method,
                            controller=controller, records=tuple(records), drive=drive_th,

@@ -91,11 +91,19 @@ class IterationResult:
         the target's span (``meta['error_window_s']``)."""
         if th is None:
             return None
-        pad = int(self.meta.get("pad_samples", 0))
-        if pad == 0:
+        cut = self.test_slice(th.n_samples)
+        if cut.start == 0 and cut.stop == th.n_samples:
             return th
-        return TimeHistory(th.data[:, pad:th.n_samples - pad], th.fs, th.names, th.units,
-                           t0=th.t0 + pad / th.fs, meta=th.meta)
+        return TimeHistory(th.data[:, cut], th.fs, th.names, th.units,
+                           t0=th.t0 + cut.start / th.fs, meta=th.meta)
+
+    def test_slice(self, n_samples: int) -> slice:
+        """The test part's samples in a record of ``n_samples`` played: after the lead-in
+        (``meta['pad_samples']``), the target's ``meta['test_samples']`` (a record padded to a
+        fast FFT length has rest after its lead-out); without them, the record less its two pads."""
+        pad = int(self.meta.get("pad_samples", 0))
+        n_test = self.meta.get("test_samples")
+        return slice(pad, pad + int(n_test) if n_test is not None else n_samples - pad)
 
     @cached_property
     def history(self) -> list[dict[str, Any]]:

@@ -21,7 +21,7 @@ from ._laws import LAWS
 from ._metrics import check_drive, metrics
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
-from ._taper import pad_target, taper_window
+from ._taper import pad_target, record_length, taper_window
 
 __all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "measure_step", "drive_history",
            "played_drive"]
@@ -52,12 +52,12 @@ class RunSetup:
     @property
     def test(self) -> slice:
         """The test part of the record (the target's span): the samples the metrics use."""
-        return slice(self.pad, self.n - self.pad)
+        return slice(self.pad, self.pad + self.target.n_samples)
 
     @property
     def error_window_s(self) -> list[float]:
         """The test part in s from the first sample of the drive played."""
-        return [self.pad / self.fs, (self.n - self.pad) / self.fs]
+        return [self.pad / self.fs, (self.pad + self.target.n_samples) / self.fs]
 
     @property
     def chans(self) -> tuple[str, ...]:
@@ -107,14 +107,15 @@ def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half
         vmax, fmax, transfer = rig.deliverable_velocity(), rated_force(rig.actuator), rig.plate_transfer
     fs = FS
     pad = int(round(cfg.taper_s * fs))
-    n = target.n_samples + 2 * pad
-    window = taper_window(n, pad) if pad else None
+    n_span = target.n_samples + 2 * pad
+    n = record_length(n_span, pad)      # a fast FFT length (rest added after the lead-out) if need be
+    window = taper_window(n_span, pad, n) if pad else None
     f = np.fft.rfftfreq(n, 1 / fs)
     band = cfg.band
     inb = (f >= band[0]) & (f <= band[1])
     Yt = np.fft.rfft(pad_target(target.data, pad, window), axis=1)
     Yt[:, ~inb] = 0
-    yt_band = np.fft.irfft(Yt, n=n, axis=1)[:, pad:n - pad]
+    yt_band = np.fft.irfft(Yt, n=n, axis=1)[:, pad:pad + target.n_samples]
     return RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
                     rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
                     yt_band=yt_band, deliverable_velocity=np.asarray(vmax, float),

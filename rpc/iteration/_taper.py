@@ -18,7 +18,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST"]
+__all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST", "record_length",
+           "FFT_MAX_PRIME"]
+
+#: A record whose length has a prime factor above this gets zeros after its lead-out up to the
+#: next 2-3-5-smooth length (:func:`record_length`): numpy's FFT (pocketfft) transforms a length
+#: with a prime factor p in a pass costing n p, e.g. 4.8 s per transform of the four channels of a
+#: 60-minute target (n = 3 688 119 = 3^3 23 5939) against 0.7 s at the next smooth length.
+FFT_MAX_PRIME = 1000
 
 # |x|, |x'| and |x''| (first and second differences times fs, fs^2) allowed at the first and
 # last sample of a drive: 10 um, 1 mm/s, 0.5 m/s^2.  The default road's untapered drive starts
@@ -34,21 +41,48 @@ def smoothstep(t: np.ndarray) -> np.ndarray:
     return t ** 3 * (10.0 + t * (-15.0 + 6.0 * t))
 
 
-def taper_window(n: int, pad: int) -> np.ndarray:
-    """Window of ``n`` samples: smoothstep ramps over the first and last ``pad`` samples, 1 between."""
+def taper_window(n: int, pad: int, n_record: int | None = None) -> np.ndarray:
+    """Window of ``n`` samples: smoothstep ramps over the first and last ``pad`` samples, 1
+    between; zeros after it up to ``n_record`` samples (:func:`record_length`) when given."""
     w = np.ones(n)
     if pad > 0:
         ramp = smoothstep(np.arange(pad) / pad)
         w[:pad] = ramp
         w[n - pad:] = ramp[::-1]
+    if n_record is not None and n_record > n:
+        w = np.concatenate([w, np.zeros(n_record - n)])
     return w
 
 
 def pad_target(y: np.ndarray, pad: int, window: np.ndarray) -> np.ndarray:
-    """The target (o, n) held at its edge values over ``pad`` samples each side, times ``window``."""
+    """The target (o, n) held at its edge values over ``pad`` samples each side (and over any
+    rest after the lead-out, where ``window`` is zero), times ``window``."""
     if pad == 0:
         return y
-    return np.pad(y, ((0, 0), (pad, pad)), mode="edge") * window[None, :]
+    tail = window.size - y.shape[1] - pad
+    return np.pad(y, ((0, 0), (pad, tail)), mode="edge") * window[None, :]
+
+
+def largest_prime_factor(n: int) -> int:
+    """The largest prime factor of ``n`` >= 1 (1 for n = 1)."""
+    n, best, p = int(n), 1, 2
+    while p * p <= n:
+        while n % p == 0:
+            best, n = p, n // p
+        p += 1
+    return max(best, n) if n > 1 else best
+
+
+def record_length(n_span: int, pad: int) -> int:
+    """Samples of the record the iteration works on for a span (lead-in, target, lead-out) of
+    ``n_span``: the span itself, or with the taper on (``pad`` > 0) and a prime factor of
+    ``n_span`` above :data:`FFT_MAX_PRIME`, the next 2-3-5-smooth length (the drive then rests
+    at zero over the added samples, the target is zero there: the window is zero)."""
+    if pad == 0 or largest_prime_factor(n_span) <= FFT_MAX_PRIME:
+        return int(n_span)
+    from scipy.fft import next_fast_len
+
+    return int(next_fast_len(int(n_span), real=True))
 
 
 def at_rest(drive: np.ndarray, fs: float, limits: dict[str, float] | None = None) -> dict[str, Any]:
