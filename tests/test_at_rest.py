@@ -174,16 +174,17 @@ def test_old_run_file_without_trac_resumes(tmp_path):
 
 
 # -- a record length with a large prime factor: rest added up to a fast FFT length ------------
-def test_record_length_pads_a_slow_fft_length_only():
-    from rpc.iteration._taper import FFT_MAX_PRIME, largest_prime_factor, record_length
+def test_record_length_pads_a_slow_fft_length_only(monkeypatch):
+    from rpc.iteration._taper import FFT_MAX_WORK, largest_prime_factor, record_length
 
     assert [largest_prime_factor(n) for n in (1, 2, 12, 6054, 3688119)] == [1, 2, 3, 1009, 5939]
-    assert record_length(22836, 1024) == 22836                     # the default road: 2^2 3 11 173
+    assert FFT_MAX_WORK == 1e9
+    assert record_length(23122, 1024) == 23122                     # the default road: 2 11 1051
     assert record_length(618684, 1024) == 618684                   # 10 min: largest factor 109
-    assert record_length(6054, 1024) == 6075 and largest_prime_factor(6075) <= 5
     assert record_length(3688119, 1024) == 3732480                 # 60 min: 4.8 s -> 0.7 s an FFT
-    assert record_length(6054, 0) == 6054                           # taper off: the periodic record
-    assert FFT_MAX_PRIME == 1000
+    assert record_length(3688119, 0) == 3688119                     # taper off: the periodic record
+    monkeypatch.setattr("rpc.iteration._taper.FFT_MAX_WORK", 1e6)
+    assert record_length(6054, 1024) == 6075 and largest_prime_factor(6075) <= 5
 
 
 def test_padded_record_rests_after_the_lead_out(monkeypatch):
@@ -193,6 +194,7 @@ def test_padded_record_rests_after_the_lead_out(monkeypatch):
     target: errors within 1.5 % of each other, measured; 5 % allowed)."""
     from test_iterate import _drive
 
+    monkeypatch.setattr("rpc.iteration._taper.FFT_MAX_WORK", 1e6)    # 6054 x 1009 = 6.1e6 above it
     rig = LinearRig()
     n_t = 6054 - 2048
     yt = TimeHistory(rig.response(_drive(seconds=n_t / FS)), FS, SPINDLE_CHANNELS, ("m/s^2",) * 4)
@@ -205,7 +207,7 @@ def test_padded_record_rests_after_the_lead_out(monkeypatch):
     assert res.meta["error_window_s"] == [1.0, 1.0 + n_t / FS]
     assert res.test_part(res.drive).n_samples == n_t and res.test_part(res.responses).n_samples == n_t
     err = np.array([h["max_error_pct"] for h in res.history])
-    monkeypatch.setattr("rpc.iteration._taper.FFT_MAX_PRIME", 10 ** 9)       # the record unpadded
+    monkeypatch.setattr("rpc.iteration._taper.FFT_MAX_WORK", 1e12)       # the record unpadded
     rig2 = LinearRig()
     ref = iterate(yt, frf=rig2.frf(), simulate=rig2, method="improved", tol_pct=1e-9, max_iter=4,
                   taper_s=1.0, **STAND_IN)

@@ -19,13 +19,15 @@ from typing import Any
 import numpy as np
 
 __all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST", "record_length",
-           "FFT_MAX_PRIME"]
+           "FFT_MAX_WORK", "largest_prime_factor"]
 
-#: A record whose length has a prime factor above this gets zeros after its lead-out up to the
-#: next 2-3-5-smooth length (:func:`record_length`): numpy's FFT (pocketfft) transforms a length
-#: with a prime factor p in a pass costing n p, e.g. 4.8 s per transform of the four channels of a
-#: 60-minute target (n = 3 688 119 = 3^3 23 5939) against 0.7 s at the next smooth length.
-FFT_MAX_PRIME = 1000
+#: A record of n samples whose largest prime factor p has n p above this gets zeros after its
+#: lead-out up to the next 2-3-5-smooth length (:func:`record_length`): numpy's FFT (pocketfft)
+#: transforms such a length with a pass costing about n p operations, e.g. 4.8 s per transform
+#: of the four channels of a 60-minute target (n = 3 688 119 = 3^3 23 5939) against 0.7 s at the
+#: next smooth length; below it the transform takes well under a second (the default road's
+#: record, 23 122 = 2 11 1051, takes milliseconds and is left as it is).
+FFT_MAX_WORK = 1e9
 
 # |x|, |x'| and |x''| (first and second differences times fs, fs^2) allowed at the first and
 # last sample of a drive: 10 um, 1 mm/s, 0.5 m/s^2.  The default road's untapered drive starts
@@ -75,10 +77,10 @@ def largest_prime_factor(n: int) -> int:
 
 def record_length(n_span: int, pad: int) -> int:
     """Samples of the record the iteration works on for a span (lead-in, target, lead-out) of
-    ``n_span``: the span itself, or with the taper on (``pad`` > 0) and a prime factor of
-    ``n_span`` above :data:`FFT_MAX_PRIME`, the next 2-3-5-smooth length (the drive then rests
-    at zero over the added samples, the target is zero there: the window is zero)."""
-    if pad == 0 or largest_prime_factor(n_span) <= FFT_MAX_PRIME:
+    ``n_span``: the span itself, or with the taper on (``pad`` > 0) and ``n_span`` times its
+    largest prime factor above :data:`FFT_MAX_WORK`, the next 2-3-5-smooth length (the drive
+    then rests at zero over the added samples, the target is zero there: the window is zero)."""
+    if pad == 0 or n_span * largest_prime_factor(n_span) <= FFT_MAX_WORK:
         return int(n_span)
     from scipy.fft import next_fast_len
 
