@@ -172,3 +172,21 @@ def test_long_drive_at_bounded_memory():
     growth_mb = (long["rss_kb"] - short["rss_kb"]) / 1e3
     assert long["s"] == 300.0
     assert growth_mb < 0.25 * (long["s"] - short["s"]) * 2.2, (short, long)
+
+
+def test_iteration_memory_guard(monkeypatch):
+    """rpc iterate's estimate is the segmented cost (0.4 GB + 1 MB per second of target, measured
+    0.85 GB at 10 min and 3.44 GB at 60 min), not the 5 kHz one; above half the available memory
+    the target is refused with one line naming both numbers."""
+    import pytest
+
+    from plant.errors import InputError
+    from rpc._guard import check_iteration_seconds, iteration_bytes, simulation_bytes
+
+    assert iteration_bytes(600) == pytest.approx(1.0e9) and iteration_bytes(3600) == pytest.approx(4.0e9)
+    assert iteration_bytes(3600) < 0.4 * simulation_bytes(3600)
+    monkeypatch.setenv("RPC_MEMORY_BYTES", "9e9")
+    check_iteration_seconds(3600, "a 3600 s target")                 # 4.0 GB <= 4.5 GB
+    monkeypatch.setenv("RPC_MEMORY_BYTES", "4e9")
+    with pytest.raises(InputError, match=r"a 3600 s target .* needs about 4 GB of memory, more than half of the 4 GB"):
+        check_iteration_seconds(3600, "a 3600 s target")
