@@ -17,19 +17,25 @@ import numpy as np
 from numba import njit
 from scipy.interpolate import make_interp_spline
 
-__all__ = ["quintic_taylor", "sample_quintic", "drive_peaks", "ramp_to_rest"]
+__all__ = ["quintic_taylor", "sample_quintic", "sample_taylor", "sample_quintic_window", "drive_peaks", "ramp_to_rest",
+           "SPLINE_CONTEXT"]
+
+#: Input samples of context each side of a window's local quintic spline
+#: (:func:`sample_quintic_window`): the interpolating spline's dependence on a sample decays by
+#: ~0.43 per knot, 0.43**128 ~ 1e-47.
+SPLINE_CONTEXT = 128
 
 
 @njit(cache=True)
-def _eval_taylor(breaks, coef, fs_ctrl, n_ctrl, out):
-    """Evaluate piecewise quintics and three derivatives at t_k = k/fs_ctrl.
+def _eval_taylor(breaks, coef, fs_ctrl, n_ctrl, out, k0=0):
+    """Evaluate piecewise quintics and three derivatives at t_k = (k0 + k)/fs_ctrl.
 
     ``coef[i, c, m]`` = f_c^(m)(breaks[i]) / m! on interval i; writes ``out[k, c, order]``.
     """
     n_int = coef.shape[0]
     i = 0
     for k in range(n_ctrl):
-        t = k / fs_ctrl
+        t = (k0 + k) / fs_ctrl
         while i < n_int - 1 and t >= breaks[i + 1]:
             i += 1
         dx = t - breaks[i]
@@ -65,6 +71,32 @@ def sample_quintic(data: np.ndarray, fs: float, rate: float, n_out: int) -> np.n
     breaks, coef = quintic_taylor(data, fs)
     out = np.empty((n_out, data.shape[0], 4))
     _eval_taylor(breaks, coef, float(rate), n_out, out)
+    return out
+
+
+def sample_taylor(breaks: np.ndarray, coef: np.ndarray, rate: float, k0: int, n_out: int) -> np.ndarray:
+    """Taylor pieces (:func:`quintic_taylor`) and three derivatives at t = k/rate for k in
+    [k0, k0 + n_out): (n_out, n_ch, 4), time-major; the same numbers as rows k0... of
+    :func:`sample_quintic` on the same pieces."""
+    out = np.empty((n_out, coef.shape[1], 4))
+    _eval_taylor(breaks, coef, float(rate), n_out, out, k0)
+    return out
+
+
+def sample_quintic_window(data: np.ndarray, fs: float, rate: float, m0: int, n_out: int,
+                          context: int = SPLINE_CONTEXT) -> np.ndarray:
+    """:func:`sample_quintic` at t = k/rate for k in [m0, m0 + n_out) only, at memory bounded by
+    the window: the spline is built over the input samples the window spans plus ``context``
+    samples each side (equal to the whole record's spline up to rounding; when the window's
+    inputs reach both ends of the record it *is* the whole record's spline, and the result is
+    :func:`sample_quintic`'s bit for bit).  Returns (n_out, n_ch, 4), time-major."""
+    n_in = data.shape[1]
+    i_lo = max(0, int(np.floor(m0 / rate * fs)) - context)
+    i_hi = min(n_in, int(np.ceil((m0 + n_out - 1) / rate * fs)) + 1 + context)
+    breaks, coef = quintic_taylor(np.ascontiguousarray(data[:, i_lo:i_hi]), fs)
+    shift = i_lo / fs - m0 / rate          # local spline time 0 is input sample i_lo
+    out = np.empty((n_out, data.shape[0], 4))
+    _eval_taylor(breaks + shift if shift != 0.0 else breaks, coef, float(rate), n_out, out)
     return out
 
 

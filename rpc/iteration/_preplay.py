@@ -129,19 +129,26 @@ def aborted_run(run: Any, k: int, drive: Any, exc: Any) -> tuple[dict[str, Any],
     kept in the run file (``drive_aborted``: the command played, the ramp-down included;
     ``response_aborted``: the chosen channels and the plate positions, at the run's rate) and the
     message."""
-    from innerloop import RigResult
-    from plant.channels import PLATE_CHANNELS
+    from innerloop import PlayedDrive, RigResult
+    from plant.channels import PLATE_CHANNELS, RIG_CHANNELS
     from plant.signals import resample_history
 
     rec = {**exc.record(), "iteration": int(k)}
     part = exc.partial
+    kept = list(run.chans) + [c for c in PLATE_CHANNELS if c not in run.chans]
     if isinstance(part, RigResult):
         o = part.outputs
         rec["final_plate_pos_m"] = [float(o[c][-1]) for c in PLATE_CHANNELS]
         rec["final_plate_vel_m_s"] = [float(o[c.replace("_pos", "_vel")][-1]) for c in PLATE_CHANNELS]
         rec["recorded_s"] = o.duration
         signals = {"drive_aborted": resample_history(part.reference, run.fs),
-                   "response_aborted": part.responses(list(run.chans) + list(PLATE_CHANNELS), run.fs)}
+                   "response_aborted": part.responses(kept, run.fs)}
+    elif isinstance(part, PlayedDrive):      # the rig played in segments (rig_simulator)
+        last = dict(zip(RIG_CHANNELS, part.last_outputs))
+        rec["final_plate_pos_m"] = [float(last[c]) for c in PLATE_CHANNELS]
+        rec["final_plate_vel_m_s"] = [float(last[c.replace("_pos", "_vel")]) for c in PLATE_CHANNELS]
+        rec["recorded_s"] = part.recorded_s
+        signals = {"drive_aborted": part.reference, "response_aborted": part.responses.select(kept)}
     else:
         signals = {"drive_aborted": drive, "response_aborted": part.select(run.chans)}
     done = f"iterations 1-{k - 1} kept" if k > 1 else "no iteration completed"
