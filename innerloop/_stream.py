@@ -58,7 +58,8 @@ WHOLE_SPLINE_SAMPLES = 2 ** 18
 class RigSegment:
     """One segment of a run: control samples ``[k0, k0 + n)``.
 
-    ``outputs`` (39, n): every channel of ``plant.channels.RIG_CHANNELS`` at the control rate
+    ``outputs`` (39, n), a transposed view of the kernel's time-major record (not copied): every
+    channel of ``plant.channels.RIG_CHANNELS`` at the control rate
     (the realistic rig's accelerometer channels through the DAQ chain); ``reference`` (4, n): the
     load-plate references x_d (m) played."""
 
@@ -186,7 +187,7 @@ class RigStream:
         def record(out: np.ndarray, k: int) -> np.ndarray:
             """Channel-major outputs of the first ``k`` samples, the accelerometers measured."""
             nonlocal daq_state
-            o = np.array(out[:k].T, order="C")
+            o = out[:k].T       # channel-major view, no transposed copy (see _outputs)
             if daq and k > 0:
                 normals = np.empty((len(daq_rngs), k))
                 for g, row in zip(daq_rngs, normals):
@@ -203,7 +204,7 @@ class RigStream:
             for k0 in range(0, n, self.segment):
                 m = min(self.segment, n - k0)
                 ref = np.ascontiguousarray(self._reference_block(k0, m))
-                out = np.empty((m, len(RIG_CHANNELS)))
+                out = _outputs(m, imp is not None)
                 status = run(ref, out, info, True)
                 n_ok = m if status == ph.STATUS_OK else int(info[2])
                 if status == STATUS_ABORT:
@@ -233,7 +234,7 @@ class RigStream:
         else:                                  # the next sample is the next segment's first
             start = self._reference_block(g, 1)[0] if g < self.n else ref[-1]
         ramp = rig._ramp_reference(start[:, :3], self.abort)
-        out = np.empty((ramp.shape[0], len(RIG_CHANNELS)))
+        out = _outputs(ramp.shape[0], rig.imperfections is not None)
         info2 = np.zeros(3)
         status2 = run(ramp, out, info2, False)
         m = ramp.shape[0] if status2 == ph.STATUS_OK else int(info2[2])
@@ -241,6 +242,16 @@ class RigStream:
         yield RigSegment(g, record(out, m), np.ascontiguousarray(ramp[:m, :, 0].T))
         stop()
         raise rig._abort_error(self.abort, info, g, status2, info2)
+
+
+def _outputs(m: int, realistic: bool) -> np.ndarray:
+    """The kernel's time-major output array (m, 39), which the segment reads channel-major
+    (``out.T``, a view).  The realistic rig's is the transpose of a channel-major (39, m) array
+    (numba compiles the F-ordered layout): its DAQ chain then works on contiguous rows, where a
+    gather of the 9 accelerometer rows from a time-major record costs as much as transposing the
+    whole record (25-40 ms per 30 s); the ideal rig keeps the time-major array (no DAQ; on it
+    both layouts measured within the machine's noise)."""
+    return np.empty((len(RIG_CHANNELS), m)).T if realistic else np.empty((m, len(RIG_CHANNELS)))
 
 
 def drive_reference(data: np.ndarray, fs: float, fs_ctrl: float) -> tuple[int, Callable[[int, int], np.ndarray]]:

@@ -160,3 +160,81 @@ def test_play_drive_keeps_what_simulate_gives(monkeypatch):
     np.testing.assert_allclose(many.max_current_a, one.max_current_a, rtol=1e-9)
     np.testing.assert_allclose(many.max_force_n, one.max_force_n, rtol=1e-9)
     np.testing.assert_allclose(many.max_current_time_s, one.max_current_time_s, atol=1e-12)
+
+
+def _second_segment_level(full, channel, seg):
+    """A level on ``channel`` that the unchecked run ``full`` first leaves inside samples
+    [seg, 2 seg) (the second segment), and that sample."""
+    a = np.abs(full.outputs[channel])
+    level = 1.02 * float(a[:seg].max())
+    k0 = int(np.flatnonzero(a > level)[0])
+    assert seg <= k0 < 2 * seg, k0
+    return level, k0
+
+
+def _rising_drive(seconds=4.0):
+    """A drive whose amplitude grows along it, so a level is first left late in the drive."""
+    d = drive(seconds)
+    grow = np.linspace(0.2, 1.0, d.n_samples)
+    return TimeHistory(d.data * grow, d.fs, d.names, d.units)
+
+
+@pytest.mark.parametrize("rig_name", ["ideal", "realistic"])
+def test_abort_in_the_second_segment_ramps_down_at_the_right_time(rig_name):
+    """Rig.stream and play_drive with abort levels: a level first left in the second segment
+    stops the run at that sample (the one-piece checked run's, bit for bit; on the realistic
+    rig too, the noise streams being the run's whatever the segments), the stream yields the
+    second segment up to and including it, then the ramp-down from the next sample, and
+    raises RigAbortError; play_drive keeps the channels, the plates and the command through the
+    ramp-down, ending at rest."""
+    from innerloop import AbortLevels, RigAbortError, play_drive
+    from plant.channels import PLATE_CHANNELS, RIG_CHANNELS
+
+    seg = 64 * 64                                           # 0.82 s at 5 kHz
+    d = _rising_drive()
+    ch = "spindle_RR_acc"
+
+    def new_rig():
+        return make_rig(PID.paper_road(), rig_name, seed=5)
+
+    level, k0 = _second_segment_level(new_rig().simulate(d), ch, seg)
+    if rig_name == "realistic":     # the kernel checks the true acceleration, not the DAQ's
+        k0 = None
+    levels = AbortLevels({ch: level}, ramp_s=0.2, hold_s=0.5)
+    n_ramp = int(round(0.7 * 5000.0)) + 1
+    with pytest.raises(RigAbortError) as one:              # the checked run in one piece
+        new_rig().simulate(d, abort=levels)
+    p = one.value.partial
+    k_stop = p.meta["abort"]["sample"]
+    assert seg <= k_stop < 2 * seg
+    if k0 is not None:
+        assert k_stop == k0
+    assert p.outputs.n_samples == k_stop + 1 + n_ramp
+
+    stream = new_rig().stream(d, segment=seg, abort=levels)
+    segs = []
+    with pytest.raises(RigAbortError) as ei:
+        segs.extend(stream)
+    e = ei.value
+    assert e.channel == ch and e.partial is None
+    assert e.time == pytest.approx(k_stop / 5000.0, abs=1e-12) == one.value.time
+    assert [(s.k0, s.n) for s in segs] == [(0, seg), (seg, k_stop + 1 - seg), (k_stop + 1, n_ramp)]
+    assert stream.meta["abort"]["ramp_start_sample"] == k_stop + 1
+    o = np.hstack([s.outputs for s in segs])
+    assert np.array_equal(o, p.outputs.data)                # up to the abort and through the ramp
+    assert np.array_equal(np.hstack([s.reference for s in segs]), p.reference.data)
+    assert np.all(segs[-1].reference[:, -int(0.5 * 5000.0):] == 0.0)   # the command at rest
+
+    with pytest.raises(RigAbortError) as pe:
+        play_drive(new_rig(), d, [ch], segment=seg, abort=levels)
+    q = pe.value.partial
+    assert pe.value.time == e.time and q.recorded_s == pytest.approx(p.outputs.duration)
+    assert q.responses.names == (ch,) + tuple(PLATE_CHANNELS)
+    assert np.array_equal(q.last_outputs, p.outputs.data[:, -1])
+    keep = p.responses([ch, *PLATE_CHANNELS], d.fs)        # the whole record resampled
+    m = min(keep.n_samples, q.responses.n_samples)
+    assert abs(keep.n_samples - q.responses.n_samples) <= 1 and m >= (k_stop + n_ramp) * d.fs / 5000.0
+    assert close(q.responses.data[:, :m], keep.data[:, :m]) < 1e-9
+    np.testing.assert_allclose(q.reference.data[:, -int(0.2 * d.fs):], 0.0, atol=1e-9)
+    tol = 2e-4 if rig_name == "ideal" else 5e-4    # PID near rest 0.5 s after the ramp (measured 8e-5 ideal)
+    assert max(abs(float(q.last_outputs[RIG_CHANNELS.index(c)])) for c in PLATE_CHANNELS) < tol
