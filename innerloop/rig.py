@@ -187,7 +187,8 @@ class Rig:
         believes it (unless ``nlc_model`` says otherwise), not the warmer or colder oil.
     seed : int, optional
         Overrides the imperfections' seed; run ``r`` of this rig (since :meth:`reset_oil`) draws
-        its noise from ``numpy.random.default_rng([seed, r])``: reproducible, new every run.
+        its noise from ``numpy.random.SeedSequence([seed, r])`` (:mod:`innerloop._stream`):
+        reproducible, new every run.
     """
 
     def __init__(self, controller: Controller, *, bus: BusParameters | None = None,
