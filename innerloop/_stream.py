@@ -58,10 +58,10 @@ WHOLE_SPLINE_SAMPLES = 2 ** 18
 class RigSegment:
     """One segment of a run: control samples ``[k0, k0 + n)``.
 
-    ``outputs`` (39, n), a transposed view of the kernel's time-major record (not copied): every
-    channel of ``plant.channels.RIG_CHANNELS`` at the control rate
+    ``outputs`` (39, n): every channel of ``plant.channels.RIG_CHANNELS`` at the control rate
     (the realistic rig's accelerometer channels through the DAQ chain); ``reference`` (4, n): the
-    load-plate references x_d (m) played."""
+    load-plate references x_d (m) played.  Both are views of what the kernel read and wrote
+    (channel-major, not necessarily contiguous): a segment copies nothing."""
 
     k0: int
     outputs: np.ndarray
@@ -208,7 +208,7 @@ class RigStream:
                 status = run(ref, out, info, True)
                 n_ok = m if status == ph.STATUS_OK else int(info[2])
                 if status == STATUS_ABORT:
-                    yield RigSegment(k0, record(out, n_ok), np.ascontiguousarray(ref[:n_ok, :, 0].T))
+                    yield RigSegment(k0, record(out, n_ok), ref[:n_ok, :, 0].T)
                     yield from self._ramp_down(k0 + n_ok, ref, n_ok, info, run, record, stop)
                     return
                 out_t = record(out, n_ok)
@@ -218,7 +218,7 @@ class RigStream:
                                if k0 == 0 else None)
                     info[2] += k0
                     raise rig._limit_error(status, info, partial)
-                yield RigSegment(k0, out_t, np.ascontiguousarray(ref[:, :, 0].T))
+                yield RigSegment(k0, out_t, ref[:, :, 0].T)
             stop()
         finally:
             if imp is not None:
@@ -239,7 +239,7 @@ class RigStream:
         status2 = run(ramp, out, info2, False)
         m = ramp.shape[0] if status2 == ph.STATUS_OK else int(info2[2])
         self.extra = dict(self.extra or {}, abort=rig._abort_meta(self.abort, info, g))
-        yield RigSegment(g, record(out, m), np.ascontiguousarray(ramp[:m, :, 0].T))
+        yield RigSegment(g, record(out, m), ramp[:m, :, 0].T)
         stop()
         raise rig._abort_error(self.abort, info, g, status2, info2)
 
