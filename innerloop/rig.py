@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,15 +24,18 @@ from plant.channels import CORNERS, RIG_CHANNELS, RIG_UNITS, drive_channels
 from plant.equilibrium import RigEquilibrium, rig_equilibrium
 from plant.parameters import (ActuatorParameters, ParameterError, BusParameters, RigSettings, default_actuator,
                               default_bus, default_rig_settings, pack_actuator, pack_bus)
-from plant.signals import SignalError, TimeHistory, resample_history
-from plant.imperfections import (ACC_CHANNEL_UNIT, DEFAULT_RIG, RIG_NAMES, RigImperfections, actuator_at_temperature, daq_chain,
-                                 default_imperfections, feedback_noise)
+from plant.signals import SignalError, TimeHistory, fit_length, resample_history
+from plant.imperfections import (DEFAULT_RIG, RIG_NAMES, RigImperfections, actuator_at_temperature,
+                                 default_imperfections)
 
-from ._kernel import STATUS_ABORT, run_rig
+from ._stream import SEGMENT_SAMPLES, RigStream, drive_reference
 from ._laws import N_CTRL_STATE, nlc_terms
 from .controllers import NLC, PID, Controller, OpenLoop, controller_from_name
-from .references import reference_time_major
+from .references import check_drive_array, reference_time_major
 from ._errors import RigAbortError, RigLimitError
+
+if TYPE_CHECKING:
+    from .abort import AbortLevels
 
 __all__ = ["Rig", "RigResult", "RigLimitError", "controller_rest_residual", "initial_controller_state",
            "realistic_rig", "rig_controller", "RIG_NAMES", "DEFAULT_RIG", "deliverable_velocity", "default_deliverable_velocity", "rated_force", "actuator_force"]
@@ -153,11 +156,7 @@ class RigResult:
         out = resample_history(self.outputs.select(names), fs)
         if n_samples is None or out.n_samples == n_samples:
             return out
-        data = out.data[:, :n_samples]
-        if data.shape[1] < n_samples:
-            pad = np.repeat(data[:, -1:], n_samples - data.shape[1], axis=1)
-            data = np.hstack([data, pad])
-        return TimeHistory(data, fs, out.names, out.units, out.t0, out.meta)
+        return TimeHistory(fit_length(out.data, n_samples), fs, out.names, out.units, out.t0, out.meta)
 
 
 class Rig:
@@ -188,7 +187,8 @@ class Rig:
         believes it (unless ``nlc_model`` says otherwise), not the warmer or colder oil.
     seed : int, optional
         Overrides the imperfections' seed; run ``r`` of this rig (since :meth:`reset_oil`) draws
-        its noise from ``numpy.random.default_rng([seed, r])``: reproducible, new every run.
+        its noise from ``numpy.random.SeedSequence([seed, r])`` (:mod:`innerloop._stream`):
+        reproducible, new every run.
     """
 
     def __init__(self, controller: Controller, *, bus: BusParameters | None = None,
@@ -342,157 +342,121 @@ class Rig:
             record, the ramp-down included (``meta["abort"]`` the sample it started at).
         """
         if reference is None:
-            if drive is None:
-                raise SignalError("give a drive or a reference")
-            if isinstance(drive, TimeHistory):
-                if drive.n_channels != 4:
-                    raise SignalError(f"a drive needs 4 channels (FL, FR, RR, RL), got {drive.n_channels}")
-                data, fs_d = drive.data, drive.fs
-            else:
-                if fs is None:
-                    raise SignalError("an array drive needs fs")
-                data, fs_d = np.asarray(drive, float), float(fs)
+            data, fs_d = self._drive_data(drive, fs)
             ref_t = reference_time_major(data, fs_d, self.fs)
         else:
-            reference = np.asarray(reference, float)
-            if reference.ndim != 3 or reference.shape[:2] != (4, 4):
-                raise SignalError(f"reference must have shape (4, 4, n), got {reference.shape}")
-            ref_t = np.ascontiguousarray(reference.transpose(2, 0, 1))
-        if abort and isinstance(self.controller, OpenLoop):
-            raise SignalError("abort levels need a closed loop (NLC or PID), not the open-loop valve")
+            ref_t = self._reference_data(reference)
+        self._check_abort(abort)
         return self._run(ref_t, abort if abort else None)
 
-    def _run(self, ref_t: np.ndarray, abort=None) -> RigResult:
-        """Run the compiled kernel on a time-major reference (n, 4, 4) from the equilibrium."""
-        if self.imperfections is not None:
-            return self._run_realistic(ref_t, abort)
-        eq = self.equilibrium()
-        y = eq.y.copy()
-        cs = self._initial_controller_state(eq)
-        n = ref_t.shape[0]
-        out = np.empty((n, len(RIG_CHANNELS)))
-        info = np.zeros(3)
-        liftoff = np.zeros(4)
-        args = (y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
-                cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
-                np.ascontiguousarray(eq.deflection), out, info, liftoff)
-        model = self._model if self._model is not None and isinstance(self.controller, NLC) else None
-        if abort is not None:
-            status = run_rig(*args, model, None, None, None, abort.packed())
-        elif model is not None:
-            status = run_rig(*args, model)
-        else:   # the perfect-knowledge kernel (the model argument omitted: no extra work)
-            status = run_rig(*args)
-        n_ok = n if status in (ph.STATUS_OK, STATUS_ABORT) else int(info[2])
-        if status == STATUS_ABORT:
-            n_ok = int(info[2])
-            ramp = self._ramp_reference(ref_t, n_ok, abort)
-            out2 = np.empty((ramp.shape[0], len(RIG_CHANNELS)))
-            info2 = np.zeros(3)
-            status2 = run_rig(*args[:1], ramp, *args[2:10], out2, info2, liftoff,
-                              *(() if model is None else (model,)))
-            return self._aborted(status2, info2, info, out, out2, ref_t, ramp, liftoff, y, abort, n_ok)
-        result = self._result(out[:n_ok].T, ref_t[:n_ok, :, 0].T, liftoff, y)
-        if status != ph.STATUS_OK:
-            raise self._limit_error(status, info, result)
-        return result
+    def stream(self, drive: TimeHistory | np.ndarray | None = None, *, fs: float | None = None,
+               reference: np.ndarray | None = None, segment: int = SEGMENT_SAMPLES,
+               abort: "AbortLevels | None" = None) -> RigStream:
+        """The run :meth:`simulate` makes, played segment by segment at memory bounded by the
+        segment (a :class:`~innerloop._stream.RigStream`: iterate it for one
+        :class:`~innerloop._stream.RigSegment` per ``segment`` control samples, a multiple of
+        64).  Every state of the run is carried across the segments, so the concatenated
+        segments equal :meth:`simulate`'s outputs (to rounding of the reference's spline, which
+        is built per segment for a drive; bit for bit with one segment).  Arguments as
+        :meth:`simulate`; raises :class:`RigLimitError` while it is iterated, and
+        :class:`RigAbortError` after the segments of an aborted run (the samples up to the
+        abort, then the ramp-down)."""
+        self._check_abort(abort)
+        if reference is None:
+            data, fs_d = self._drive_data(drive, fs)
+            n, block = drive_reference(data, fs_d, self.fs)
+        else:
+            ref_t = self._reference_data(reference)
+            n = ref_t.shape[0]
 
-    def _ramp_reference(self, ref_t: np.ndarray, n_ok: int, abort) -> np.ndarray:
-        """The command after an abort at sample ``n_ok``: from the drive's position, velocity and
-        acceleration there to rest in ``abort.ramp_s``, then ``abort.hold_s`` at rest."""
+            def block(k0: int, m: int) -> np.ndarray:
+                return ref_t[k0:k0 + m]
+        return RigStream(self, n, block, segment=segment, abort=abort if abort else None)
+
+    def _check_abort(self, abort: "AbortLevels | None") -> None:
+        if abort and isinstance(self.controller, OpenLoop):
+            raise SignalError("abort levels need a closed loop (NLC or PID), not the open-loop valve")
+
+    def _ramp_reference(self, start: np.ndarray, abort: "AbortLevels") -> np.ndarray:
+        """The command after an abort (time-major, (m, 4, 4)): from the drive's position,
+        velocity and acceleration ``start`` (4, 3) at the first sample not played to rest in
+        ``abort.ramp_s``, then ``abort.hold_s`` at rest."""
         from plant.drive import ramp_to_rest
 
-        start = ref_t[min(n_ok, ref_t.shape[0] - 1), :, :3]
         n = int(round((abort.ramp_s + abort.hold_s) * self.fs)) + 1
         return np.ascontiguousarray(ramp_to_rest(start, abort.ramp_s, self.fs, n))
 
-    def _aborted(self, status2, info2, info, out, out2, ref_t, ramp, liftoff, y, abort, n_ok,
-                 extra=None, post=None) -> RigResult:
-        """Raise the :class:`RigAbortError` of an aborted run: the record up to the abort and the
-        ramp-down (``post`` transforms the joined outputs, e.g. the DAQ chain); a limit left
-        during the ramp-down is raised instead (with the same record up to it)."""
-        m = ramp.shape[0] if status2 == ph.STATUS_OK else int(info2[2])
-        outs = np.vstack([out[:n_ok], out2[:m]]).T
-        if post is not None:
-            outs = post(outs)
+    def _abort_meta(self, abort: "AbortLevels", info: np.ndarray, n_ok: int) -> dict[str, Any]:
+        """``meta["abort"]`` of a run that left level ``info[0]`` (value ``info[1]``) at sample
+        ``n_ok - 1`` of the run and was ramped down from sample ``n_ok``."""
         label, _, _, level, unit = abort.entries()[int(info[0])]
-        t = (n_ok - 1) / self.fs           # the sample that left the level
-        meta = dict(extra or {}, abort={"channel": label, "value": float(info[1]), "level": level,
-                                        "unit": unit, "time_s": t, "sample": n_ok - 1,
-                                        "ramp_start_sample": n_ok, **abort.to_dict()})
-        result = self._result(outs, np.hstack([ref_t[:n_ok, :, 0].T, ramp[:m, :, 0].T]), liftoff, y, meta)
+        return {"channel": label, "value": float(info[1]), "level": level, "unit": unit,
+                "time_s": (n_ok - 1) / self.fs, "sample": n_ok - 1, "ramp_start_sample": n_ok,
+                **abort.to_dict()}
+
+    def _abort_error(self, abort: "AbortLevels", info: np.ndarray, n_ok: int, status2: int,
+                     info2: np.ndarray) -> RigLimitError:
+        """The error of a run aborted at ``n_ok`` (:meth:`_abort_meta`) whose ramp-down ended
+        with ``status2`` (``info2`` its kernel info, samples counted from the ramp's start): a
+        :class:`RigAbortError`, or the :class:`RigLimitError` of a limit left during the
+        ramp-down.  ``partial`` is None: the caller that keeps the record sets it."""
+        a = self._abort_meta(abort, info, n_ok)
+        label, value, level, unit, t = a["channel"], a["value"], a["level"], a["unit"], a["time_s"]
         if status2 != ph.STATUS_OK:
+            info2 = info2.copy()
             info2[2] += n_ok
-            err = self._limit_error(status2, info2, result)
-            raise RigLimitError(f"{abort.message(label, info[1], level, unit, t)}; during the ramp-down: {err}",
-                                result, err.kind, err.corner, err.time)
+            err = self._limit_error(status2, info2, None)
+            return RigLimitError(f"{abort.message(label, value, level, unit, t)}; during the ramp-down: {err}",
+                                 None, err.kind, err.corner, err.time)
         corner = label.rsplit("_", 1)[1] if label.startswith("servo_error_") else \
             next((c for c in CORNERS if f"_{c}_" in label), "")
-        msg = abort.message(label, info[1], level, unit, t,
-                            f"; ramped down to rest in {abort.ramp_s:g} s")
-        raise RigAbortError(msg, result, channel=label, value=float(info[1]), level=level, time=t,
-                            unit=unit, corner=corner)
+        msg = abort.message(label, value, level, unit, t, f"; ramped down to rest in {abort.ramp_s:g} s")
+        return RigAbortError(msg, None, channel=label, value=value, level=level, time=t, unit=unit,
+                             corner=corner)
 
-    def _run_realistic(self, ref_t: np.ndarray, abort=None) -> RigResult:
-        """The kernel with the imperfections: plant at the oil's temperature, feedback noise and
-        quantisation, control delay; the DAQ chain on the accelerometer channels afterwards."""
-        imp = self.imperfections
-        temp = self.oil_temperature
-        self._set_temperature(temp)
-        eq = self.equilibrium()
-        y = eq.y.copy()
-        cs = self._initial_controller_state(eq)
-        n = ref_t.shape[0]
-        rng = np.random.default_rng([self.seed, self._runs])
-        self._runs += 1
-        if imp.sensors:
-            noise = feedback_noise(imp, n, rng)
-            steps = np.array([imp.lvdt_step, imp.pressure_step, imp.pressure_step])
+    def _drive_data(self, drive, fs) -> tuple[np.ndarray, float]:
+        """(4, n) drive samples and their rate from a TimeHistory or an array (checked)."""
+        if drive is None:
+            raise SignalError("give a drive or a reference")
+        if isinstance(drive, TimeHistory):
+            if drive.n_channels != 4:
+                raise SignalError(f"a drive needs 4 channels (FL, FR, RR, RL), got {drive.n_channels}")
+            data, fs_d = drive.data, drive.fs
         else:
-            noise = np.zeros((n, 4, 3))
-            steps = np.zeros(3)
-        n_delay = imp.delay_samples if imp.delay else 0
-        delay_buf = np.tile(cs[:, 0] + self._act.i_off, (n_delay, 1))
-        model = self._model if self._model is not None and isinstance(self.controller, NLC) else self._nominal
-        out = np.empty((n, len(RIG_CHANNELS)))
-        info = np.zeros(3)
-        liftoff = np.zeros(4)
-        args = (y, ref_t, self.controller.kind, np.ascontiguousarray(self.controller.gains()),
-                cs, self._bus, self._act, 1.0 / self.fs, self.substeps,
-                np.ascontiguousarray(eq.deflection), out, info, liftoff, model, noise, steps, delay_buf)
-        status = run_rig(*args) if abort is None else run_rig(*args, abort.packed())
-        self._played += n / self.fs
-        extra = dict(rig="realistic", oil_temperature_c=temp, seed=self.seed, run=self._runs - 1,
-                     imperfections=imp.summary())
-        acc = [i for i, u in enumerate(RIG_UNITS) if u == ACC_CHANNEL_UNIT]
+            if fs is None:
+                raise SignalError("an array drive needs fs")
+            data, fs_d = np.asarray(drive, float), float(fs)
+        return check_drive_array(data), fs_d
 
-        def daq(o: np.ndarray) -> np.ndarray:
-            if imp.daq and o.shape[1] > 0:
-                o[acc] = daq_chain(o[acc], self.fs, imp, rng)
-            return o
+    @staticmethod
+    def _reference_data(reference: np.ndarray) -> np.ndarray:
+        reference = np.asarray(reference, float)
+        if reference.ndim != 3 or reference.shape[:2] != (4, 4):
+            raise SignalError(f"reference must have shape (4, 4, n), got {reference.shape}")
+        return np.ascontiguousarray(reference.transpose(2, 0, 1))
 
-        if status == STATUS_ABORT:
-            n_ok = int(info[2])
-            ramp = self._ramp_reference(ref_t, n_ok, abort)
-            m = ramp.shape[0]
-            rng2 = np.random.default_rng([self.seed, self._runs - 1, 1])  # the ramp's own stream
-            noise2 = feedback_noise(imp, m, rng2) if imp.sensors else np.zeros((m, 4, 3))
-            out2 = np.empty((m, len(RIG_CHANNELS)))
-            info2 = np.zeros(3)
-            status2 = run_rig(*args[:1], ramp, *args[2:10], out2, info2, liftoff, model, noise2, steps,
-                              delay_buf)
-            self._played += m / self.fs
-            return self._aborted(status2, info2, info, out, out2, ref_t, ramp, liftoff, y, abort, n_ok,
-                                 extra, daq)
-        n_ok = n if status == ph.STATUS_OK else int(info[2])
-        out = daq(out[:n_ok].T)
-        result = self._result(out, ref_t[:n_ok, :, 0].T, liftoff, y, extra)
-        if status != ph.STATUS_OK:
-            raise self._limit_error(status, info, result)
-        return result
+    def _run(self, ref_t: np.ndarray, abort: "AbortLevels | None" = None) -> RigResult:
+        """Run the compiled kernel on a time-major reference (n, 4, 4) from the equilibrium: the
+        stream (:meth:`stream`) in one segment (an aborted run: that segment up to the abort and
+        the ramp-down, which the raised error's ``partial`` joins)."""
+        n = ref_t.shape[0]
+        stream = RigStream(self, n, lambda k0, m: ref_t[k0:k0 + m], segment=max(64, -(-n // 64) * 64),
+                           abort=abort)
+        segs = []
+        try:
+            segs.extend(stream)
+        except RigLimitError as exc:          # the ramp-down's failure or the abort: the whole record
+            if exc.partial is None and segs:
+                exc.partial = self._result(np.hstack([s.outputs for s in segs]),
+                                           np.hstack([s.reference for s in segs]),
+                                           stream.liftoff_time * self.fs, stream.final_state, stream.extra)
+            raise
+        out = segs[0].outputs if segs else np.empty((len(RIG_CHANNELS), 0))
+        return self._result(out, ref_t[:, :, 0].T, stream.liftoff_time * self.fs, stream.final_state,
+                            stream.extra)
 
-    def _result(self, out: np.ndarray, ref: np.ndarray, liftoff: np.ndarray, y: np.ndarray,
-                extra: dict | None = None) -> RigResult:
+    def _meta(self, extra: dict | None = None) -> dict[str, Any]:
+        """A run's metadata (:class:`RigResult` ``meta``; ``extra`` the realistic rig's)."""
         meta = {"controller": self.controller.describe(), "bus_file": self.bus.source_file,
                 "bus_sha256": self.bus.source_hash, "actuator_file": self.actuator.source_file,
                 "actuator_sha256": self.actuator.source_hash, "control_rate_hz": self.fs,
@@ -500,6 +464,11 @@ class Rig:
                 "nlc_model": None if self.nlc_model is None else self.nlc_model.name}
         if extra:
             meta.update(extra)
+        return meta
+
+    def _result(self, out: np.ndarray, ref: np.ndarray, liftoff: np.ndarray, y: np.ndarray,
+                extra: dict | None = None) -> RigResult:
+        meta = self._meta(extra)
         outputs = TimeHistory(out, self.fs, RIG_CHANNELS, RIG_UNITS, meta=meta)
         names = drive_channels() if not isinstance(self.controller, OpenLoop) else \
             tuple(f"valve_{c}_command" for c in CORNERS)

@@ -10,6 +10,7 @@ Every random quantity is drawn from a seeded ``numpy.random.Generator`` (reprodu
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, fields, replace
@@ -21,8 +22,9 @@ import numpy as np
 from .parameters import (ActuatorParameters, ParameterError, _boolean, _four, _fraction, _is_number,
                          _nonnegative, _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
 
-__all__ = ["RIG_NAMES", "DEFAULT_RIG", "RigImperfections", "load_imperfections", "default_imperfections", "oil_viscosity",
-           "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "ACC_CHANNEL_UNIT"]
+__all__ = ["RIG_NAMES", "DEFAULT_RIG", "RigImperfections", "load_imperfections", "default_imperfections",
+           "oil_viscosity", "actuator_at_temperature", "feedback_noise", "quantise", "daq_chain", "daq_block",
+           "ACC_CHANNEL_UNIT"]
 
 ACC_CHANNEL_UNIT = "m/s^2"   # the DAQ chain acts on the accelerometer channels
 
@@ -320,15 +322,17 @@ def quantise(x: np.ndarray | float, step: float) -> np.ndarray | float:
     return np.round(np.asarray(x) / step) * step
 
 
-def feedback_noise(imp: RigImperfections, n: int, rng: np.random.Generator) -> np.ndarray:
+def feedback_noise(imp: RigImperfections, n: int, rng: np.random.Generator,
+                   out: np.ndarray | None = None) -> np.ndarray:
     """Additive noise (n, 4, 3) on what each controller reads: x_p (m), p_b and p_t (Pa).
 
     White Gaussian at the control rate, ``noise_scale`` x the stated rms; independent per
-    transducer.
+    transducer.  ``out`` (n, 4, 3), float64 and C-contiguous: drawn into it (a segment's buffer
+    reused; the same numbers).
     """
     s = imp.noise_scale
     rms = np.array([imp.lvdt_noise_rms, imp.pressure_noise_rms, imp.pressure_noise_rms]) * s
-    noise = rng.standard_normal((n, 4, 3))
+    noise = rng.standard_normal((n, 4, 3), out=out)
     noise *= rms
     return noise
 
@@ -337,18 +341,44 @@ def daq_chain(data: np.ndarray, fs: float, imp: RigImperfections, rng: np.random
     """The measured-response chain on accelerometer records ``data`` (channels, n) at ``fs``:
     accelerometer noise (white, ``noise_scale`` x rms), the causal Butterworth anti-alias filter
     (as the conditioner's analogue filter does; its initial state is the record's first value, so
-    a signal at rest stays at rest), then clipping to the range and ADC quantisation."""
-    from scipy.signal import butter, sosfilt, sosfilt_zi
+    a signal at rest stays at rest), then clipping to the range and ADC quantisation.
 
+    The noise is ``rng.standard_normal(data.shape)``; the chain itself is :func:`daq_block`
+    (which the rig calls segment by segment, ``innerloop.Rig.stream``); ``data`` is not changed."""
     x = np.array(data, float, copy=True)
-    noise = rng.standard_normal(x.shape)
-    noise *= imp.accelerometer_noise_rms * imp.noise_scale
-    x += noise
-    del noise
-    if imp.antialias_order > 0 and imp.antialias_cutoff < 0.5 * fs and x.size:
-        sos = butter(imp.antialias_order, imp.antialias_cutoff, fs=fs, output="sos")
-        zi = sosfilt_zi(sos)[:, None, :] * x[None, :, 0, None]      # (sections, channels, 2)
-        x = sosfilt(sos, x, axis=-1, zi=zi)[0]
+    return daq_block(x, rng.standard_normal(x.shape), fs, imp)[0]
+
+
+@functools.lru_cache(maxsize=8)
+def _antialias_sos(order: int, cutoff: float, fs: float) -> np.ndarray:
+    from scipy.signal import butter
+
+    return butter(order, cutoff, fs=fs, output="sos")     # (scipy's sosfilt wants it writeable)
+
+
+def daq_block(x: np.ndarray, normals: np.ndarray, fs: float, imp: RigImperfections,
+              state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """One block of the measured-response chain (:func:`daq_chain`), in place: ``x`` (channels,
+    m, float64) the accelerometer records at ``fs``, overwritten; ``normals`` (channels, m)
+    standard normal draws for the accelerometer noise, used as scratch (overwritten); ``state``
+    the anti-alias filter's state (n_sections, channels, 2) after the previous block (None: the
+    first block, the filter starts at rest at the record's first value).
+
+    Returns the measured block (``x`` itself, or the filter's output: one ``sosfilt`` call over
+    all channels) and the filter state after it (None without the filter); blocks fed in order
+    give the whole record's chain sample for sample."""
+    from scipy.signal import sosfilt, sosfilt_zi
+
+    normals *= imp.accelerometer_noise_rms * imp.noise_scale
+    x += normals
+    zf = None
+    if imp.antialias_order > 0 and imp.antialias_cutoff < 0.5 * fs:
+        zf = state
+        if x.size:
+            sos = _antialias_sos(imp.antialias_order, float(imp.antialias_cutoff), float(fs))
+            if state is None:
+                state = sosfilt_zi(sos)[:, None, :] * x[None, :, 0, None]   # (sections, channels, 2)
+            x, zf = sosfilt(sos, x, axis=-1, zi=state)
     half = 0.5 * imp.accelerometer_range
     np.clip(x, -half, half, out=x)
     step = imp.accelerometer_step           # quantise() in place: the same operations
@@ -356,4 +386,4 @@ def daq_chain(data: np.ndarray, fs: float, imp: RigImperfections, rng: np.random
         x /= step
         np.round(x, out=x)
         x *= step
-    return x
+    return x, zf
