@@ -28,6 +28,8 @@ __all__ = [
     "load_bus", "load_actuator", "load_rig_settings", "data_dir", "default_bus",
     "default_actuator", "default_rig_settings", "file_hash", "BusPacked", "ActuatorPacked",
     "pack_bus", "pack_actuator", "scaled_bus", "scaled_actuator", "ACTUATOR_MODEL_FACTORS",
+    "equivalent_damping", "blended_damper", "blended_spring", "DAMPER_REFERENCE_RMS_VELOCITY",
+    "DAMPER_NONLINEARITY_MAX",
 ]
 
 
@@ -492,28 +494,120 @@ def _factor(name: str, value: Any, lo: float, hi: float) -> float:
     return float(value)
 
 
-def scaled_bus(bus: BusParameters, *, mass: float = 1.0, damping: float = 1.0) -> BusParameters:
+#: rms extension velocity (m/s) of the Gaussian velocity over which a damper table's linear
+#: equivalent dissipates the same mean power (:func:`equivalent_damping`).  Assumed: bus
+#: suspension velocities on the study's roads are a few tenths of a m/s at most; 0.1 m/s sits in
+#: the tables' first (non-digressive) segments, so the equivalent is the low-speed damping.
+DAMPER_REFERENCE_RMS_VELOCITY = 0.1
+#: Largest damper nonlinearity factor accepted (the asymmetry exaggerated up to this; beyond it
+#: the shipped tables' compression force would reach zero at 3).
+DAMPER_NONLINEARITY_MAX = 2.5
+
+
+def _interp_extrap(xq: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Piecewise-linear table lookup, the end segments' slopes extended (as the kernel reads it)."""
+    out = np.interp(xq, x, y)
+    lo, hi = xq < x[0], xq > x[-1]
+    out[lo] = y[0] + (xq[lo] - x[0]) * (y[1] - y[0]) / (x[1] - x[0])
+    out[hi] = y[-1] + (xq[hi] - x[-1]) * (y[-1] - y[-2]) / (x[-1] - x[-2])
+    return out
+
+
+def equivalent_damping(velocity: np.ndarray, force: np.ndarray,
+                       rms_velocity: float = DAMPER_REFERENCE_RMS_VELOCITY) -> float:
+    """Linear damping (N*s/m) of the same mean dissipated power as the table (``velocity`` m/s,
+    ``force`` N) for a zero-mean Gaussian extension velocity of ``rms_velocity`` (m/s):
+    ``c = E[F(V) V] / E[V^2]`` (statistical linearisation; the least-squares linear fit under
+    that velocity distribution).  Evaluated on a +-6 sigma grid of 4001 points."""
+    v = np.linspace(-6 * rms_velocity, 6 * rms_velocity, 4001)
+    w = np.exp(-0.5 * (v / rms_velocity) ** 2)
+    f = _interp_extrap(v, np.asarray(velocity, float), np.asarray(force, float))
+    return float(np.sum(w * f * v) / np.sum(w * v * v))
+
+
+def blended_damper(velocity: np.ndarray, force: np.ndarray, factor: float) -> np.ndarray:
+    """Damper force table (N, on the same ``velocity`` breakpoints, m/s) of nonlinearity ``factor``.
+
+    ``factor`` in [0, 1]: ``(1 - factor) c v + factor F(v)``, from the linear symmetric damper
+    ``c v`` of the same energy (:func:`equivalent_damping`) at 0 to the table itself at 1 (the
+    same array values).  ``factor`` in (1, DAMPER_NONLINEARITY_MAX]: the table's asymmetry
+    exaggerated, ``F_odd(v) + factor F_even(v)`` with ``F_odd = (F(v) - F(-v))/2`` (kept) and
+    ``F_even = (F(v) + F(-v))/2`` (the rebound/compression difference); this needs breakpoints
+    symmetric about 0.  Every result is checked to dissipate (F v > 0 for v != 0) and to be
+    non-decreasing; otherwise :class:`ParameterError`.
+    """
+    b = _factor("damper nonlinearity", factor, 0.0, DAMPER_NONLINEARITY_MAX)
+    v = np.asarray(velocity, float)
+    f = np.asarray(force, float)
+    if b == 1.0:
+        return f.copy()
+    if b < 1.0:
+        c = equivalent_damping(v, f)
+        out = (1.0 - b) * c * v + b * f
+    else:
+        if not np.allclose(v, -v[::-1], rtol=0, atol=1e-12):
+            raise ParameterError(f"damper nonlinearity {b:g} > 1 needs velocity breakpoints symmetric about 0 "
+                                 f"(got {v.tolist()})")
+        odd, even = (f - f[::-1]) / 2.0, (f + f[::-1]) / 2.0
+        out = odd + b * even
+    nz = v != 0
+    if np.any(out[nz] * v[nz] <= 0) or np.any(np.diff(out) < 0):
+        raise ParameterError(f"damper nonlinearity {b:g}: the table no longer dissipates or is not monotonic")
+    return out
+
+
+def blended_spring(compression: np.ndarray, force: np.ndarray, factor: float) -> np.ndarray:
+    """Spring force table (N, on the same ``compression`` breakpoints, m) of nonlinearity
+    ``factor`` in [0, 1]: ``(1 - factor) (F(0) + k0 c) + factor F(c)``, from the linear spring of
+    the table's rate at ride height ``k0`` (central difference over the breakpoints either side of
+    0; same static force F(0), so the same ride height) at 0 to the table itself at 1.  The
+    breakpoints must include 0."""
+    s = _factor("spring nonlinearity", factor, 0.0, 1.0)
+    c = np.asarray(compression, float)
+    f = np.asarray(force, float)
+    if s == 1.0:
+        return f.copy()
+    i0 = np.flatnonzero(c == 0.0)
+    if i0.size != 1 or i0[0] in (0, c.size - 1):
+        raise ParameterError("spring nonlinearity < 1 needs a compression breakpoint at 0 with one either side")
+    i = int(i0[0])
+    k0 = (f[i + 1] - f[i - 1]) / (c[i + 1] - c[i - 1])
+    return (1.0 - s) * (f[i] + k0 * c) + s * f
+
+
+def scaled_bus(bus: BusParameters, *, mass: float = 1.0, damping: float = 1.0,
+               damper_nonlinearity: float = 1.0, spring_nonlinearity: float = 1.0) -> BusParameters:
     """A vehicle variant of ``bus``: the sprung body ``mass`` times heavier, its dampers
-    ``damping`` times stiffer.
+    ``damping`` times stiffer, its dampers and air springs more or less nonlinear.
 
     ``mass`` scales the sprung mass and, with it, the pitch and roll inertias (the load is spread
     like the body's own mass: the radii of gyration stay); the axles (unsprung masses), the air
     springs and the tyres are unchanged, so a heavier body sits lower on its springs (the static
     equilibrium is solved again).  ``damping`` scales both damper force tables (front and rear,
-    rebound and compression alike).  Both factors must lie in [0.25, 4]; 1.0 returns ``bus``
-    itself.  The variant's ``name`` records the factors; ``source_file`` and ``source_hash`` stay
-    those of the base file.
+    rebound and compression alike).  Both factors must lie in [0.25, 4].
+    ``damper_nonlinearity`` (:func:`blended_damper`: 0 linear and symmetric of the same energy,
+    1 the tables, up to 2.5 the asymmetry exaggerated) and ``spring_nonlinearity``
+    (:func:`blended_spring`: 0 linear at the ride-height rate, 1 the tables) act on both axles
+    (the damper blend before the ``damping`` scale).  All factors 1.0 return ``bus`` itself.  The
+    variant's ``name`` records the factors; ``source_file`` and ``source_hash`` stay those of the
+    base file.
     """
     m = _factor("mass", mass, 0.25, 4.0)
     d = _factor("damping", damping, 0.25, 4.0)
-    if m == 1.0 and d == 1.0:
+    dn = _factor("damper nonlinearity", damper_nonlinearity, 0.0, DAMPER_NONLINEARITY_MAX)
+    sn = _factor("spring nonlinearity", spring_nonlinearity, 0.0, 1.0)
+    if m == 1.0 and d == 1.0 and dn == 1.0 and sn == 1.0:
         return bus
     tag = ", ".join(t for t in (f"sprung mass x{m:g}" if m != 1.0 else "",
-                                f"dampers x{d:g}" if d != 1.0 else "") if t)
+                                f"dampers x{d:g}" if d != 1.0 else "",
+                                f"damper nonlinearity {dn:g}" if dn != 1.0 else "",
+                                f"spring nonlinearity {sn:g}" if sn != 1.0 else "") if t)
     return bus.replace(sprung_mass=bus.sprung_mass * m, pitch_inertia=bus.pitch_inertia * m,
                        roll_inertia=bus.roll_inertia * m,
-                       damper_f_front=np.asarray(bus.damper_f_front) * d,
-                       damper_f_rear=np.asarray(bus.damper_f_rear) * d,
+                       damper_f_front=blended_damper(bus.damper_v_front, bus.damper_f_front, dn) * d,
+                       damper_f_rear=blended_damper(bus.damper_v_rear, bus.damper_f_rear, dn) * d,
+                       spring_f_front=blended_spring(bus.spring_c_front, bus.spring_f_front, sn),
+                       spring_f_rear=blended_spring(bus.spring_c_rear, bus.spring_f_rear, sn),
                        name=f"{bus.name} ({tag})")
 
 
