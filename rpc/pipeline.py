@@ -165,6 +165,7 @@ class PointRun:
     drive_vs_road_inner: dict[str, Any] | None
     run_file: Path | None
     run_time_s: float
+    pairs: Any = None          # rpc.frf_quality.PlayedPairs when run_point(keep_pairs=True)
 
 
 @dataclass(frozen=True)
@@ -184,7 +185,7 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
               identification: Mapping[str, Any] | None = None,
               frf_file: str | Path | None = None,
               run_file: Callable[[str], str | Path] | None = None,
-              progress: Progress | None = None) -> PointResult:
+              progress: Progress | None = None, keep_pairs: bool = False) -> PointResult:
     """Identify the rig on ``target`` once and iterate it with every law in ``methods``.
 
     Parameters
@@ -204,6 +205,8 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
     frf_file : where to write the FRF (HDF5, no plots), or None.
     run_file : method -> run file path (the iteration's state, written after each iteration), or
         None for no files.
+    keep_pairs : keep every drive played and its responses (:class:`rpc.frf_quality.PlayedPairs`,
+        ``PointRun.pairs``) for an FRF estimated along the iteration; needs a ``Rig`` or a name.
 
     Raises
     ------
@@ -239,8 +242,12 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
         method = law.method
         t1 = time.perf_counter()
         path = Path(run_file(method)) if run_file is not None else None
+        pairs, sim, played = None, None, rig
+        if keep_pairs:
+            sim, pairs, played = _recording_simulator(rig, law)
         try:
-            res = iterate(target.responses, law, controller=rig, frf=ident.frf, state_path=path,
+            res = iterate(target.responses, law, controller=played,
+                          frf=ident.frf, state_path=path, simulate=sim,
                           progress=lambda m, me=method: say(f"{me} {m}"))
         except ToolkitError as exc:
             raise PointError("iteration", exc) from exc
@@ -252,6 +259,26 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
             dvri = drive_vs_road(drv, road, fs, band, trim_s=1.0)
         runs.append(PointRun(method=method, result=res, figures=outer_loop_figures(res),
                              drive_vs_road=dvr, drive_vs_road_above_2hz=dvr2, drive_vs_road_inner=dvri,
-                             run_file=path, run_time_s=time.perf_counter() - t1))
+                             run_file=path, run_time_s=time.perf_counter() - t1, pairs=pairs))
     return PointResult(identification=ident, frf_file=frf_path, identify_time_s=t_ident, runs=runs,
                        band=band, road=road)
+
+
+def _recording_simulator(rig: Any, settings: "IterationSettings"):
+    """The rig's ``simulate`` (:func:`rpc.iteration.rig_simulator`) that also keeps each drive
+    played and its responses (the iteration's channels) in a :class:`~rpc.frf_quality.PlayedPairs`;
+    returns it, the pairs and the Rig it plays."""
+    from .frf_quality import PlayedPairs
+    from .iteration import rig_simulator
+    from .iteration._settings import response_channels
+
+    chans = response_channels(settings.channels)
+    simulate, rig_obj = rig_simulator(rig, chans)
+    pairs = PlayedPairs()
+
+    def recording(drive):
+        out = simulate(drive)
+        pairs.add(drive.data, out.data, drive.fs)
+        return out
+
+    return recording, pairs, rig_obj

@@ -61,11 +61,13 @@ class StudyError(ToolkitError, ValueError):
 # -- the study file ---------------------------------------------------------------------------
 _STUDY_KEYS = {"name", "rig", "method", "gain", "max_iter", "floor_tol_pct", "band_hz", "speeds",
                "road_length", "ident_realisations", "ident_period_s", "ident_seed"}
-_CONTROLLER_KEYS = {"pid": {"type", "kp_scale", "kdp_scale"}, "nlc": {"type", "poles"}}
-_VEHICLE_KEYS = {"mass", "damping"}
-_ROAD_KEYS = {"iri", "seed", "length"}
+_CONTROLLER_KEYS = {"pid": {"type", "kp_scale", "kdp_scale"}, "nlc": {"type", "poles", "pole_scale"}}
+_VEHICLE_KEYS = {"mass", "damping", "damper_nonlinearity", "spring_nonlinearity"}
+_ROAD_KEYS = {"iri", "seed", "length", "profile", "start"}
 _MISMATCH_KEYS = {"spool_dynamics", "nlc_model"}
-_TOP_KEYS = {"study", "controller", "vehicle", "road", "mismatch"}
+_AXES = ("controller", "vehicle", "road", "mismatch", "imperfections")
+_TOP_KEYS = {"study", "block", *_AXES}
+_BLOCK_KEYS = {"name", "speeds", *_AXES}
 
 DEFAULTS: dict[str, Any] = {"rig": DEFAULT_RIG, "method": "classic", "gain": 0.5, "max_iter": 8, "floor_tol_pct": 0.5,
                             "band_hz": [0.5, 50.0], "speeds": ["55mph"], "road_length": "200m",
@@ -115,7 +117,7 @@ def _num_list(src: str, table: str, key: str, v: Any, *, check: Callable[[float]
 def point_key(point: dict[str, Any]) -> str:
     """Stable key of a grid point: SHA-256 (16 hex digits) of its parameters and of the settings
     that change its result (canonical JSON, sorted keys)."""
-    body = {k: v for k, v in point.items() if k not in ("key", "label")}
+    body = {k: v for k, v in point.items() if k not in ("key", "label", "blocks")}
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 
 
@@ -137,11 +139,7 @@ def load_study(path: str | os.PathLike) -> StudySpec:
 
 def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "study") -> StudySpec:
     """Check a study given as a dict (the TOML's content) and expand its grid; see docs/study.md."""
-    from plant.parameters import ACTUATOR_MODEL_FACTORS, ParameterError, default_actuator, default_bus, \
-        scaled_actuator, scaled_bus
-    from plant.units import check_road_iri, parse_iri, parse_length, parse_speed
-
-    from ._guard import check_sim_seconds
+    from plant.units import parse_length
 
     src = source
     unknown = sorted(set(raw) - _TOP_KEYS)
@@ -166,12 +164,12 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
     b = s["band_hz"]
     if not (isinstance(b, list) and len(b) == 2 and all(_is_num(x) for x in b)):
         raise StudyError(f"{_where(src, 'study')} band_hz = {b!r}: need [low, high] Hz with 0 < low < high < 512")
-    for key, name, value in (("method", "method", s["method"]), ("gain", "gain", s["gain"]),
-                              ("max_iter", "max_iter", s["max_iter"]),
-                              ("floor_tol_pct", "tol_pct", s["floor_tol_pct"]),
-                              ("band_hz", "band", tuple(b))):
+    for key, arg, value in (("method", "method", s["method"]), ("gain", "gain", s["gain"]),
+                             ("max_iter", "max_iter", s["max_iter"]),
+                             ("floor_tol_pct", "tol_pct", s["floor_tol_pct"]),
+                             ("band_hz", "band", tuple(b))):
         try:
-            IterationSettings(**{name: value})
+            IterationSettings(**{arg: value})
         except IterationError as exc:
             raise StudyError(f"{_where(src, 'study')} {key} = {value!r}: {exc}") from None
     if s["max_iter"] > 50:
@@ -188,15 +186,7 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
                          f"{1.0 / b[0]:g}, 64] s")
     if not (isinstance(s["ident_seed"], int) and not isinstance(s["ident_seed"], bool) and s["ident_seed"] >= 0):
         raise StudyError(f"{_where(src, 'study')} ident_seed = {s['ident_seed']!r}: must be an integer >= 0")
-    speeds_in = s["speeds"] if isinstance(s["speeds"], list) else [s["speeds"]]
-    speeds: list[tuple[str, float]] = []
-    for sp in speeds_in:
-        try:
-            speeds.append((str(sp).replace(" ", ""), parse_speed(str(sp))))
-        except ValueError as exc:
-            raise StudyError(f"{_where(src, 'study')} speeds: {sp!r}: {exc}") from None
-    if not speeds or len({v for _, v in speeds}) != len(speeds):
-        raise StudyError(f"{_where(src, 'study')} speeds = {speeds_in!r}: need at least one, no repeats")
+    speeds = _parse_speeds(src, "study", s["speeds"])
     try:
         default_length = parse_length(str(s["road_length"]))
     except ValueError as exc:
@@ -205,19 +195,82 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
                 "floor_tol_pct": float(s["floor_tol_pct"]), "band_hz": [float(b[0]), float(b[1])],
                 "ident_realisations": int(r), "ident_period_s": float(per), "ident_seed": int(s["ident_seed"])}
 
-    def tables(key: str) -> list[dict[str, Any]]:
-        v = raw.get(key)
+    def tables(key: str, within: dict[str, Any] | None = None, where: str = "") -> list[dict[str, Any]]:
+        v = (within if within is not None else raw).get(key)
         if v is None:
             return []
         if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
-            raise StudyError(f"{src or 'study'}: {key} must be an array of tables ([[{key}]])")
+            raise StudyError(f"{src or 'study'}: {where}{key} must be an array of tables ([[{key}]])")
         return v
+
+    blocks = tables("block")
+    if not blocks:
+        points = _block_points(src, "", lambda k: tables(k), speeds, settings, s, default_length)
+    else:
+        points, seen = [], {}
+        for i, blk in enumerate(blocks):
+            _check_keys(src, f"block {i + 1}", blk, _BLOCK_KEYS)
+            bname = str(blk.get("name", f"block {i + 1}"))
+
+            def get(k: str, blk=blk, bname=bname) -> list[dict[str, Any]]:
+                return tables(k, blk, f"[[block]] {bname!r}: ") if k in blk else tables(k)
+
+            bspeeds = _parse_speeds(src, f"block {bname}", blk["speeds"]) if "speeds" in blk else speeds
+            for pt in _block_points(src, f"block {bname!r}: ", get, bspeeds, settings, s, default_length):
+                if pt["key"] in seen:          # the same point in two blocks: run once, listed in both
+                    seen[pt["key"]]["blocks"].append(bname)
+                    continue
+                pt["blocks"] = [bname]
+                seen[pt["key"]] = pt
+                points.append(pt)
+    if not points:
+        raise StudyError(f"{src or 'study'}: the grid is empty")
+    if len(points) > MAX_POINTS:
+        raise StudyError(f"{src or 'study'}: {len(points)} grid points; at most {MAX_POINTS}")
+    return StudySpec(name=name, settings=settings, points=points, source=src)
+
+
+def _parse_speeds(src: str, table: str, raw_speeds: Any) -> list[tuple[str, float]]:
+    from plant.units import parse_speed
+
+    speeds_in = raw_speeds if isinstance(raw_speeds, list) else [raw_speeds]
+    speeds: list[tuple[str, float]] = []
+    for sp in speeds_in:
+        try:
+            speeds.append((str(sp).replace(" ", ""), parse_speed(str(sp))))
+        except ValueError as exc:
+            raise StudyError(f"{_where(src, table)} speeds: {sp!r}: {exc}") from None
+    if not speeds or len({v for _, v in speeds}) != len(speeds):
+        raise StudyError(f"{_where(src, table)} speeds = {speeds_in!r}: need at least one, no repeats")
+    return speeds
+
+
+def _profile_path(name: str) -> Path:
+    """A road profile named in a study: a bare file name is one of the toolkit's own
+    (``data/roads/``, installed with the package); anything else is a path."""
+    from plant.parameters import data_dir
+
+    if os.sep not in name and "/" not in name:
+        return data_dir() / "roads" / name
+    return Path(name).expanduser().resolve()
+
+
+def _block_points(src: str, where: str, tables: Callable[[str], list[dict[str, Any]]],
+                  speeds: list[tuple[str, float]], settings: dict[str, Any], s: dict[str, Any],
+                  default_length: float) -> list[dict[str, Any]]:
+    """The product grid of one block (or of the whole file without blocks), checked."""
+    from plant.parameters import ACTUATOR_MODEL_FACTORS, ParameterError, default_actuator, default_bus, \
+        scaled_actuator, scaled_bus
+    from plant.units import check_road_iri, parse_iri, parse_length
+
+    from ._guard import check_sim_seconds
+    from ._study_levels import IMPERFECTIONS, LEVELS
 
     # controllers and their gain points
     ctrl_points: list[dict[str, Any]] = []
     ctrls = tables("controller")
     if not ctrls:
-        raise StudyError(f"{src or 'study'}: no [[controller]] given")
+        raise StudyError(f"{src or 'study'}: {where}no [[controller]] given")
     for c in ctrls:
         kind = c.get("type")
         if kind not in _CONTROLLER_KEYS:
@@ -234,34 +287,52 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
                 poles = _num_list(src, "controller nlc", "poles", c["poles"],
                                   check=lambda x: -5000 <= x < 0, what="poles in [-5000, 0) rad/s")
                 ctrl_points += [{"type": "nlc", "poles": [p] * 4} for p in poles]
+            elif "pole_scale" in c:     # factors on the rig's own tuning (front/rear ratio kept)
+                from innerloop import rig_controller
+
+                base = list(rig_controller("nlc", s["rig"]).poles)
+                scales = _num_list(src, "controller nlc", "pole_scale", c["pole_scale"],
+                                   check=lambda x: 0 < x <= 5, what="factors in (0, 5]")
+                ctrl_points += [{"type": "nlc", "poles": [p * k for p in base]} for k in scales]
             else:       # the rig's own tuning: the paper's poles, or those designed for the realistic rig
                 from innerloop import rig_controller
 
                 ctrl_points.append({"type": "nlc", "poles": list(rig_controller("nlc", s["rig"]).poles)})
+            if "poles" in c and "pole_scale" in c:
+                raise StudyError(f"{_where(src, 'controller nlc')} give poles or pole_scale, not both")
     # vehicles
     vehicles = []
     for v in tables("vehicle") or [{}]:
         _check_keys(src, "vehicle", v, _VEHICLE_KEYS)
         veh = {"mass": v.get("mass", 1.0), "damping": v.get("damping", 1.0)}
+        extra = {k: v[k] for k in ("damper_nonlinearity", "spring_nonlinearity") if k in v and v[k] != 1.0}
         try:
-            scaled_bus(default_bus(), mass=veh["mass"], damping=veh["damping"])
+            scaled_bus(default_bus(), mass=veh["mass"], damping=veh["damping"], **extra)
         except ParameterError as exc:
             raise StudyError(f"{_where(src, 'vehicle')} {exc}") from None
-        vehicles.append({k: float(x) for k, x in veh.items()})
+        vehicles.append({k: float(x) for k, x in {**veh, **extra}.items()})
     # roads
     roads = []
     for rd in tables("road") or [{}]:
         _check_keys(src, "road", rd, _ROAD_KEYS)
+        if "profile" in rd and ("iri" in rd or "seed" in rd):
+            raise StudyError(f"{_where(src, 'road')} a measured profile has its own roughness: give profile or "
+                             "iri/seed, not both")
         try:
-            iri = parse_iri(str(rd.get("iri", "170in/mi")))
             length = parse_length(str(rd["length"])) if "length" in rd else default_length
+            if length < 50.0:
+                raise StudyError(f"{_where(src, 'road')} length {length:g} m: at least 50 m")
+            if "profile" in rd:
+                roads.append(_profile_road(src, rd, length))
+                continue
+            iri = parse_iri(str(rd.get("iri", "170in/mi")))
         except ValueError as exc:
+            if isinstance(exc, StudyError):
+                raise
             raise StudyError(f"{_where(src, 'road')} {exc}") from None
         seed = rd.get("seed")
         if seed is not None and not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
             raise StudyError(f"{_where(src, 'road')} seed = {seed!r}: must be an integer >= 0")
-        if length < 50.0:
-            raise StudyError(f"{_where(src, 'road')} length {length:g} m: at least 50 m")
         roads.append({"iri_m_per_km": float(iri), "seed": seed, "length_m": float(length)})
     for rd in roads:
         for lab, v in speeds:
@@ -274,6 +345,17 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
                                   "shorten road_length", factor=3.0)
             except ValueError as exc:
                 raise StudyError(f"{src or 'study'}: {exc}") from None
+    # imperfection levels of the realistic rig
+    imperf = []
+    for im in tables("imperfections") or [{}]:
+        _check_keys(src, "imperfections", im, set(IMPERFECTIONS))
+        for k, lv in im.items():
+            if lv not in LEVELS:
+                raise StudyError(f"{_where(src, 'imperfections')} {k} = {lv!r}: choose {', '.join(LEVELS)}")
+        lv = {k: im[k] for k in IMPERFECTIONS if im.get(k, "nominal") != "nominal"}
+        if lv and settings["rig"] != "realistic":
+            raise StudyError(f"{_where(src, 'imperfections')} levels need rig = \"realistic\" in [study]")
+        imperf.append(lv)
     # model mismatch
     mismatches = []
     for mm in tables("mismatch") or [{}]:
@@ -296,25 +378,61 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
         mismatches.append({"spool_dynamics": spool, "nlc_model": {k: float(x) for k, x in sorted(model.items())}})
 
     points: list[dict[str, Any]] = []
-    for cp, veh, rd, (lab, v), mm in itertools.product(ctrl_points, vehicles, roads, speeds, mismatches):
+    pid_seen: dict[str, bool] = {}
+    for cp, veh, rd, (lab, v), mm, lv in itertools.product(ctrl_points, vehicles, roads, speeds, mismatches,
+                                                           imperf):
         if cp["type"] == "pid" and mm["nlc_model"]:
             continue      # NLC model errors do not apply to PID points
+        if cp["type"] == "pid":
+            # nor do the NLC model's levels: the PID point without them, once
+            stripped = "nlc_model" in lv
+            lv = {k: x for k, x in lv.items() if k != "nlc_model"}
+            tag = json.dumps([cp, veh, rd, v, mm, lv], sort_keys=True)
+            if tag in pid_seen and (stripped or pid_seen[tag]):
+                continue
+            pid_seen[tag] = pid_seen.get(tag, False) or stripped
         pt = {"controller": dict(cp), "vehicle": dict(veh), "road": dict(rd), "speed_mps": float(v),
               "speed_label": lab, "mismatch": {"spool_dynamics": mm["spool_dynamics"],
                                                "nlc_model": dict(mm["nlc_model"])},
               "settings": dict(settings)}
+        if lv:            # only when set: the keys of points without levels stay those of before
+            pt["imperfections"] = dict(lv)
         pt["key"] = point_key(pt)
         pt["label"] = point_label(pt)
         points.append(pt)
-    if not points:
-        raise StudyError(f"{src or 'study'}: the grid is empty")
-    if len(points) > MAX_POINTS:
-        raise StudyError(f"{src or 'study'}: {len(points)} grid points; at most {MAX_POINTS}")
     keys = [p["key"] for p in points]
     if len(set(keys)) != len(keys):
         dup = next(p["label"] for p in points if keys.count(p["key"]) > 1)
-        raise StudyError(f"{src or 'study'}: grid point {dup!r} appears more than once")
-    return StudySpec(name=name, settings=settings, points=points, source=src)
+        raise StudyError(f"{src or 'study'}: {where}grid point {dup!r} appears more than once")
+    return points
+
+
+def _profile_road(src: str, rd: dict[str, Any], length: float) -> dict[str, Any]:
+    """A ``[[road]]`` with ``profile``: the measured profile's segment from ``start`` (m from the
+    profile's first sample) of ``length``, its IRI (mean of the tracks) and the file's SHA-256."""
+    from plant.parameters import file_hash
+    from plant.units import parse_length
+
+    from .io.profile import read_profile
+
+    name = rd["profile"]
+    if not isinstance(name, str) or not name.strip():
+        raise StudyError(f"{_where(src, 'road')} profile = {name!r}: a profile file name or path")
+    path = _profile_path(name.strip())
+    if not path.is_file():
+        raise StudyError(f"{_where(src, 'road')} profile = {name!r}: no such profile file ({path})")
+    start = parse_length(str(rd.get("start", "0m")))
+    try:
+        prof = read_profile(path)
+        seg = prof.segment(prof.start_m + start, prof.start_m + start + length)
+    except ValueError as exc:
+        raise StudyError(f"{_where(src, 'road')} profile {name!r}: {one_line(exc)}") from None
+    if seg.length_m < 0.98 * length:
+        raise StudyError(f"{_where(src, 'road')} profile {name!r}: {prof.length_m:g} m long, no {length:g} m "
+                         f"from {start:g} m")
+    iri = seg.iri_tracks()
+    return {"profile": name.strip(), "profile_sha256": file_hash(path), "start_m": float(start),
+            "length_m": float(length), "iri_m_per_km": float(np.mean(list(iri.values()))), "seed": None}
 
 
 def point_label(p: dict[str, Any]) -> str:
@@ -330,14 +448,24 @@ def point_label(p: dict[str, Any]) -> str:
         parts.append(f"mass x{v['mass']:g}")
     if v["damping"] != 1:
         parts.append(f"damping x{v['damping']:g}")
+    if v.get("damper_nonlinearity", 1.0) != 1:
+        parts.append(f"dampers NL {v['damper_nonlinearity']:g}")
+    if v.get("spring_nonlinearity", 1.0) != 1:
+        parts.append(f"springs NL {v['spring_nonlinearity']:g}")
     r = p["road"]
-    parts.append(f"IRI {r['iri_m_per_km'] * IN_PER_MILE_PER_M_PER_KM:.0f}in/mi" + (f" seed {r['seed']}" if r["seed"] is not None else ""))
+    if r.get("profile"):
+        parts.append(f"profile {Path(r['profile']).stem} {r['start_m']:g}-{r['start_m'] + r['length_m']:g}m "
+                     f"(IRI {r['iri_m_per_km'] * IN_PER_MILE_PER_M_PER_KM:.0f}in/mi)")
+    else:
+        parts.append(f"IRI {r['iri_m_per_km'] * IN_PER_MILE_PER_M_PER_KM:.0f}in/mi" + (f" seed {r['seed']}" if r["seed"] is not None else ""))
     parts.append(p["speed_label"])
     m = p["mismatch"]
     if m["spool_dynamics"]:
         parts.append("valve dynamics")
     if m["nlc_model"]:
         parts.append("model " + " ".join(f"{k} x{x:g}" for k, x in m["nlc_model"].items()))
+    for k, lv in p.get("imperfections", {}).items():
+        parts.append(f"{k.replace('_', ' ')} {lv}")
     return ", ".join(parts)
 
 
@@ -355,8 +483,12 @@ def build_rig(point: dict[str, Any]):
     from plant.parameters import default_actuator, default_bus, default_rig_settings, scaled_actuator, \
         scaled_bus
 
+    from ._study_levels import apply_levels
+
     rig = point["settings"].get("rig", "ideal")
     imp = default_imperfections() if rig == "realistic" else None
+    if imp is not None and point.get("imperfections"):
+        imp = apply_levels(imp, point["imperfections"])
     c = point["controller"]
     if c["type"] == "pid":
         s = default_rig_settings()
@@ -365,7 +497,7 @@ def build_rig(point: dict[str, Any]):
                    kdp=tuple(x * c["kdp_scale"] * kdp_read for x in s.pid_kdp), ki=s.pid_ki, kd=s.pid_kd)
     else:
         ctrl = NLC(tuple(c["poles"]))
-    bus = scaled_bus(default_bus(), mass=point["vehicle"]["mass"], damping=point["vehicle"]["damping"])
+    bus = scaled_bus(default_bus(), **point["vehicle"])
     act = default_actuator()
     if point["mismatch"]["spool_dynamics"] and imp is None:
         act = act.replace(spool_dynamics=True)
@@ -402,14 +534,20 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
                 "distortion_db_max": None, "iterations_to_5pct": None, "iterations_to_2pct": None,
                 "contraction": None, "floor_pct": None, "floor_iteration": None, "stalled": None,
                 "worst_error_pct": [], "final_error_pct": None, "limits_ok": None,
-                "max_current_ma": None})
+                "max_current_ma": None, "first_error_pct": None, "limit": None, "failed_stage": None,
+                **{k: None for k in QUALITY_COLUMNS}, "drive_vs_road_pct": None,
+                "drive_vs_road_inner_pct": None})
     stage = "rig"
     try:
         rig = build_rig(point)
         stage = "road target"
         rd = point["road"]      # the target is the road response of the rig's own vehicle variant
-        target = make_road_target(speed_mps=point["speed_mps"], iri_m_per_km=rd["iri_m_per_km"],
-                                  seed=rd["seed"], length_m=rd["length_m"], bus=rig.bus)
+        if rd.get("profile"):
+            target = make_road_target(speed_mps=point["speed_mps"], profile=_read_profile_road(rd),
+                                      bus=rig.bus)
+        else:
+            target = make_road_target(speed_mps=point["speed_mps"], iri_m_per_km=rd["iri_m_per_km"],
+                                      seed=rd["seed"], length_m=rd["length_m"], bus=rig.bus)
         stage = "road tracking"
         road_run = rig.simulate(target.wheel_inputs)
         te = road_run.tracking_error() * 1e3
@@ -421,7 +559,7 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
         pt = run_pipeline(target, rig, settings, methods=(settings.method,),
                           identification={"duration": st["ident_period_s"],
                                           "n_realisations": st["ident_realisations"],
-                                          "seed": st["ident_seed"]})
+                                          "seed": st["ident_seed"]}, keep_pairs=True)
         dist = pt.identification.distortion_db()
         row["distortion_db"] = dist
         vals = [v for v in dist.values() if v is not None]
@@ -434,21 +572,106 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
             row[k] = m.get(k)
         row["limits_ok"] = res.limits_ok
         row["message"] = res.message
+        worst = row.get("worst_error_pct") or []
+        row["first_error_pct"] = worst[0] if worst else None
+        row.update(_quality_columns(pt, run, settings))
         if not res.limits_ok:
             row["status"] = "stopped"
+            row["limit"] = drive_limit_name(res.message)
     except PointError as exc:
         row["status"] = "failed"
         row["message"] = str(exc)
+        row["failed_stage"] = exc.stage
+        row["limit"] = _rig_limit_name(exc.cause)
     except (RigLimitError, EquilibriumError, RoadSimulationError) as exc:
         row["status"] = "failed"
         row["message"] = f"{stage}: {one_line(exc)}"
+        row["failed_stage"] = stage
+        row["limit"] = _rig_limit_name(exc)
+    row["feasibility"] = feasibility(row)
     row["run_time_s"] = time.perf_counter() - t0
     return jsonable(row)
 
 
+
+#: FRF-quality and contraction columns of a row (rpc.frf_quality), None where they could not be had
+QUALITY_COLUMNS = ("coherence_min", "condition_median", "condition_max", "coupling_median", "coupling_max",
+                   "rho_weighted", "rho_max", "predicted_contraction", "model_error", "drift")
+
+
+def _read_profile_road(rd: dict[str, Any]):
+    """The measured profile segment of a ``[[road]]`` with ``profile`` (the file checked against
+    the SHA-256 the study recorded: a worker with another file refuses the point)."""
+    from plant.parameters import file_hash
+
+    from .io.profile import read_profile
+
+    path = _profile_path(rd["profile"])
+    if file_hash(path) != rd["profile_sha256"]:
+        raise StudyError(f"{path}: not the profile the study was made with (SHA-256 differs)")
+    prof = read_profile(path)
+    return prof.segment(prof.start_m + rd["start_m"], prof.start_m + rd["start_m"] + rd["length_m"])
+
+
+def _quality_columns(pt: Any, run: Any, settings: IterationSettings) -> dict[str, Any]:
+    """FRF quality of the identified FRF, the played FRF's contraction prediction, model error and
+    drift (:mod:`rpc.frf_quality`), the drive's distance from the road (worst corner, % of the
+    road's band rms; whole record and 1 s in from the ends)."""
+    from .frf_quality import frf_quality, predict_from_frf
+    from .iteration._settings import response_channels
+
+    chans = response_channels(settings.channels)
+    band = tuple(settings.band)
+    out: dict[str, Any] = dict(frf_quality(pt.identification.frf, band, chans))
+    if run.pairs is not None and len(run.pairs) >= 2:
+        pr = predict_from_frf(run.pairs, pt.identification.frf, chans, settings.gain, band)
+        out.update({k: pr[k] for k in ("rho_weighted", "rho_max", "predicted_contraction", "model_error",
+                                       "drift")})
+    for key, dvr in (("drive_vs_road_pct", run.drive_vs_road), ("drive_vs_road_inner_pct", run.drive_vs_road_inner)):
+        out[key] = None if dvr is None else float(max(dvr["rms_diff_pct"].values()))
+    return out
+
+
+#: words of a drive-limit message (rpc.iteration's check_drive) -> the limit's name
+_DRIVE_LIMITS = (("plate velocity", "valve flow (plate velocity)"), ("position", "stroke"),
+                 ("command velocity", "command velocity"), ("command acceleration", "command acceleration"),
+                 ("current", "valve current"), ("force", "actuator force"))
+
+
+def drive_limit_name(message: str) -> str | None:
+    """Which physical limit a stopped iteration's message names (first one), or None."""
+    low = (message or "").lower()
+    hits = [(low.find(w), name) for w, name in _DRIVE_LIMITS if w in low]
+    return min(hits)[1] if hits else ("drive limit" if low else None)
+
+
+def _rig_limit_name(exc: BaseException | None) -> str | None:
+    """The envelope a failed run left (innerloop.RigLimitError's kind: cavitation, pressure, ...)."""
+    from innerloop import RigLimitError
+
+    while exc is not None and not isinstance(exc, RigLimitError):
+        exc = getattr(exc, "cause", None) or exc.__cause__
+    if exc is None:
+        return None
+    return exc.kind or "rig envelope"
+
+
+def feasibility(row: dict[str, Any]) -> str:
+    """One word for a row: ``converged`` (2 % reached), ``slow`` (ran, 2 % not reached within
+    max_iter), ``limit: <name>`` (the iteration stopped before a drive over a physical limit),
+    ``unstable: <stage>`` (the rig left its envelope: on the road, in the identification or the
+    iteration)."""
+    if row["status"] == "ok":
+        return "converged" if row.get("iterations_to_2pct") is not None else "slow"
+    if row["status"] == "stopped":
+        return f"limit: {row.get('limit') or 'drive limit'}"
+    stage = row.get("failed_stage") or "rig"
+    return f"unstable: {stage}"
+
 # -- the results table ----------------------------------------------------------------------
 _COLUMNS = ("tracking_error_max_mm", "distortion_db_max", "iterations_to_5pct", "iterations_to_2pct",
-            "contraction", "floor_pct", "final_error_pct", "run_time_s")
+            "contraction", "floor_pct", "final_error_pct", "run_time_s", "first_error_pct", *QUALITY_COLUMNS,
+            "drive_vs_road_pct", "drive_vs_road_inner_pct")
 
 
 def read_results(path: str | os.PathLike) -> dict[str, dict[str, Any]]:

@@ -235,7 +235,7 @@ def test_cli_runs_on_an_existing_scheduler_and_resumes(client, one_by_one, tmp_p
 
     spec_file = tmp_path / "tiny.toml"
     spec_file.write_text(
-        '[study]\nmax_iter = 3\nroad_length = "100m"\nident_realisations = 2\nident_period_s = 2.0\n'
+        '[study]\nrig = "ideal"\nmax_iter = 3\nroad_length = "100m"\nident_realisations = 2\nident_period_s = 2.0\n'
         '[[controller]]\ntype = "pid"\n[[controller]]\ntype = "nlc"\npoles = [-400.0, -1000.0]\n'
         '[[mismatch]]\n[[mismatch]]\nnlc_model = { bulk_modulus = 0.8 }\n')
     out = tmp_path / "out"
