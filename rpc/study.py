@@ -730,7 +730,14 @@ class StudyResult:
                         "points": len(self.spec.points), "executed": len(self.executed),
                         "skipped": len(self.skipped), "lost": self.lost, "complete": self.complete,
                         "results_file": self.results_file, "report": report,
-                        "wall_time_s": self.wall_time_s, "rows": self.rows, **self.meta})
+                        "wall_time_s": self.wall_time_s, "findings": self.findings(), "rows": self.rows,
+                        **self.meta})
+
+    def findings(self) -> list[dict[str, Any]]:
+        """The findings the rows allow (:func:`rpc._study_findings.findings`)."""
+        from ._study_findings import findings
+
+        return findings(self.rows)
 
 
 def warm_kernels() -> None:
