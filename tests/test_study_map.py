@@ -1,0 +1,135 @@
+"""The map study's axes and outputs (issue 16): blocks, specimen nonlinearity, measured profiles,
+imperfection levels, pole scales, the new per-point columns and the findings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plant.imperfections import default_imperfections
+from rpc._study_findings import drives, findings, pairs
+from rpc._study_levels import HIGH, apply_levels
+from rpc.study import StudyError, build_rig, load_study, parse_study, run_point
+
+BASE = {"study": {"max_iter": 3, "road_length": "100m", "ident_realisations": 2, "ident_period_s": 2.0}}
+
+
+def test_shipped_map_study_has_200_points_and_every_axis():
+    sp = load_study("data/studies/inner_outer.toml")
+    assert len(sp.points) >= 200
+    assert sp.name == "inner_outer"                 # not a loop variable's value
+    vehicles = {tuple(sorted(p["vehicle"].items())) for p in sp.points}
+    assert len(vehicles) >= 6
+    assert any(p["road"].get("profile") for p in sp.points)
+    assert {p["speed_label"] for p in sp.points} >= {"20mph", "70mph"}
+    levels = {lv for p in sp.points for lv in (p.get("imperfections") or {}).values()}
+    assert levels == {"zero", "high"}
+    assert len(set(sp.keys)) == len(sp.points)
+
+
+def test_blocks_union_and_shared_points_run_once():
+    raw = dict(BASE, controller=[{"type": "pid"}], block=[
+        {"name": "a", "speeds": ["40mph", "55mph"]},
+        {"name": "b", "vehicle": [{}, {"damper_nonlinearity": 0.0}]}])
+    sp = parse_study(raw)
+    assert len(sp.points) == 3                      # 2 + 2, the 55 mph shipped bus in both
+    shared = [p for p in sp.points if len(p["blocks"]) == 2]
+    assert len(shared) == 1 and shared[0]["blocks"] == ["a", "b"]
+    # the block names do not change a point's key: the same point without blocks has it
+    alone = parse_study(dict(BASE, controller=[{"type": "pid"}]))
+    assert alone.keys[0] == shared[0]["key"]
+
+
+def test_levels_and_nlc_only_levels():
+    raw = dict(BASE, controller=[{"type": "pid"}, {"type": "nlc"}],
+               imperfections=[{}, {"nlc_model": "high"}, {"delay": "high", "nlc_model": "zero"}])
+    sp = parse_study(raw)
+    pid = [p for p in sp.points if p["controller"]["type"] == "pid"]
+    nlc = [p for p in sp.points if p["controller"]["type"] == "nlc"]
+    assert len(nlc) == 3 and len(pid) == 2          # the PID has no model: its levels stripped, once
+    assert [p.get("imperfections") for p in pid] == [None, {"delay": "high"}]
+    imp = default_imperfections()
+    hi = apply_levels(imp, {"delay": "high", "valve": "high", "sensor_noise": "zero", "oil": "high",
+                            "nlc_model": "high"})
+    assert hi.delay_samples == HIGH["delay_samples"] and hi.spool_natural_frequency == 70.0
+    assert hi.noise_scale == 0.0 and hi.warmup_rate == HIGH["warmup_rate"]
+    assert dict(hi.nlc_model_errors)["bulk_modulus"] == pytest.approx(2.5 * dict(imp.nlc_model_errors)["bulk_modulus"])
+    off = apply_levels(imp, {"valve": "zero", "delay": "zero", "oil": "zero", "nlc_model": "zero"})
+    assert not (off.spool or off.delay or off.oil or off.nlc_model)
+    rig = build_rig(next(p for p in nlc if (p.get("imperfections") or {}).get("delay") == "high"))
+    assert rig.imperfections.delay_samples == 3 and rig.nlc_model is None    # nlc_model zero: perfect model
+
+
+@pytest.mark.parametrize("raw, match", [
+    (dict(BASE, controller=[{"type": "pid"}], vehicle=[{"damper_nonlinearity": 3.0}]), "damper nonlinearity=3"),
+    (dict(BASE, controller=[{"type": "pid"}], imperfections=[{"delay": "huge"}]), r"delay = 'huge': choose zero"),
+    (dict(BASE, controller=[{"type": "pid"}], imperfections=[{"noise": "high"}]), r"unknown key\(s\) \['noise'\]"),
+    ({"study": dict(BASE["study"], rig="ideal"), "controller": [{"type": "pid"}],
+      "imperfections": [{"delay": "high"}]}, "need rig = \"realistic\""),
+    (dict(BASE, controller=[{"type": "pid"}], road=[{"profile": "no_such_road.txt"}]), "no such profile file"),
+    (dict(BASE, controller=[{"type": "pid"}], road=[{"profile": "sorel_iri_profile_1.txt", "iri": "170in/mi"}]),
+     "not both"),
+    (dict(BASE, controller=[{"type": "pid"}], road=[{"profile": "sorel_iri_profile_1.txt", "start": "500m"}]),
+     "no 100 m from 500 m"),
+    (dict(BASE, controller=[{"type": "nlc", "poles": [-500.0], "pole_scale": [1.0]}]), "not both"),
+    (dict(BASE, controller=[{"type": "pid"}], block=[{"name": "x", "speed": ["40mph"]}]),
+     r"\[block 1\] unknown key\(s\) \['speed'\]"),
+])
+def test_bad_map_axes_refused_with_one_line(raw, match):
+    with pytest.raises(StudyError, match=match):
+        parse_study(raw)
+
+
+def test_profile_road_and_pole_scale_points():
+    raw = dict(BASE, controller=[{"type": "nlc", "pole_scale": [0.5]}],
+               road=[{"profile": "sorel_iri_profile_1.txt", "start": "100m"}])
+    sp = parse_study(raw)
+    p = sp.points[0]
+    from innerloop import rig_controller
+
+    assert p["controller"]["poles"] == [0.5 * x for x in rig_controller("nlc", "realistic").poles]
+    assert p["road"]["profile_sha256"] and 1.0 < p["road"]["iri_m_per_km"] < 10.0
+    row = run_point(p)
+    assert row["status"] == "ok", row["message"]
+    for k in ("coherence_min", "condition_median", "coupling_median", "rho_weighted", "predicted_contraction",
+              "model_error", "drive_vs_road_inner_pct", "first_error_pct"):
+        assert row[k] is not None and np.isfinite(row[k]), k
+    assert row["feasibility"] in ("converged", "slow")
+    assert 0 < row["rho_weighted"] < 2
+
+
+def _row(ctrl, d2, first, specimen=(1.0, 1.0), status="ok", **extra):
+    """A synthetic result row (the fields the findings read)."""
+    from innerloop import rig_controller
+
+    c = {"type": "pid", "kp_scale": 1.0, "kdp_scale": 1.0} if ctrl == "pid" else \
+        {"type": "nlc", "poles": list(rig_controller("nlc", "realistic").poles)}
+    veh = {"mass": 1.0, "damping": 1.0}
+    if specimen != (1.0, 1.0):
+        veh.update(damper_nonlinearity=specimen[0], spring_nonlinearity=specimen[1])
+    point = {"controller": c, "vehicle": veh, "road": {"iri_m_per_km": 2.68, "seed": None, "length_m": 100.0},
+             "speed_mps": 24.6, "speed_label": "55mph", "mismatch": {"spool_dynamics": False, "nlc_model": {}},
+             "settings": {"rig": "realistic", "max_iter": 8}}
+    row = {"label": f"{ctrl}, x", "controller": ctrl, "point": point, "status": status,
+           "iterations_to_2pct": d2, "first_error_pct": first, "feasibility": "converged" if d2 else "slow"}
+    row.update(extra)
+    return row
+
+
+def test_findings_follow_the_numbers():
+    """The hypothesis holds for rows where the NLC saves drives only on the linear specimen, and
+    does not hold when the saving is reversed; every number comes from the rows."""
+    rows = [_row("pid", 5, 25.0), _row("nlc", 5, 24.0),
+            _row("pid", 5, 7.8, (0.0, 0.0)), _row("nlc", 2, 0.9, (0.0, 0.0))]
+    assert len(pairs(rows)) == 2 and drives(rows[0]) == 5
+    hyp = next(f for f in findings(rows) if f["statement"].startswith("Hypothesis"))
+    assert hyp["holds"] and "saves 3.00 drives" in hyp["statement"]
+    rows[3]["iterations_to_2pct"] = 6
+    rows[1]["iterations_to_2pct"] = 3
+    hyp = next(f for f in findings(rows) if f["statement"].startswith("Hypothesis"))
+    assert not hyp["holds"] and "does not hold" in hyp["statement"]
+    nvp = next(f for f in findings(rows) if f["statement"].startswith("The NLC needs fewer"))
+    assert nvp["evidence"]["nlc_fewer"] == 1 and nvp["evidence"]["nlc_more"] == 1
+    # a point that ran but never reached 2 % counts as max_iter + 1
+    assert drives(_row("pid", None, 30.0)) == 9
+    assert drives(_row("pid", None, 30.0, status="stopped")) is None
