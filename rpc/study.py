@@ -844,6 +844,7 @@ def run_study(spec: StudySpec, out_dir: str | os.PathLike, *, scheduler: str | N
         meta["workers"] = len(client.scheduler_info().get("workers", {}))
         meta["scheduler"] = scheduler or ("local cluster" if own_cluster is not None else "given client")
         try:
+            meta["toolkit_version"] = check_worker_versions(client)
             executed, lost = _run_on(client, todo, rows, table, spec, retries, say, on_row)
         finally:
             if owns_client:
@@ -853,6 +854,29 @@ def run_study(spec: StudySpec, out_dir: str | os.PathLike, *, scheduler: str | N
     ordered = [rows[p["key"]] for p in spec.points if p["key"] in rows]
     return StudyResult(spec=spec, rows=ordered, executed=executed, skipped=skipped, lost=lost,
                        results_file=str(table), wall_time_s=time.perf_counter() - t0, meta=meta)
+
+
+def _toolkit_version() -> str:
+    from rpc import __version__
+
+    return __version__
+
+
+def check_worker_versions(client: Any) -> str:
+    """Refuse a cluster whose workers run another version of the toolkit than this process (or
+    cannot import it): their points would not be this version's numbers.  Returns the version."""
+    from rpc import __version__
+
+    try:
+        got = client.run(_toolkit_version)
+    except Exception as exc:  # noqa: BLE001 - a worker without the toolkit fails to unpickle the call
+        raise StudyError(f"the Dask workers cannot run the toolkit ({type(exc).__name__}: {one_line(exc)}); "
+                         f"install rpc-toolkit {__version__} on every worker (docs/inner_outer.md)") from None
+    bad = {w: v for w, v in got.items() if v != __version__}
+    if bad:
+        raise StudyError(f"{len(bad)} Dask worker(s) run rpc-toolkit {sorted(set(bad.values()))}, this process "
+                         f"{__version__}: install the same version on every worker (docs/inner_outer.md)")
+    return __version__
 
 
 def _run_on(client, todo, rows, table, spec, retries, say, on_row) -> tuple[list[str], list[str]]:

@@ -133,3 +133,23 @@ def test_findings_follow_the_numbers():
     # a point that ran but never reached 2 % counts as max_iter + 1
     assert drives(_row("pid", None, 30.0)) == 9
     assert drives(_row("pid", None, 30.0, status="stopped")) is None
+
+
+def test_workers_of_another_version_are_refused():
+    from rpc import __version__
+    from rpc.study import check_worker_versions
+
+    class FakeClient:                      # the one method used: Client.run(f) -> {worker: f()}
+        def __init__(self, versions):
+            self.versions = versions
+
+        def run(self, f):
+            if isinstance(self.versions, Exception):
+                raise self.versions
+            return dict(self.versions)
+
+    assert check_worker_versions(FakeClient({"tcp://a": __version__, "tcp://b": __version__})) == __version__
+    with pytest.raises(StudyError, match=r"1 Dask worker\(s\) run rpc-toolkit \['0.0.1'\]"):
+        check_worker_versions(FakeClient({"tcp://a": __version__, "tcp://b": "0.0.1"}))
+    with pytest.raises(StudyError, match="cannot run the toolkit"):
+        check_worker_versions(FakeClient(ModuleNotFoundError("No module named 'rpc'")))
