@@ -95,14 +95,14 @@ def imperfection(r: dict[str, Any]) -> str:
     lv = r["point"].get("imperfections") or {}
     if not lv:
         return "nominal"
-    if len(lv) == 5 and len(set(lv.values())) == 1:
+    if len(lv) >= 4 and len(set(lv.values())) == 1:      # (a PID point has no NLC-model level)
         return f"all {next(iter(lv.values()))}"
     return ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in lv.items())
 
 
 def _pair_tag(r: dict[str, Any]) -> str:
     """Everything of a point but its controller (and the NLC-only model levels)."""
-    p = {k: v for k, v in r["point"].items() if k not in ("controller",)}
+    p = {k: v for k, v in r["point"].items() if k not in ("controller", "blocks")}
     lv = {k: v for k, v in (p.get("imperfections") or {}).items() if k != "nlc_model"}
     p["imperfections"] = lv
     m = dict(p["mismatch"])
@@ -193,8 +193,21 @@ def _nlc_vs_pid(rows):
             + _fmt_list(where) if better else "")
          + f"; the same at {diff.count(0)}; more at {len(worse)}"
          + (f" (by {np.mean([-d for *_, d in worse]):.1f} on average)" if worse else "") + ".")
+    axes = {"specimen": lambda r: specimen_label(specimen(r)), "road": severity,
+            "speed": lambda r: r["point"]["speed_label"], "imperfections": imperfection}
+    by_axis = {}
+    for name, key in axes.items():
+        groups: dict[str, list[int]] = {}
+        for (p, n), d in zip(prs, diff):
+            groups.setdefault(key(n), []).append(d)
+        if len(groups) > 1:
+            by_axis[name] = {k: float(np.mean(v)) for k, v in groups.items()}
+    if by_axis:
+        s = s[:-1] + ". Mean saving by axis (all paired points at that value): " + "; ".join(
+            f"{name}: " + ", ".join(f"{k} {v:+.1f}" for k, v in sorted(g.items(), key=lambda kv: -kv[1]))
+            for name, g in by_axis.items()) + "."
     return {"statement": s, "holds": len(better) > 0,
-            "evidence": {"paired": len(prs), "nlc_fewer": len(better), "same": diff.count(0), "nlc_more": len(worse),
+            "evidence": {"by_axis": by_axis, "paired": len(prs), "nlc_fewer": len(better), "same": diff.count(0), "nlc_more": len(worse),
                          "mean_advantage_drives": float(np.mean(diff)),
                          "points": [{"point": n["label"].split(", ", 1)[1], "pid": drives(p), "nlc": drives(n)}
                                     for p, n in prs]}}
@@ -304,5 +317,5 @@ def _imperfection_effects(rows):
 
 
 def _imp_tag(r: dict[str, Any]) -> str:
-    p = {k: v for k, v in r["point"].items() if k != "imperfections"}
+    p = {k: v for k, v in r["point"].items() if k not in ("imperfections", "blocks")}
     return json.dumps(p, sort_keys=True)

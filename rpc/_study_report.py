@@ -279,7 +279,7 @@ def plot_contraction(rows, ax=None):
                         label=f"±{AGREE_TOL:.0%}")
         ax.set_xlim(lo, hi)
         ax.set_ylim(lo, hi)
-    ax.set_xlabel("predicted contraction: error-weighted ρ(I − β H Ĥ⁺), H from the played pairs")
+    ax.set_xlabel("predicted: error-weighted ρ(I − β H Ĥ⁺), H played")
     ax.set_ylabel("measured contraction per drive")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
@@ -299,9 +299,10 @@ def plot_feasibility(rows, x, y, ax=None, *, title: str = ""):
         cat = (r.get("feasibility") or r["status"]).split(":")[0]
         ax.add_patch(plt.Rectangle((xs.index(xl) - 0.5, ys.index(yl) - 0.5), 1, 1,
                                    color=_FEAS_COLOURS.get(cat, "0.6")))
-        if ":" in (r.get("feasibility") or ""):
-            ax.text(xs.index(xl), ys.index(yl), r["feasibility"].split(": ", 1)[1][:14], ha="center",
-                    va="center", fontsize=5)
+        if ":" in (r.get("feasibility") or ""):        # which limit, or how the rig left its envelope
+            what = r.get("limit") or r["feasibility"].split(": ", 1)[1]
+            ax.text(xs.index(xl), ys.index(yl), what.replace(" (plate velocity)", "")[:20], ha="center",
+                    va="center", fontsize=6)
     ax.set_xlim(-0.5, len(xs) - 0.5)
     ax.set_ylim(-0.5, len(ys) - 0.5)
     ax.set_xticks(range(len(xs)), xs, rotation=30, ha="right", fontsize=7)
@@ -426,9 +427,11 @@ def map_figures(rows, out: Path, stem: str) -> dict[str, Path]:
                 fig.savefig(made["feasibility"], dpi=90)
                 plt.close(fig)
                 if len({_ax_imperfection(r)[1] for r in imp_rows}) > 2:
-                    fig, axes = plt.subplots(1, len(ctrls), figsize=(6.5 * len(ctrls), 4.2), squeeze=False)
+                    fig, axes = plt.subplots(1, len(ctrls), figsize=(5.5 * len(ctrls), 4.2), squeeze=False)
                     for ax, c in zip(axes[0], ctrls):
                         sub = [r for r in imp_rows if r["controller"] == c]
+                        varied = {_ax_case(r)[1] for r in sub if r["point"].get("imperfections")}
+                        sub = [r for r in sub if _ax_case(r)[1] in varied]
                         plot_drives_heatmap(sub, _ax_case, _ax_imperfection, ax,
                                             title=f"{c.upper()}: drives to 2 % over the imperfection levels")
                     fig.tight_layout()
