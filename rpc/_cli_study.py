@@ -83,6 +83,8 @@ def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
                        f"{f(r['distortion_db_max'], '.1f'):>8} {f(r['iterations_to_5pct'], 'd'):>6} "
                        f"{f(r['iterations_to_2pct'], 'd'):>6} {f(r['floor_pct'], '.2f'):>8}"
                        + ("" if r["status"] == "ok" else f"  {r['status']}"))
+        for fd in res.findings():
+            click.echo(f"{'holds' if fd['holds'] else 'does not hold'}: {fd['statement']}")
         click.echo(f"wrote {res.results_file} and {rpath}")
     if res.lost:
         click.echo(f"rpc study: {len(res.lost)} point(s) lost; run the same command again to finish them",

@@ -213,8 +213,7 @@ def plot_drives_heatmap(rows, x, y, ax=None, *, title: str = "", max_iter: int |
     for (xl, yl), r in cells.items():
         d = drives(r)
         Z[ys.index(yl), xs.index(xl)] = np.nan if d is None else d
-    cmap = ListedColormap(plt.get_cmap("viridis_r")(np.linspace(0, 1, top + 1)))
-    cmap.set_bad("0.85")
+    cmap = ListedColormap(plt.get_cmap("viridis_r")(np.linspace(0, 1, top + 1))).with_extremes(bad="0.85")
     ax.imshow(np.ma.masked_invalid(Z), cmap=cmap, norm=BoundaryNorm(np.arange(0.5, top + 2.5), cmap.N),
               aspect="auto", origin="lower")
     for (xl, yl), r in cells.items():

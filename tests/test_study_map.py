@@ -153,3 +153,41 @@ def test_workers_of_another_version_are_refused():
         check_worker_versions(FakeClient({"tcp://a": __version__, "tcp://b": "0.0.1"}))
     with pytest.raises(StudyError, match="cannot run the toolkit"):
         check_worker_versions(FakeClient(ModuleNotFoundError("No module named 'rpc'")))
+
+
+def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
+    """write_report on rows spanning severity x speed and specimen x tuning: the findings (with
+    their numbers) open the report, and the map's figures are written."""
+    from rpc._study_report import write_report
+    from rpc.study import StudyResult, StudySpec
+
+    rows = []
+    for ctrl in ("pid", "nlc"):
+        for iri in (1.0, 2.68):
+            for v, lab in ((15.0, "34mph"), (24.6, "55mph")):
+                for sp in ((1.0, 1.0), (0.0, 0.0)):
+                    d2 = (5 if sp == (1.0, 1.0) else (4 if ctrl == "pid" else 2))
+                    r = _row(ctrl, d2, 25.0 if sp == (1.0, 1.0) else (12.0 if ctrl == "pid" else 2.0), sp,
+                             tracking_error_max_mm=0.5 if ctrl == "pid" else 0.05, distortion_db_max=-10.0 - d2,
+                             coherence_min=0.9 - 0.01 * d2, condition_median=2.0 + d2, coupling_median=0.2,
+                             rho_weighted=0.5 + 0.01 * d2, contraction=0.5 + 0.012 * d2,
+                             contraction_per_iteration=[0.45], floor_pct=1.5, final_error_pct=1.5,
+                             run_time_s=1.0, iterations_to_5pct=d2 - 1, model_error=0.3, drift=0.4)
+                    r["point"]["road"]["iri_m_per_km"] = iri
+                    r["point"]["speed_mps"], r["point"]["speed_label"] = v, lab
+                    r["label"] = f"{ctrl}, {iri} {lab} {sp}"
+                    rows.append(r)
+    spec = StudySpec(name="synthetic", settings={"rig": "realistic", "method": "classic", "gain": 0.5,
+                                                 "max_iter": 8, "floor_tol_pct": 2.0, "band_hz": [0.5, 50.0],
+                                                 "ident_realisations": 2, "ident_period_s": 2.0, "ident_seed": 0},
+                     points=[], source="synthetic")
+    res = StudyResult(spec=spec, rows=rows, executed=[], skipped=[], lost=[], results_file=str(tmp_path / "r.h5"),
+                      wall_time_s=0.0)
+    text = write_report(res, tmp_path).read_text()
+    head = text.split("![", 1)[0]
+    assert "## Findings" in head and "saves 2.00 drives" in head     # linear: 4 - 2; shipped: 5 - 5
+    assert "**holds**: Hypothesis" in head
+    for kind in ("severity", "predictor", "contraction"):
+        assert (tmp_path / f"study_{kind}.png").exists(), kind
+    js = res.to_json()
+    assert [f["statement"] for f in js["findings"]] == [f["statement"] for f in res.findings()]
