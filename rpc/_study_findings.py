@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -309,7 +309,8 @@ def _imperfection_effects(rows):
     costly = [f"{k} {np.mean(v):+.2f}" for k, v in items if np.mean(v) != 0]
     s = ("Against the same point with every imperfection nominal, one imperfection changed changes the drives to "
          "2 % by (mean over the points): " + (", ".join(costly) if costly else "nothing, at every level")
-         + (f"; it makes the point not iterable: " + ", ".join(f"{k} at {v}" for k, v in lost.items()) if lost else "")
+         + ("; it makes the point not iterable: " + ", ".join(f"{k} at {v} point(s)" for k, v in lost.items())
+            if lost else "")
          + ".")
     return {"statement": s, "holds": bool(costly or lost),
             "evidence": {"mean_change": {k: float(np.mean(v)) for k, v in eff.items()},

@@ -7,10 +7,10 @@ Three groups of numbers, each a pure function of arrays:
   direction barely moves the responses, and its inverse amplifies noise there) and the
   off-diagonal coupling per line (``||H - diag H||_F / ||diag H||_F``, median).
 - :func:`pair_frf`: the rig's FRF *along the iteration*: from the drives played and the
-  responses measured (:class:`PlayedPairs`), by least squares on the differences of consecutive
-  pairs, ``dY = H dU``, pooled over blocks of adjacent lines.  The differences give the
-  linearisation around the trajectory the iteration follows (the Jacobian the ILC contraction is
-  about), not the multisine's BLA.
+  responses measured (:class:`PlayedPairs`), ``H = Hhat + D`` with the correction ``D`` fitted
+  by least squares on the differences of consecutive pairs, ``dY - Hhat dU = D dU``, pooled over
+  blocks of adjacent lines.  The differences give the linearisation around the trajectory the
+  iteration follows (the Jacobian the ILC contraction is about), not the multisine's BLA.
 - :func:`contraction_prediction`: iterative-learning-control theory per line: a classic step
   ``e_{k+1} = (I - beta H Hhat^+) e_k``; its spectral radius per line and the one-step error
   ratio it predicts for the error removed over the run (worst channel), next to the rig's
