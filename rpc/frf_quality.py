@@ -28,6 +28,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from plant.errors import InputError
+
 __all__ = ["PlayedPairs", "frf_quality", "pair_frf", "contraction_prediction", "predict_from_frf",
            "LINES_PER_BLOCK"]
 
@@ -122,13 +124,14 @@ def pair_frf(pairs: PlayedPairs, Hhat: np.ndarray, band: tuple[float, float], *,
     resonances) is kept and only a correction smooth over a block is estimated.
 
     Returns the block centre frequencies (n_b,) Hz, ``D`` (o, i, n_b) and the blocks' line
-    indices on the record grid.  Needs at least two pairs (raises ``ValueError`` otherwise)."""
+    indices on the record grid.  Needs at least two pairs (raises :class:`plant.errors.InputError`,
+    a ``ValueError``, otherwise)."""
     if len(pairs) < 2:
-        raise ValueError("an FRF from played pairs needs at least two drives played")
+        raise InputError(f"an FRF from played pairs needs at least two drives played, got {len(pairs)}")
     f, U, Y = _spectra(pairs)
     dU, dY = np.diff(U, axis=0)[diffs], np.diff(Y, axis=0)[diffs]
     if dU.shape[0] == 0:
-        raise ValueError("no drive differences selected")
+        raise InputError(f"no drive differences selected by {diffs} of {len(pairs) - 1}")
     blocks = _blocks(f, band, lines_per_block)
     D = np.zeros((dY.shape[1], dU.shape[1], len(blocks)), complex)
     for b, ix in enumerate(blocks):

@@ -624,9 +624,13 @@ def _quality_columns(pt: Any, run: Any, settings: IterationSettings) -> dict[str
     band = tuple(settings.band)
     out: dict[str, Any] = dict(frf_quality(pt.identification.frf, band, chans))
     if run.pairs is not None and len(run.pairs) >= 2:
-        pr = predict_from_frf(run.pairs, pt.identification.frf, chans, settings.gain, band)
-        out.update({k: pr[k] for k in ("rho_weighted", "rho_max", "predicted_contraction", "model_error",
-                                       "drift")})
+        try:
+            pr = predict_from_frf(run.pairs, pt.identification.frf, chans, settings.gain, band)
+        except ToolkitError as exc:      # the point's counts stand; the prediction is missing
+            out["prediction_note"] = one_line(exc)
+        else:
+            out.update({k: pr[k] for k in ("rho_weighted", "rho_max", "predicted_contraction", "model_error",
+                                           "drift")})
     for key, dvr in (("drive_vs_road_pct", run.drive_vs_road), ("drive_vs_road_inner_pct", run.drive_vs_road_inner)):
         out[key] = None if dvr is None else float(max(dvr["rms_diff_pct"].values()))
     return out
