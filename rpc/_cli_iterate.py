@@ -1,8 +1,10 @@
 """``rpc iterate``: iterate the rig's drives until its responses match a target (issue 6).
 
 A thin command over :func:`rpc.iteration.iterate`.  Exit codes: 0 converged, 4 not converged
-(or stopped at a limit), 1 bad input (one line on stderr, no output file), 2 usage error (click),
-3 the output exists and neither ``--force`` nor ``--resume`` was given.
+(or stopped at a limit, or a drive refused before it played), 6 a drive left an abort level while
+it played (stopped, ramped down to rest; ``--resume`` plays it again), 1 bad input (one line on
+stderr, no output file), 2 usage error (click), 3 the output exists and neither ``--force`` nor
+``--resume`` was given.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ import sys
 import click
 import numpy as np
 
-from ._cli_common import EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, rig_option
+from ._cli_common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, rig_option
+from ._cli_safety import safety_from_options, safety_options
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 
@@ -27,12 +30,10 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
               type=click.Choice(["nlc", "pid"], case_sensitive=False), help="Inner loop of the rig.")
 @click.option("--frf", "frf_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="FRF file from 'rpc identify' (default: identify the rig first, shaped by the target).")
-@click.option("--gain", default=0.5, show_default=True, type=float,
-              help="Iteration gain in (0, 2).  classic: u_next = u + gain * H+ e on every in-band "
-                   "line.  improved: the starting step; it grows x1.5 after every accepted "
-                   "iteration but the first, up to 1.0 (also when the gain is above 1), halves "
-                   "when the error grows, and is scaled per line by the coherence/distortion "
-                   "weight (<= 1).")
+@click.option("--gain", default=None, type=float,
+              help="The classic law's gain in (0, 2), default 0.5: u_next = u + gain * H+ e on "
+                   "every in-band line.  Not for the improved law (it takes full steps on its "
+                   "model of the rig and halves them when the error grows).")
 @click.option("--tol", default="2%", show_default=True,
               help="Converged when every channel's rms error is below this, in % (the % is "
                    "required; 0 < tol < 100).")
@@ -41,7 +42,8 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--band", default="0.5-50Hz", show_default=True, help="Control band, LOW-HIGH in Hz.")
 @click.option("--channels", default=None, help="Comma-separated response channels (default the four spindle_*_acc).")
 @click.option("--method", default="classic", show_default=True, type=click.Choice(["classic", "improved"]),
-              help="Classic RPC law or the improved one (per-line gain, FRF update, back-off).")
+              help="Classic RPC law or the improved one (a model fitted from every played pair, "
+                   "full steps, back-off, the predicted error recorded).")
 @click.option("--resume", is_flag=True, help="Continue the run saved in OUTPUT.")
 @click.option("--external", "external", default=None, type=click.Path(file_okay=False, path_type=str),
               help="Iterate a lab's rig through files in this folder: each call writes the next "
@@ -58,12 +60,14 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--drive", "drive_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Also write the final drive to FILE (RPC III .drv/.rsp, HDF5 .h5 or CSV by "
                    "suffix), its limits and at-rest check in the file's metadata.")
+@safety_options
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
               help="Run file (HDF5 iteration_run), written after every iteration.")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
-                external, rig_name, taper, drive_path, as_json, output, force) -> None:
+                external, rig_name, taper, drive_path, abort_level, abort_factor, abort_servo_error,
+                preplay_factor, abort_ramp, as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from plant.units import parse_band, parse_tolerance
 
@@ -98,12 +102,17 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             _fail(f"{drive_path}: file exists; refusing to overwrite (use --force)", 3)
         if external is not None:
             _fail("--drive is for the simulated rig; the external loop writes DIR/drive_final.drv")
+    if gain is not None and method == "improved":
+        _fail("--gain is the classic law's step; the improved law takes full steps on its model "
+              "and halves them when the error grows (leave --gain out)")
+    gain = 0.5 if gain is None else gain
     taper_s = _parse_seconds(taper, "--taper")
     tol_pct = parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
+    safety = safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_factor, abort_ramp)
     settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
-                                 band=band_hz, channels=chans, taper_s=taper_s)
+                                 band=band_hz, channels=chans, taper_s=taper_s, safety=safety)
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     if frf_path is not None and not os.path.exists(frf_path):
@@ -120,7 +129,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     acquire_output_lock(output)      # a second writer of OUTPUT is refused until this command ends
     if external is not None:
         _iterate_external(tg, settings, frf, external, output, as_json, force)
-    click.echo(f"rpc iterate: {method} law, {controller.lower()}, gain {gain:g}, tol {tol_pct:g} %, "
+    step = f"gain {gain:g}" if method == "classic" else "full model steps"
+    click.echo(f"rpc iterate: {method} law, {controller.lower()}, {step}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, taper {taper_s:g} s, target {tpath}", err=True)
     from innerloop import make_rig
     sim = controller.lower() if rig_name == "ideal" else make_rig(controller.lower(), rig_name)
@@ -153,13 +163,17 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         click.echo(("converged" if res.converged else "NOT converged") + f": {res.message}")
         if res.history:
             h = res.history[-1]
+            pre = h.get("preplay")
             for ch, e in h["error_pct"].items():
                 d = h["damage_ratio"][ch]
                 tr = (h.get("trac") or {}).get(ch)
                 click.echo(f"  {ch:<18} rms error {e:6.2f} %, PSD error {h['psd_error_pct'][ch]:6.2f} %, "
                            f"peak {h['peak_error_pct'][ch]:+6.2f} %, "
                            + ("TRAC n/a, " if tr is None else f"TRAC {tr:.5f}, ")
-                           + f"damage ratio m3/5/8 {d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}")
+                           + f"damage ratio m3/5/8 {d['m3']:.2f}/{d['m5']:.2f}/{d['m8']:.2f}"
+                           + ("" if not pre else f", peak predicted/played/target "
+                              f"{pre['predicted_peak'][ch]:.3g}/{pre['played_peak'][ch]:.3g}/"
+                              f"{pre['target_peak'][ch]:.3g}"))
             win = res.meta.get("error_window_s")
             if win is not None:
                 click.echo(f"  error measured on {win[0]:.3f}-{win[1]:.3f} s of the drive played "
@@ -170,6 +184,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                        f"{'at rest' if c['at_rest'] else 'NOT at rest'} at both ends)")
         if summary["output"] and not res.message.startswith("nothing left to do"):
             click.echo(f"wrote {output}")
+    if res.meta.get("aborted"):
+        sys.exit(EXIT_ABORTED)
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 
 
@@ -201,7 +217,8 @@ def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> N
                             progress=lambda m: click.echo(m, err=True))
     summary = step.summary()
     summary["output"] = output if os.path.exists(output) else None
-    code = {"waiting": EXIT_WAITING, "converged": 0}.get(step.status, EXIT_NOT_CONVERGED)
+    code = {"waiting": EXIT_WAITING, "converged": 0, "aborted": EXIT_ABORTED}.get(step.status,
+                                                                              EXIT_NOT_CONVERGED)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         if step.status == "waiting":

@@ -13,14 +13,17 @@ from ._settings import IterationError
 
 __all__ = ["save_state", "load_state"]
 
-_STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY")
+_STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
+                 "H_op", "grey_g", "U_pairs", "Y_pairs")
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
                target: TimeHistory, drive: TimeHistory | None, resp: TimeHistory | None,
-               extra_meta: dict[str, Any] | None = None) -> None:
+               extra_meta: dict[str, Any] | None = None,
+               extra_signals: dict[str, TimeHistory] | None = None) -> None:
     """Write the run file; ``extra_meta`` (e.g. the external rig's record of files) goes to its
-    metadata beside the state."""
+    metadata beside the state, ``extra_signals`` (e.g. ``drive_aborted``, ``response_aborted``)
+    beside its signals."""
     from ..io import write_run
 
     arrays = {k: state[k] for k in _STATE_ARRAYS if state.get(k) is not None}
@@ -28,16 +31,22 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
     err = np.array([[h["error_pct"].get(n, np.nan) for n in names] for h in history]) if history \
         else np.zeros((0, len(names)))
     arrays["rms_error_pct"] = err
+    if any(h.get("predicted_error_pct") for h in history):
+        # the model's prediction of each drive's error (NaN where it made none)
+        arrays["predicted_error_pct"] = np.array([[(h.get("predicted_error_pct") or {}).get(n, np.nan)
+                                                   for n in names] for h in history])
     signals = {"target": target}
     if drive is not None:
         signals["drive_final"] = drive
     if resp is not None:
         signals["response_final"] = resp
+    signals.update(extra_signals or {})
     meta = {"settings": settings, "history": history,
             "scalars": {k: (None if isinstance(state[k], float) and not math.isfinite(state[k]) else state[k])
-                        for k in ("step", "best_err", "best_iter", "k") if k in state},
+                        for k in ("step", "best_err", "best_iter", "k", "n_record") if k in state},
             "done": state.get("done", False), "message": state.get("message", ""),
-            "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False)}
+            "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False),
+            "aborted": state.get("aborted")}
     if extra_meta:
         meta.update(extra_meta)
     write_run(path, arrays=arrays, signals=signals, meta=meta, force=True)
@@ -53,7 +62,7 @@ def load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory 
     st: dict[str, Any] = {k: None for k in _STATE_ARRAYS}
     st.update({k: np.asarray(v) for k, v in run.arrays.items() if k in _STATE_ARRAYS})
     st.update(run.meta.get("scalars", {}))
-    for k in ("done", "message", "limits_ok", "converged"):
+    for k in ("done", "message", "limits_ok", "converged", "aborted"):
         st[k] = run.meta.get(k)
     return (st, run.meta.get("settings", {}), list(run.meta.get("history", [])),
             run.signals.get("drive_final"), run.signals.get("response_final"))
