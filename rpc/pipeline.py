@@ -280,9 +280,11 @@ def _recording_simulator(rig: Any, settings: "IterationSettings"):
     simulate, rig_obj = rig_simulator(rig, chans)
     pairs = PlayedPairs()
 
-    def recording(drive):
-        out = simulate(drive)
+    def recording(drive, **kwargs):       # abort= goes to the rig, as without the recording
+        out = simulate(drive, **kwargs)
         pairs.add(drive.data, out.data, drive.fs)
         return out
+
+    recording.checks_abort = True         # iterate() then runs it as its own rig simulator
 
     return recording, pairs, rig_obj

@@ -191,3 +191,24 @@ def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
         assert (tmp_path / f"study_{kind}.png").exists(), kind
     js = res.to_json()
     assert [f["statement"] for f in js["findings"]] == [f["statement"] for f in res.findings()]
+
+
+def test_keeping_the_played_pairs_changes_no_number():
+    """rpc.pipeline.run_point(keep_pairs=True) plays through a recording wrapper of the rig: the
+    iteration's history is the same, bit for bit, as without it (abort levels checked alike)."""
+    from rpc.iteration import IterationSettings
+    from rpc.pipeline import run_point as run_pipeline
+    from rpc.targets import make_road_target
+
+    p = parse_study(dict(BASE, controller=[{"type": "pid"}])).points[0]
+    histories = []
+    for keep in (False, True):
+        rig = build_rig(p)
+        target = make_road_target(speed_mps=p["speed_mps"], iri_m_per_km=p["road"]["iri_m_per_km"],
+                                  length_m=p["road"]["length_m"], bus=rig.bus)
+        pt = run_pipeline(target, rig, IterationSettings(max_iter=3, tol_pct=0.5),
+                          identification={"duration": 2.0, "n_realisations": 2}, keep_pairs=keep)
+        histories.append([h["max_error_pct"] for h in pt.runs[0].result.history])
+        assert (pt.runs[0].pairs is not None) == keep
+    assert histories[0] == histories[1]
+    assert len(pt.runs[0].pairs) == len(histories[1])

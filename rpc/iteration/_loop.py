@@ -72,7 +72,9 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     state_path : HDF5 run file written atomically after every iteration; ``resume=True`` continues
         from it (identical results to an uninterrupted run).
     simulate : callable drive TimeHistory (4, n) -> responses TimeHistory (names include
-        ``channels``); default the rig.  ``meta['max_current_a']`` is checked if present.
+        ``channels``); default the rig.  ``meta['max_current_a']`` is checked if present.  A
+        callable with ``checks_abort = True`` takes ``abort=`` and has the rig check the abort
+        levels as the default does (a wrapper of :func:`rig_simulator`'s callable).
     half_stroke, rated_current : the actuator's half stroke (m) and rated valve current (A) for
         the limits: the rig's by default; required with a custom ``simulate`` unless
         ``controller`` is a ``Rig``.
@@ -110,7 +112,9 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     band = cfg.band
 
     rig = rig_obj
-    own_rig = simulate is None            # the rig checks the abort levels itself, sample by sample
+    # the rig checks the abort levels itself, sample by sample: the default simulate, or a wrapper
+    # of it that says it forwards ``abort=`` to the rig (``simulate.checks_abort = True``)
+    own_rig = simulate is None or bool(getattr(simulate, "checks_abort", False))
     if simulate is None:
         simulate, rig = rig_simulator(rig_obj if rig_obj is not None else controller, chans)
     if rig is not None:
