@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["findings", "drives", "iterable", "specimen", "inner_variant", "severity", "imperfection",
+__all__ = ["findings", "feasibility", "drive_limit_name", "drives", "iterable", "specimen", "inner_variant", "severity", "imperfection",
            "is_default_inner", "PREDICTORS", "AGREE_TOL"]
 
 #: measures of FRF quality and of the rig along the iteration that may predict the drives; the
@@ -29,6 +29,33 @@ PREDICTORS = {"coherence_min": "lowest multiple coherence", "distortion_db_max":
 FRF_MEASURES = ("coherence_min", "distortion_db_max", "condition_median", "coupling_median")
 AGREE_TOL = 0.2        # predicted and measured contraction "agree" within 20 % of the measured one
 
+
+#: words of a drive-limit message (rpc.iteration's check_drive) -> the limit's name
+_DRIVE_LIMITS = (("predicted response", "pre-play: predicted response"), ("abort at", "abort level"),
+                 ("plate velocity", "valve flow (plate velocity)"), ("position", "stroke"),
+                 ("command velocity", "command velocity"), ("command acceleration", "command acceleration"),
+                 ("current", "valve current"), ("force", "actuator force"))
+
+
+def drive_limit_name(message: str) -> str | None:
+    """Which physical limit a stopped iteration's message names (first one), or None."""
+    low = (message or "").lower()
+    hits = [(low.find(w), name) for w, name in _DRIVE_LIMITS if w in low]
+    return min(hits)[1] if hits else ("drive limit" if low else None)
+
+
+
+def feasibility(row: dict[str, Any]) -> str:
+    """One word for a row: ``converged`` (2 % reached), ``slow`` (ran, 2 % not reached within
+    max_iter), ``limit: <name>`` (the iteration stopped before a drive over a physical limit),
+    ``unstable: <stage>`` (the rig left its envelope: on the road, in the identification or the
+    iteration)."""
+    if row["status"] == "ok":
+        return "converged" if row.get("iterations_to_2pct") is not None else "slow"
+    if row["status"] == "stopped":
+        return f"limit: {drive_limit_name(row.get('message', '')) or row.get('limit') or 'drive limit'}"
+    stage = row.get("failed_stage") or "rig"
+    return f"unstable: {stage}"
 
 # -- how a row sits on the axes ------------------------------------------------------------------
 def iterable(r: dict[str, Any]) -> bool:
@@ -221,11 +248,11 @@ def _not_iterable(rows):
     only = {c: [r for r in rows if r["controller"] == c and not iterable(r)] for c in ("pid", "nlc")}
     cats: dict[str, dict[str, int]] = {}
     for r in rows:
-        cats.setdefault(r["controller"], {}).setdefault(r.get("feasibility") or r["status"], 0)
-        cats[r["controller"]][r.get("feasibility") or r["status"]] += 1
+        cats.setdefault(r["controller"], {}).setdefault(feasibility(r), 0)
+        cats[r["controller"]][feasibility(r)] += 1
     s = (f"Neither inner loop can be iterated at {len(neither)} of {len(prs)} paired points"
-         + (": " + _fmt_list([f"{p['label'].split(', ', 1)[1]} (PID {p.get('feasibility')}, "
-                              f"NLC {n.get('feasibility')})" for p, n in neither]) if neither else "")
+         + (": " + _fmt_list([f"{p['label'].split(', ', 1)[1]} (PID {feasibility(p)}, "
+                              f"NLC {feasibility(n)})" for p, n in neither]) if neither else "")
          + f". Over all {len(rows)} points, not iterable: PID + dp {len(only['pid'])}, NLC {len(only['nlc'])}"
          + "; by what stopped them: " + "; ".join(
              f"{c.upper()} " + ", ".join(f"{k} {v}" for k, v in sorted(d.items())) for c, d in sorted(cats.items()))

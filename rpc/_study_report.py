@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ._study_findings import feasibility
 from .study import StudyResult
 
 __all__ = ["write_report", "plot_iterations_vs_tracking", "plot_floor_vs_distortion", "plot_drives_heatmap",
@@ -163,7 +164,7 @@ def write_report(res: StudyResult, out_dir: str | Path, *, command: str = "rpc s
                      f"{_fmt(r.get('coherence_min'), '.3f')} | {_fmt(r.get('condition_median'), '.2f')} | "
                      f"{_fmt(r.get('coupling_median'), '.2f')} | {_fmt(r.get('rho_weighted'), '.3f')} | "
                      f"{_fmt(r.get('model_error'), '.2f')} | {_fmt(r.get('drift'), '.2f')} | "
-                     f"{_fmt(r.get('drive_vs_road_inner_pct'), '.1f')} | {r.get('feasibility') or '–'} |")
+                     f"{_fmt(r.get('drive_vs_road_inner_pct'), '.1f')} | {feasibility(r) if 'point' in r else '–'} |")
     failed = [r for r in rows if r["status"] != "ok"]
     if failed:
         lines += ["", "Points that failed or stopped:", ""]
@@ -295,11 +296,12 @@ def plot_feasibility(rows, x, y, ax=None, *, title: str = ""):
         _, ax = plt.subplots()
     cells, xs, ys = _grid(rows, x, y)
     for (xl, yl), r in cells.items():
-        cat = (r.get("feasibility") or r["status"]).split(":")[0]
+        feas = feasibility(r)
+        cat = feas.split(":")[0]
         ax.add_patch(plt.Rectangle((xs.index(xl) - 0.5, ys.index(yl) - 0.5), 1, 1,
                                    color=_FEAS_COLOURS.get(cat, "0.6")))
-        if ":" in (r.get("feasibility") or ""):        # which limit, or how the rig left its envelope
-            what = r.get("limit") or r["feasibility"].split(": ", 1)[1]
+        if ":" in feas:                                # which limit, or how the rig left its envelope
+            what = feas.split(": ", 1)[1] if r["status"] == "stopped" else (r.get("limit") or feas.split(": ", 1)[1])
             ax.text(xs.index(xl), ys.index(yl), what.replace(" (plate velocity)", "")[:20], ha="center",
                     va="center", fontsize=6)
     ax.set_xlim(-0.5, len(xs) - 0.5)

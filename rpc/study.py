@@ -41,6 +41,7 @@ from plant.units import IN_PER_MILE_PER_M_PER_KM
 from .iteration import IterationError, IterationSettings
 
 from ._json import jsonable
+from ._study_findings import drive_limit_name, feasibility
 from plant.errors import ToolkitError, one_line
 
 __all__ = ["StudyError", "StudySpec", "StudyResult", "load_study", "parse_study", "run_point",
@@ -636,19 +637,6 @@ def _quality_columns(pt: Any, run: Any, settings: IterationSettings) -> dict[str
     return out
 
 
-#: words of a drive-limit message (rpc.iteration's check_drive) -> the limit's name
-_DRIVE_LIMITS = (("plate velocity", "valve flow (plate velocity)"), ("position", "stroke"),
-                 ("command velocity", "command velocity"), ("command acceleration", "command acceleration"),
-                 ("current", "valve current"), ("force", "actuator force"))
-
-
-def drive_limit_name(message: str) -> str | None:
-    """Which physical limit a stopped iteration's message names (first one), or None."""
-    low = (message or "").lower()
-    hits = [(low.find(w), name) for w, name in _DRIVE_LIMITS if w in low]
-    return min(hits)[1] if hits else ("drive limit" if low else None)
-
-
 def _rig_limit_name(exc: BaseException | None) -> str | None:
     """The envelope a failed run left (innerloop.RigLimitError's kind: cavitation, pressure, ...)."""
     from innerloop import RigLimitError
@@ -659,18 +647,6 @@ def _rig_limit_name(exc: BaseException | None) -> str | None:
         return None
     return exc.kind or "rig envelope"
 
-
-def feasibility(row: dict[str, Any]) -> str:
-    """One word for a row: ``converged`` (2 % reached), ``slow`` (ran, 2 % not reached within
-    max_iter), ``limit: <name>`` (the iteration stopped before a drive over a physical limit),
-    ``unstable: <stage>`` (the rig left its envelope: on the road, in the identification or the
-    iteration)."""
-    if row["status"] == "ok":
-        return "converged" if row.get("iterations_to_2pct") is not None else "slow"
-    if row["status"] == "stopped":
-        return f"limit: {row.get('limit') or 'drive limit'}"
-    stage = row.get("failed_stage") or "rig"
-    return f"unstable: {stage}"
 
 # -- the results table ----------------------------------------------------------------------
 _COLUMNS = ("tracking_error_max_mm", "distortion_db_max", "iterations_to_5pct", "iterations_to_2pct",
