@@ -75,11 +75,13 @@ class QuantityError(ToolkitError, ValueError):
     """A quantity written as text (speed, length, IRI, band, percentage) cannot be read."""
 
 
-def _parse(text: object, units: dict[str, float], what: str) -> float:
+def _parse(text: object, units: dict[str, float], what: str, pattern: re.Pattern = _PATTERN) -> float:
+    """A positive, finite SI value from ``text`` (a number and one of ``units``, lower case with
+    spaces removed -> factor); ``pattern`` reads the number and the unit text."""
     if not isinstance(text, str):
         raise QuantityError(f"{what} must be text with a unit, got {text!r} "
                          f"(accepted units: {', '.join(units)})")
-    m = _PATTERN.match(text)
+    m = pattern.match(text)
     if m is None:
         raise QuantityError(f"cannot read {what} {text!r}: expected a number followed by a unit "
                          f"(accepted units: {', '.join(units)})")
@@ -270,17 +272,4 @@ def parse_level(text: str, unit: str, what: str = "level") -> float:
     units = LEVEL_UNITS.get(unit)
     if units is None:
         raise QuantityError(f"no units known for a {what} in {unit!r}")
-    m = _LEVEL_PATTERN.match(text) if isinstance(text, str) else None
-    if m is None:
-        raise QuantityError(f"cannot read {what} {text!r}: expected a number followed by a unit "
-                            f"(accepted units: {', '.join(units)})")
-    name = m.group(2).replace(" ", "").lower()
-    if not name:
-        raise QuantityError(f"{what} {text!r} has no unit (accepted units: {', '.join(units)})")
-    if name not in units:
-        raise QuantityError(f"{what} {text!r}: unknown unit {m.group(2).strip()!r} "
-                            f"(accepted units: {', '.join(units)})")
-    si = float(m.group(1)) * units[name]
-    if not math.isfinite(si) or si <= 0.0:
-        raise QuantityError(f"{what} {text!r} must be positive and finite")
-    return si
+    return _parse(text, units, what, _LEVEL_PATTERN)

@@ -98,11 +98,17 @@ def check_memory(needed_bytes: float, what: str, hint: str = "") -> None:
                      f"the {format_bytes(avail)} this machine has available{tail}")
 
 
+def _finite_seconds(seconds: float, what: str, noun: str = "the simulated time") -> float:
+    """``seconds`` as a float, or :class:`InputError` naming ``what`` when it is NaN or infinite."""
+    s = float(seconds)
+    if not (s == s) or s == float("inf"):
+        raise InputError(f"{what}: {noun} {s} s is not finite")
+    return s
+
+
 def check_sim_seconds(sim_seconds: float, what: str, hint: str = "", factor: float = 1.0) -> None:
     """:func:`check_memory` for a run simulating ``sim_seconds`` at the rig's 5 kHz."""
-    s = float(sim_seconds)
-    if not (s == s) or s == float("inf"):
-        raise InputError(f"{what}: the simulated time {s} s is not finite")
+    s = _finite_seconds(sim_seconds, what)
     check_memory(simulation_bytes(s, factor),
                  f"{what} ({s:.6g} s simulated at {SIM_RATE_HZ / 1e3:g} kHz)", hint)
 
@@ -114,9 +120,7 @@ def road_target_bytes(sim_seconds: float) -> float:
 
 def check_road_target_seconds(sim_seconds: float, what: str, hint: str = "") -> None:
     """:func:`check_memory` for making a road target of ``sim_seconds`` (:func:`road_target_bytes`)."""
-    s = float(sim_seconds)
-    if not (s == s) or s == float("inf"):
-        raise InputError(f"{what}: the simulated time {s} s is not finite")
+    s = _finite_seconds(sim_seconds, what)
     check_memory(road_target_bytes(s), f"{what} ({s:.6g} s simulated in segments)", hint)
 
 
@@ -127,9 +131,7 @@ def iteration_bytes(seconds: float) -> float:
 
 def check_iteration_seconds(seconds: float, what: str, hint: str = "") -> None:
     """:func:`check_memory` for iterating a target of ``seconds`` (:func:`iteration_bytes`)."""
-    s = float(seconds)
-    if not (s == s) or s == float("inf"):
-        raise InputError(f"{what}: the target's length {s} s is not finite")
+    s = _finite_seconds(seconds, what, "the target's length")
     check_memory(iteration_bytes(s), f"{what} (drives played in segments)", hint)
 
 
