@@ -35,13 +35,16 @@ if TYPE_CHECKING:
 __all__ = ["RigIdentification", "ExcitationPlan", "identify_rig", "identify_from_records", "plan_excitation",
            "check_drive_limits", "rest_check", "write_identification", "linearity_table",
            "format_linearity_table", "parse_band", "DEFAULT_BAND", "DEFAULT_LEVEL_RMS",
-           "STROKE_MARGIN", "VELOCITY_LIMIT", "CURRENT_MARGIN"]
+           "STROKE_MARGIN", "VELOCITY_LIMIT", "CURRENT_MARGIN", "HF_EMPHASIS"]
 
 DEFAULT_BAND = (0.5, 50.0)
 DEFAULT_FS = 1024.0
 DEFAULT_LEVEL_RMS = 2e-3          # m per drive, in band, when there is no target
 DEFAULT_RANDOM_DURATION = 60.0    # s
 DEFAULT_PERIOD = 4.0              # s, one multisine period (0.25 Hz resolution)
+#: a target-shaped excitation's amplitude x (f / f0)^slope above f0 (see :func:`plan_excitation`)
+HF_EMPHASIS = (20.0, 1.5)         # (f0 Hz, slope)
+EMPHASIS_SCALE_TOLERANCE = 0.98   # the emphasis may cost this much of the drive's level, no more
 STROKE_MARGIN = default_rig_settings().drive_limits.stroke_fraction   # data/rig.toml [drive_limits]
 VELOCITY_LIMIT = default_rig_settings().drive_limits.identification_velocity   # m/s, same place
 PLATE_VELOCITY_MARGIN = default_rig_settings().drive_limits.velocity_margin   # x deliverable velocity
@@ -69,7 +72,8 @@ class ExcitationPlan:
 
 def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
                     target: "str | Path | TimeHistory | Target | None" = None,
-                    fs: float = DEFAULT_FS) -> ExcitationPlan:
+                    fs: float = DEFAULT_FS,
+                    hf_emphasis: tuple[float, float] | None = HF_EMPHASIS) -> ExcitationPlan:
     """Spectrum and level of the identification drive.
 
     Without a target: pink (PSD ~ 1/f, like a road's displacement at a steady speed, which falls
@@ -78,6 +82,14 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
     load plates must move roughly as the road does).  Its per-channel PSD (Welch, 4 s Hann
     segments, 0.25 Hz lines) in the band, smoothed over 1/3-octave bands, sets the spectrum, and
     its rms in the band (brick-wall band of the record's FFT, free of leakage) sets the level.  A numeric ``level`` overrides the rms of either.
+
+    ``hf_emphasis = (f0, slope)`` (default :data:`HF_EMPHASIS`, 20 Hz and 1.5; None: none)
+    multiplies the target-shaped amplitude by ``(f / f0)^slope`` above ``f0`` (x4 at 50 Hz).  A
+    road's displacement falls so fast with frequency that, at the band's top, the specimen's
+    distortion (made by the large low-frequency motion) swamps the linear response to the
+    shaped drive: on the measured profile at 35 mph the multiple coherence fell to 0.08-0.4 at
+    40-50 Hz and the iteration stalled there.  The emphasis adds a few percent of the drive's
+    power, as displacement almost nothing, and the rms is still the road's.
     ``target`` is a target file, a :class:`~rpc.targets.Target` read from one, or its wheel
     inputs themselves (a 4-channel TimeHistory, m).
     """
@@ -132,9 +144,13 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
             amp[k] = np.sqrt(np.mean(psd[:, m], axis=1))
         if not np.all(rms > 0):
             raise IdentificationError(f"{target}: /wheel_inputs has no power in {f_lo:g}-{f_hi:g} Hz")
-        spectrum = np.column_stack([grid, amp])
         source = (f"{name}: wheel_inputs PSD shape (1/3-octave smoothed) and "
                   f"in-band rms")
+        if hf_emphasis is not None:
+            f0, slope = (float(v) for v in hf_emphasis)
+            amp = amp * np.maximum(1.0, grid[:, None] / f0) ** slope
+            source += f", x(f/{f0:g} Hz)^{slope:g} above {f0:g} Hz"
+        spectrum = np.column_stack([grid, amp])
     if level != "auto":
         lv = float(level)
         if not (math.isfinite(lv) and lv > 0):
@@ -166,6 +182,32 @@ def _make_excitation(kind: str, plan: ExcitationPlan, band, fs, seed, *, duratio
                          n_realisations=n_realisations, n_periods=n_periods, n_transient=n_transient,
                          fade=0.5, seed=seed)
     raise IdentificationError(f"unknown excitation {kind!r}; choose 'random' or 'multisine'")
+
+
+def _emphasised_within_limits(build, shaped: bool):
+    """``build(emphasis) -> (plan, excitation, limits)`` with the steepest high-frequency
+    emphasis of ``HF_EMPHASIS``'s slope, 1.0 and 0.5 (or none) whose drive needs no more
+    scaling to respect the limits (:func:`check_drive_limits`) than the drive without emphasis,
+    within ``EMPHASIS_SCALE_TOLERANCE``: the emphasis raises the drive's peak velocity, and on a
+    rough road (the identification's drive already scaled down) it would otherwise lower the
+    level at which the rig is identified (IRI 450 in/mi: to 0.31 of the road's, against 0.56
+    without; the FRF is then too far from the test's operating point and the first drive
+    overshoots).  ``shaped`` False (no target: pink): no emphasis."""
+    if not shaped or HF_EMPHASIS is None:
+        return build(None)
+    first = build(HF_EMPHASIS)
+    if first[2]["scale"] >= 1.0:
+        return first
+    plain = build(None)
+    need = EMPHASIS_SCALE_TOLERANCE * plain[2]["scale"]
+    if first[2]["scale"] >= need:
+        return first
+    for slope in (1.0, 0.5):
+        if slope < HF_EMPHASIS[1]:
+            cand = build((HF_EMPHASIS[0], slope))
+            if cand[2]["scale"] >= need:
+                return cand
+    return plain
 
 
 def check_drive_limits(drive: TimeHistory, half_stroke: float,
@@ -361,16 +403,22 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
         rig = Rig(ctrl)
     act = rig.actuator
 
-    plan = plan_excitation(band, level, target=target, fs=fs)
-    say(f"excitation: {excitation}, {plan.source}")
-    ex = _make_excitation(excitation, plan, band, fs, seed, duration=duration if excitation == "random" else None,
-                          period=duration if excitation == "multisine" else None,
-                          n_realisations=n_realisations, n_periods=n_periods, n_transient=n_transient)
     vmax = rig.deliverable_velocity()
+
+    def build(emphasis: tuple[float, float] | None):
+        plan = plan_excitation(band, level, target=target, fs=fs, hf_emphasis=emphasis)
+        ex = _make_excitation(excitation, plan, band, fs, seed,
+                              duration=duration if excitation == "random" else None,
+                              period=duration if excitation == "multisine" else None,
+                              n_realisations=n_realisations, n_periods=n_periods,
+                              n_transient=n_transient)
+        return plan, ex, check_drive_limits(ex.signal, act.half_stroke, vmax)
+
+    plan, ex, limits = _emphasised_within_limits(build, target is not None)
+    say(f"excitation: {excitation}, {plan.source}")
     from innerloop.rig import rated_force
 
     f_rated = rated_force(act) * FORCE_FRACTION
-    limits = check_drive_limits(ex.signal, act.half_stroke, vmax)
     scale = limits["scale"]
     history: list[dict[str, Any]] = []
     if scale < 1.0:

@@ -239,3 +239,30 @@ def test_cli_both_controllers_side_by_side(tmp_path):
                                      "--realisations", "2", "--level", "0.0005", "--no-plots",
                                      "--force", "-o", str(out)])
     assert text.exit_code == 0 and "how linear does the rig look" in text.stdout
+
+
+def test_the_emphasis_never_costs_the_identification_its_level():
+    """The steepest emphasis whose drive needs no more scaling than the plain one (within 2 %):
+    a rough road whose plain drive is already scaled down gets a milder emphasis or none."""
+    from rpc.identify import HF_EMPHASIS, _emphasised_within_limits
+
+    def builder(scales):
+        tried = []
+
+        def build(emphasis):
+            slope = 0.0 if emphasis is None else emphasis[1]
+            tried.append(slope)
+            return ("plan", slope), "ex", {"scale": scales[slope]}
+        return build, tried
+
+    assert HF_EMPHASIS[1] == 1.5
+    cases = [({0.0: 1.0, 0.5: 1.0, 1.0: 1.0, 1.5: 1.0}, 1.5),      # within the limits: the full one
+             ({0.0: 1.0, 0.5: 1.0, 1.0: 1.0, 1.5: 0.83}, 1.0),     # the default road at 55 mph
+             ({0.0: 0.84, 0.5: 0.72, 1.0: 0.59, 1.5: 0.47}, 0.0),  # IRI 300: none
+             ({0.0: 0.60, 0.5: 0.59, 1.0: 0.50, 1.5: 0.40}, 0.5)]
+    for scales, want in cases:
+        build, tried = builder(scales)
+        (_, slope), _, _ = _emphasised_within_limits(build, True)
+        assert slope == want, (scales, tried)
+    build, tried = builder({0.0: 0.5, 1.5: 0.1})
+    assert _emphasised_within_limits(build, False)[0][1] == 0.0 and tried == [0.0]   # pink: none

@@ -55,7 +55,7 @@ def test_grey_box_fit_recovers_a_known_rig():
     from rpc.iteration._opmodel import fit_grey_box
 
     grid, H0, c_true, g_true, rig, U = _grey_case()
-    c, g = fit_grey_box(H0, U[None], rig(U)[None], grid)
+    c, g = fit_grey_box(H0, grid.cut(U)[None], grid.cut(rig(U))[None], grid)
     inner = np.flatnonzero(grid.band_lines)[10:-10]       # not the pooled window's halved ends
     # shrinkage towards c = 1, g = 0 by 1 % of the band's mean pooled energy: c within 5 %;
     # g within 10 % on the lines where the even term has energy (|v| falls as 1/f: 20-60 Hz)
@@ -72,7 +72,7 @@ def test_newton_step_on_the_model_reaches_a_target_the_linear_step_misses():
     grid, H0, c_true, g_true, rig, U = _grey_case(1)
     U0 = U
     Y0 = rig(U0)
-    c, g = fit_grey_box(H0, U0[None], Y0[None], grid)
+    c, g = fit_grey_box(H0, grid.cut(U0)[None], grid.cut(Y0)[None], grid)
     H = H0 * c[:, None, :]
     Hinv = tikhonov_inverse(H, 1e-6, np.ones(3))
     Yt = rig(1.3 * U0)                                     # a target the rig can make
@@ -210,3 +210,61 @@ def test_improved_beats_classic_on_the_nonlinear_rig(short_case):
     # first drive's measured error (what an unchanged drive would give)
     h = i.history
     assert max(h[1]["predicted_error_pct"].values()) < h[0]["max_error_pct"]
+
+
+def test_local_mean_window_follows_the_frequency():
+    from rpc.iteration._lines import local_mean
+
+    f = np.arange(0.0, 50.25, 0.25)
+    x = np.arange(f.size, dtype=float)
+    m = local_mean(f, x, 0.03)
+    k40 = int(np.searchsorted(f, 40.0))                 # +-1.2 Hz: 4 lines each side
+    assert m[k40] == pytest.approx(x[k40 - 4:k40 + 5].mean())
+    k5 = int(np.searchsorted(f, 5.0))                   # +-0.15 Hz: the line alone
+    assert m[k5] == x[k5] and m[0] == x[0]
+
+
+def test_smooth_frf_draws_a_scattered_estimate_to_the_truth_and_keeps_a_clean_one():
+    """A smooth rig FRF estimated with 50 % scatter at the band's top (the BLA's variance says
+    so): the smoothed estimate is several times closer to the truth there; where the variance
+    is small the estimate is nearly untouched; without a variance it is returned as it is."""
+    from rpc.iteration._lines import smooth_frf
+
+    rng = np.random.default_rng(1)
+    f = np.arange(0.5, 50.01, 0.25)
+    wn = 2 * np.pi * 9.0
+    s = 2j * np.pi * f
+    true = (s ** 2 * wn ** 2 / (s ** 2 + 2 * 0.3 * wn * s + wn ** 2))[None, None] * np.ones((2, 2, 1))
+    rel_std = np.where(f > 35.0, 0.5, 0.01)
+    var = (rel_std * np.abs(true)) ** 2 / 2                  # per element; the row sums 2 of them
+    noise = (rng.standard_normal(true.shape) + 1j * rng.standard_normal(true.shape)) / np.sqrt(2)
+    est = true + noise * np.sqrt(var)
+    sm = smooth_frf(f, est, var)
+    top, low = f > 38.0, f < 30.0
+    err = lambda h, m: np.sqrt(np.mean(np.abs(h - true)[..., m] ** 2 / np.abs(true[..., m]) ** 2))
+    assert err(sm, top) < 0.4 * err(est, top)
+    assert np.max(np.abs(sm - est)[..., low] / np.abs(true[..., low])) < 0.01
+    assert smooth_frf(f, est, None) is est
+
+
+def test_the_target_shaped_excitation_is_emphasised_above_20_hz(tmp_path):
+    from plant.signals import TimeHistory
+    from rpc.identify import HF_EMPHASIS, plan_excitation
+    from rpc.io import write_signals
+
+    rng = np.random.default_rng(0)
+    fs = 1024
+    w = np.cumsum(rng.standard_normal((4, 40 * fs)), axis=1) * 1e-4
+    names = tuple(f"road_{c}" for c in ("FL", "FR", "RR", "RL"))
+    p = tmp_path / "t.h5"
+    write_signals(p, {"responses": TimeHistory(w[:1], fs, ("spindle_FL_acc",), ("m/s^2",)),
+                      "wheel_inputs": TimeHistory(w, fs, names, ("m",) * 4)})
+    plain = plan_excitation((0.5, 50.0), "auto", target=p, hf_emphasis=None)
+    emph = plan_excitation((0.5, 50.0), "auto", target=p)
+    f0, slope = HF_EMPHASIS
+    ratio = emph.spectrum[:, 1:] / plain.spectrum[:, 1:]
+    expect = np.maximum(1.0, emph.spectrum[:, 0] / f0) ** slope
+    np.testing.assert_allclose(ratio, expect[:, None] * np.ones((1, 4)), rtol=1e-12)
+    assert expect[-1] > 3.5                                  # x4 at 50 Hz
+    np.testing.assert_array_equal(emph.rms, plain.rms)       # the level is still the road's
+    assert "above 20 Hz" in emph.source and "above" not in plain.source

@@ -9,12 +9,13 @@ limits, measures and asks the law for the next drive with :meth:`update`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
 
-from ._lines import RecordFRF, apply_lines, tikhonov_inverse
+from ._lines import LineMatrix, RecordFRF, apply_lines, as_line_matrix, interp_lines, smooth_frf, \
+    tikhonov_inverse
 from ._opmodel import GreyBox, fit_grey_box, newton_step, response_change
 from ._settings import FS, IterationError
 
@@ -63,9 +64,10 @@ class _Law:
     def start(cls, model: RecordFRF, *, gain: float, weights: np.ndarray, band_lines: np.ndarray):
         """The law for a fresh run on the identified FRF ``model``."""
         beta_line = cls.line_gain(model)
-        Hinv = tikhonov_inverse(model.H0, cls.tikhonov, weights)
+        H0 = LineMatrix.from_full(model.H0)          # the band's lines only
+        Hinv = tikhonov_inverse(H0, cls.tikhonov, weights)
         # H is H0 until a law replaces it (never changed in place): no copy of the record-grid FRF
-        return cls(H0=model.H0, H=model.H0, Hinv=Hinv, beta_line=beta_line, step=float(gain),
+        return cls(H0=H0, H=H0, Hinv=Hinv, beta_line=beta_line, step=float(gain),
                    **cls._extra_start(weights=weights, band_lines=band_lines),
                    **cls._start_kwargs(model))
 
@@ -113,8 +115,8 @@ class ClassicLaw(_Law):
     @classmethod
     def from_state(cls, st: dict[str, Any], *, weights: np.ndarray, band_lines: np.ndarray):
         """The law as saved in a run file (:meth:`state`)."""
-        return cls(H0=st["H0"], H=st["H"], Hinv=st["Hinv"], beta_line=st["beta_line"],
-                   step=float(st["step"]))
+        return cls(H0=as_line_matrix(st["H0"]), H=as_line_matrix(st["H"]),
+                   Hinv=as_line_matrix(st["Hinv"]), beta_line=st["beta_line"], step=float(st["step"]))
 
 
 class ImprovedLaw(_Law):
@@ -149,8 +151,26 @@ class ImprovedLaw(_Law):
         self.weights, self.band_lines = weights, band_lines
         self.grid = GreyBox(n_record, FS, band_lines)
         self.U_best, self.E_best, self.H_op, self.g = U_best, E_best, H_op, grey_g
-        self.U_pairs, self.Y_pairs = U_pairs, Y_pairs
+        # the pairs played, on the band's lines only ((p, n, m) arrays; a run file keeps them as
+        # LineMatrix, an earlier one on every line)
+        self.U_pairs, self.Y_pairs = self._pairs(U_pairs), self._pairs(Y_pairs)
         self.best_err, self.best_iter = best_err, best_iter
+
+    def _pairs(self, P: "np.ndarray | LineMatrix | None") -> np.ndarray | None:
+        """Played spectra (p, n, ...) on the band's lines: as kept, or cut from a run file's
+        (:class:`LineMatrix` on other lines, or every line of the record, an earlier file)."""
+        if P is None:
+            return None
+        sl = self.grid.band_slice
+        if isinstance(P, LineMatrix):
+            return np.array(P.on(sl))
+        P = np.asarray(P)
+        return P if P.shape[-1] == sl.stop - sl.start and P.shape[-1] != self.grid.band_lines.size \
+            else self.grid.cut(P)
+
+    def _pairs_matrix(self, P: np.ndarray | None) -> LineMatrix | None:
+        """The pairs for the run file: where they sit on the record's grid."""
+        return None if P is None else LineMatrix(P, self.grid.band_slice.start, self.grid.band_lines.size)
 
     @staticmethod
     def line_gain(model: RecordFRF) -> np.ndarray:
@@ -172,9 +192,21 @@ class ImprovedLaw(_Law):
     def start(cls, model: RecordFRF, *, gain: float, weights: np.ndarray, band_lines: np.ndarray):
         """The law for a fresh run: the step is ``IMPROVED_STEP_MAX`` whatever ``gain`` (the
         classic law's step)."""
-        law = super().start(model, gain=gain, weights=weights, band_lines=band_lines)
+        law = super().start(cls.smoothed(model), gain=gain, weights=weights, band_lines=band_lines)
         law.step = IMPROVED_STEP_MAX
         return law
+
+    @staticmethod
+    def smoothed(model: RecordFRF) -> RecordFRF:
+        """``model`` with its FRF drawn towards its local mean where the estimate scatters
+        (:func:`~rpc.iteration._lines.smooth_frf`, on the FRF's own lines, then onto the
+        record's); as it is when the FRF carries no noise or distortion variance."""
+        frf, rows = model.frf, list(model.rows)
+        if frf.noise_var is None and frf.distortion_var is None:
+            return model
+        var = sum(np.asarray(v)[rows] for v in (frf.noise_var, frf.distortion_var) if v is not None)
+        H = smooth_frf(np.asarray(frf.freq), np.asarray(frf.H)[rows], var)
+        return replace(model, H0=interp_lines(np.asarray(frf.freq), H, model.f, model.inb))
 
     @classmethod
     def _extra_start(cls, *, weights: np.ndarray, band_lines: np.ndarray) -> dict[str, Any]:
@@ -190,15 +222,16 @@ class ImprovedLaw(_Law):
         pair (the identified FRF alone then predicts it, ``H0 U``)."""
         if self.U_best is None:
             return None
-        Y_ref = self.Y_pairs[self.best_iter - 1]
+        Y_ref = self.grid.full(self.Y_pairs[self.best_iter - 1])
         return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
 
     def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float) -> LawStep:
         Y_pred = self.predict(U)              # with the model the drive was made with
         if Y_pred is None:
             Y_pred = apply_lines(self.H, U)
-        self.U_pairs = U[None] if self.U_pairs is None else np.concatenate([self.U_pairs, U[None]])
-        self.Y_pairs = Y[None] if self.Y_pairs is None else np.concatenate([self.Y_pairs, Y[None]])
+        Ub, Yb = self.grid.cut(U)[None], self.grid.cut(Y)[None]
+        self.U_pairs = Ub if self.U_pairs is None else np.concatenate([self.U_pairs, Ub])
+        self.Y_pairs = Yb if self.Y_pairs is None else np.concatenate([self.Y_pairs, Yb])
         accepted, note = True, ""
         if err <= self.best_err:
             if self.U_best is not None:
@@ -212,10 +245,12 @@ class ImprovedLaw(_Law):
             note = f" (error grew: back to iteration {self.best_iter}, step {self.step:.3g})"
         # the model from every pair, the rejected ones too
         c, self.g = fit_grey_box(self.H0, self.U_pairs, self.Y_pairs, self.grid)
-        self.H_op = self.H0 * c[:, None, :]
+        self.H_op = self.H0.scale_rows(c)
         self.H = self.H_op
+        self.Hinv = None                       # the earlier inverse freed before the new one is made
         self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
-        dU = newton_step(self.H, self.Hinv, self.g, self.E_best, self.Y_pairs[self.best_iter - 1],
+        dU = newton_step(self.H, self.Hinv, self.g, self.E_best,
+                         self.grid.full(self.Y_pairs[self.best_iter - 1]),
                          self.grid)
         U_next = self.U_best + self.step * self.beta_line * dU
         return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred)
@@ -223,8 +258,9 @@ class ImprovedLaw(_Law):
     def state(self) -> dict[str, Any]:
         return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": None, "Y_prev": None,
                 "H": self.H, "H0": self.H0, "Hinv": self.Hinv, "beta_line": self.beta_line,
-                "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g, "U_pairs": self.U_pairs,
-                "Y_pairs": self.Y_pairs, "step": float(self.step), "best_err": self.best_err,
+                "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g,
+                "U_pairs": self._pairs_matrix(self.U_pairs), "Y_pairs": self._pairs_matrix(self.Y_pairs),
+                "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
 
     @classmethod
@@ -234,10 +270,11 @@ class ImprovedLaw(_Law):
             raise IterationError("the run file was made by the earlier improved law (no played pairs "
                                  "in its state); start a new run (another -o, or --force)")
         best_err = math.inf if st.get("best_err") is None else float(st["best_err"])
-        return cls(H0=st["H0"], H=st["H"], Hinv=st["Hinv"], beta_line=st["beta_line"],
+        return cls(H0=as_line_matrix(st["H0"]), H=as_line_matrix(st["H"]),
+                   Hinv=as_line_matrix(st["Hinv"]), beta_line=st["beta_line"],
                    step=float(st["step"]), weights=weights, band_lines=band_lines,
                    n_record=int(st["n_record"]), U_best=st.get("U_best"), E_best=st.get("E_best"),
-                   H_op=st.get("H_op"), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
+                   H_op=as_line_matrix(st.get("H_op")), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
                    Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter)
 
 

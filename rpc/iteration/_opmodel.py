@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-from ._lines import apply_lines
+from ._lines import LineMatrix, apply_lines
 
 __all__ = ["POOL_HALF_WIDTH", "MODEL_SHRINK", "MODEL_SWEEPS", "NEWTON_SWEEPS", "GreyBox",
            "pool_lines", "velocity", "even_feature", "fit_grey_box", "response_change",
@@ -67,6 +67,19 @@ class GreyBox:
             raise ValueError(f"{self.band_lines.size} band lines for a record of {n} samples")
         self.lines = self.band_lines & (f > 0)              # the lines integrated (no mean)
         self.iw = np.where(self.lines, 2j * np.pi * f, 1.0)  # rad/s; 1 elsewhere (unused)
+        live = np.flatnonzero(self.band_lines)
+        #: the band's lines, first to last: where the played pairs are kept
+        self.band_slice = slice(int(live[0]), int(live[-1]) + 1) if live.size else slice(0, 0)
+
+    def cut(self, X: np.ndarray) -> np.ndarray:
+        """``X`` (..., n_freq) on the band's lines (``band_slice``), a copy."""
+        return np.array(X[..., self.band_slice])
+
+    def full(self, Xb: np.ndarray) -> np.ndarray:
+        """A spectrum on the band's lines (..., m) on every line of the record (zero elsewhere)."""
+        out = np.zeros(Xb.shape[:-1] + (self.band_lines.size,), dtype=Xb.dtype)
+        out[..., self.band_slice] = Xb
+        return out
 
     def band(self, x: np.ndarray) -> np.ndarray:
         """Spectrum of the time signals ``x`` (o, n), band-limited."""
@@ -87,22 +100,28 @@ def even_feature(Y: np.ndarray, grid: GreyBox) -> np.ndarray:
     return grid.band(np.abs(velocity(Y, grid)))
 
 
-def fit_grey_box(H0: np.ndarray, U_pairs: np.ndarray, Y_pairs: np.ndarray,
+def fit_grey_box(H0: "np.ndarray | LineMatrix", U_pairs: np.ndarray, Y_pairs: np.ndarray,
                  grid: GreyBox) -> tuple[np.ndarray, np.ndarray]:
     """``c`` (o, n_freq) and ``g`` (o, n_freq) with ``Y ~ c (H0 U) + g B|v(Y)|`` over every pair
-    (``U_pairs`` (p, i, n_freq) drives played, ``Y_pairs`` (p, o, n_freq) their band-limited
-    responses): per channel and line a 2x2 least-squares problem pooled over neighbouring
+    (``U_pairs`` (p, i, m) drives played, ``Y_pairs`` (p, o, m) their band-limited responses,
+    both on the band's lines ``grid.band_slice`` only: a pair is a tenth of its record's
+    spectrum so): per channel and line a 2x2 least-squares problem pooled over neighbouring
     lines, regularised towards ``c = 1``, ``g = 0``; ``c = 1``, ``g = 0`` out of band."""
-    P = np.einsum("oif,pif->pof", H0, U_pairs)
-    F = np.array([even_feature(Y, grid) for Y in Y_pairs])
+    sl = grid.band_slice
+    H0b = H0.on(sl) if isinstance(H0, LineMatrix) else np.asarray(H0)[..., sl]
+    P = np.einsum("oif,pif->pof", H0b, U_pairs)
+    F = np.array([even_feature(grid.full(Y), grid)[:, sl] for Y in Y_pairs])
+    # the pooled sums on the band's lines alone: every term is zero beyond them, as the pooling
+    # (zero beyond the ends) takes it
     a11 = pool_lines(np.sum(np.abs(P) ** 2, axis=0))
     a22 = pool_lines(np.sum(np.abs(F) ** 2, axis=0))
     a12 = pool_lines(np.sum(P.conj() * F, axis=0))
     b1 = pool_lines(np.sum(P.conj() * Y_pairs, axis=0))
     b2 = pool_lines(np.sum(F.conj() * Y_pairs, axis=0))
-    bl = grid.band_lines
-    c = np.ones(a11.shape, complex)
-    g = np.zeros(a11.shape, complex)
+    bl = grid.band_lines[sl]
+    n_o = Y_pairs.shape[1]
+    c = np.ones((n_o, grid.band_lines.size), complex)
+    g = np.zeros((n_o, grid.band_lines.size), complex)
     # the shrinkage energies (per channel); a channel without energy keeps c = 1, g = 0
     m1 = MODEL_SHRINK * np.mean(a11[:, bl], axis=1, keepdims=True)
     m2 = MODEL_SHRINK * np.mean(a22[:, bl], axis=1, keepdims=True)
@@ -111,8 +130,9 @@ def fit_grey_box(H0: np.ndarray, U_pairs: np.ndarray, Y_pairs: np.ndarray,
     A11, A22 = a11[:, bl] + m1, a22[:, bl] + m2
     a12, b1, b2 = a12[:, bl], b1[:, bl] + m1, b2[:, bl]        # prior c = 1 (the m1 term), g = 0
     det = A11 * A22 - np.abs(a12) ** 2                         # >= m1 m2 > 0 (Cauchy-Schwarz)
-    c[:, bl] = (A22 * b1 - a12 * b2) / det
-    g[:, bl] = (A11 * b2 - a12.conj() * b1) / det
+    idx = np.flatnonzero(grid.band_lines)
+    c[:, idx] = (A22 * b1 - a12 * b2) / det
+    g[:, idx] = (A11 * b2 - a12.conj() * b1) / det
     return c, g
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from plant.signals import TimeHistory
 
+from ._lines import LineMatrix
 from ._settings import IterationError
 
 __all__ = ["save_state", "load_state"]
@@ -27,6 +28,9 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
     from ..io import write_run
 
     arrays = {k: state[k] for k in _STATE_ARRAYS if state.get(k) is not None}
+    # per-line matrices on the band's lines only: their data, and where they sit on the grid
+    line_matrices = {k: [v.k0, v.n_freq] for k, v in arrays.items() if isinstance(v, LineMatrix)}
+    arrays.update({k: arrays[k].data for k in line_matrices})
     names = list(target.names)
     err = np.array([[h["error_pct"].get(n, np.nan) for n in names] for h in history]) if history \
         else np.zeros((0, len(names)))
@@ -46,7 +50,7 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
                         for k in ("step", "best_err", "best_iter", "k", "n_record") if k in state},
             "done": state.get("done", False), "message": state.get("message", ""),
             "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False),
-            "aborted": state.get("aborted")}
+            "aborted": state.get("aborted"), "line_matrices": line_matrices}
     if extra_meta:
         meta.update(extra_meta)
     write_run(path, arrays=arrays, signals=signals, meta=meta, force=True)
@@ -61,6 +65,9 @@ def load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory 
         raise IterationError(f"cannot resume from {path}: {exc}") from None
     st: dict[str, Any] = {k: None for k in _STATE_ARRAYS}
     st.update({k: np.asarray(v) for k, v in run.arrays.items() if k in _STATE_ARRAYS})
+    for k, (k0, n_freq) in (run.meta.get("line_matrices") or {}).items():
+        if st.get(k) is not None:
+            st[k] = LineMatrix(st[k], int(k0), int(n_freq))
     st.update(run.meta.get("scalars", {}))
     for k in ("done", "message", "limits_ok", "converged", "aborted"):
         st[k] = run.meta.get(k)
