@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from dataclasses import replace
 
 import click
 import numpy as np
@@ -139,9 +140,11 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         click.echo(f"rpc iterate: warning: the FRF was identified on the {frf_rig} rig, the drives play on "
                    f"the {rig_name} rig (--rig); a model of another rig can make the iteration diverge",
                    err=True)
-    res = iterate(tg.responses, settings, controller=sim, frf=frf, state_path=output,
-                  resume=resume, identify_target=tg if tg.wheel_inputs is not None else None,
-                  progress=lambda m: click.echo(m, err=True))
+    # the chosen channels only from here on: a long target's other responses are not kept
+    shape = replace(tg, responses=yt) if tg.wheel_inputs is not None else None
+    del tg
+    res = iterate(yt, settings, controller=sim, frf=frf, state_path=output,
+                  resume=resume, identify_target=shape, progress=lambda m: click.echo(m, err=True))
     summary = res.summary()
     summary["output"] = output if os.path.exists(output) else None
     summary["rig"] = rig_name

@@ -174,7 +174,7 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     lims, rated_current = run.cfg.limits, run.rated_current
     if out.fs != fs:
         out = resample_history(out, fs)
-    y = out.select(chans).data
+    y = out.data if tuple(out.names) == tuple(chans) else out.select(chans).data
     if y.shape[1] < n:
         y = np.hstack([y, np.repeat(y[:, -1:], n - y.shape[1], axis=1)])
     y = y[:, :n]
@@ -184,6 +184,8 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     E = run.Yt - Y          # over the whole record: the target's tapered pads count like its span
     y_band = np.fft.irfft(Y, n=n, axis=1)
     m = metrics(y_band[:, run.test], run.yt_band, chans, fs, run.cfg.band, run.tcache)
+    peaks = played_peaks(chk.get("preplay"), y_band[:, run.test], chans)
+    del y_band                  # a long record's copy, not kept while the law makes its step
     saturated = bool(imax is not None and max(imax) >= 0.999 * rated_current)
     cur_ok = imax is None or max(imax) <= lims["current_fraction"] * rated_current * (1 + 1e-9)
     fmax = out.meta.get("max_force_n")
@@ -198,7 +200,7 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
         max_current_a=None if imax is None else [float(v) for v in imax],
         current_saturated=saturated, step_next=nxt.step_next,
         max_force_n=None if fmax is None else [float(v) for v in fmax],
-        preplay=played_peaks(chk.get("preplay"), y_band[:, run.test], chans),
+        preplay=peaks,
         predicted_error_pct=_predicted(run, nxt.Y_pred))
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
