@@ -44,6 +44,7 @@ DEFAULT_RANDOM_DURATION = 60.0    # s
 DEFAULT_PERIOD = 4.0              # s, one multisine period (0.25 Hz resolution)
 #: a target-shaped excitation's amplitude x (f / f0)^slope above f0 (see :func:`plan_excitation`)
 HF_EMPHASIS = (20.0, 1.5)         # (f0 Hz, slope)
+HF_FLOOR = True
 EMPHASIS_SCALE_TOLERANCE = 0.98   # the emphasis may cost this much of the drive's level, no more
 STROKE_MARGIN = default_rig_settings().drive_limits.stroke_fraction   # data/rig.toml [drive_limits]
 VELOCITY_LIMIT = default_rig_settings().drive_limits.identification_velocity   # m/s, same place
@@ -148,7 +149,10 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
                   f"in-band rms")
         if hf_emphasis is not None:
             f0, slope = (float(v) for v in hf_emphasis)
+            at_f0 = np.array([np.interp(f0, grid, a) for a in amp.T])        # per channel
             amp = amp * np.maximum(1.0, grid[:, None] / f0) ** slope
+            if HF_FLOOR:        # and never below its value at f0 (a road with nothing above)
+                amp = np.where(grid[:, None] > f0, np.maximum(amp, at_f0[None, :]), amp)
             source += f", x(f/{f0:g} Hz)^{slope:g} above {f0:g} Hz"
         spectrum = np.column_stack([grid, amp])
     if level != "auto":
