@@ -268,3 +268,31 @@ def test_the_target_shaped_excitation_is_emphasised_above_20_hz(tmp_path):
     assert expect[-1] > 3.5                                  # x4 at 50 Hz
     np.testing.assert_array_equal(emph.rms, plain.rms)       # the level is still the road's
     assert "above 20 Hz" in emph.source and "above" not in plain.source
+
+
+def test_the_emphasis_lifts_a_road_with_nothing_at_the_top_of_the_band(tmp_path):
+    """A measured profile at low speed has nothing above ~18 Hz: above 20 Hz the emphasised
+    shape is held at least at its 20 Hz value, so the identification still excites those lines."""
+    from scipy import signal as sps
+
+    from plant.signals import TimeHistory
+    from rpc.identify import HF_EMPHASIS, plan_excitation
+    from rpc.io import write_signals
+
+    rng = np.random.default_rng(2)
+    fs = 1024
+    w = np.cumsum(rng.standard_normal((4, 40 * fs)), axis=1) * 1e-4
+    w = sps.sosfiltfilt(sps.butter(8, 18.0, fs=fs, output="sos"), w, axis=1)    # nothing above 18 Hz
+    names = tuple(f"road_{c}" for c in ("FL", "FR", "RR", "RL"))
+    p = tmp_path / "t.h5"
+    write_signals(p, {"responses": TimeHistory(w[:1], fs, ("spindle_FL_acc",), ("m/s^2",)),
+                      "wheel_inputs": TimeHistory(w, fs, names, ("m",) * 4)})
+    plain = plan_excitation((0.5, 50.0), "auto", target=p, hf_emphasis=None).spectrum
+    emph = plan_excitation((0.5, 50.0), "auto", target=p).spectrum
+    f = emph[:, 0]
+    at20 = np.array([np.interp(HF_EMPHASIS[0], f, a) for a in plain[:, 1:].T])   # the road shape at 20 Hz
+    top = f > 30.0
+    assert np.all(plain[top, 1:] < 1e-3 * at20)                 # the road's shape: nothing there
+    np.testing.assert_allclose(emph[top, 1:], np.ones((top.sum(), 1)) * at20[None, :], rtol=1e-12)
+    low = f <= HF_EMPHASIS[0]
+    np.testing.assert_array_equal(emph[low, 1:], plain[low, 1:])
