@@ -44,7 +44,7 @@ DEFAULT_RANDOM_DURATION = 60.0    # s
 DEFAULT_PERIOD = 4.0              # s, one multisine period (0.25 Hz resolution)
 #: a target-shaped excitation's amplitude x (f / f0)^slope above f0 (see :func:`plan_excitation`)
 HF_EMPHASIS = (20.0, 1.5)         # (f0 Hz, slope)
-HF_FLOOR = True
+HF_FLOOR = True                   # above f0 the emphasised amplitude is at least its value at f0
 EMPHASIS_SCALE_TOLERANCE = 0.98   # the emphasis may cost this much of the drive's level, no more
 STROKE_MARGIN = default_rig_settings().drive_limits.stroke_fraction   # data/rig.toml [drive_limits]
 VELOCITY_LIMIT = default_rig_settings().drive_limits.identification_velocity   # m/s, same place

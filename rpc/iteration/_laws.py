@@ -127,6 +127,8 @@ class ImprovedLaw(_Law):
       and line, ``c`` and ``g`` fitted from all pairs played (from u0's on; rejected ones too),
       i.e. the identified FRF moved to the test's operating point plus an even term of each
       channel's velocity, which carries the rebound/bump switching of asymmetric dampers;
+      ``H0`` the identified FRF drawn towards its neighbours' mean where its estimate scatters
+      (:meth:`smoothed`);
     * next drive ``u_{k+1} = u_best + step * beta_line * du``, ``du`` the Newton step on the
       model from the best pair played so far (the drive change whose predicted response change
       is its error ``e_best``); ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest
