@@ -163,12 +163,10 @@ class ImprovedLaw(_Law):
         (:class:`LineMatrix` on other lines, or every line of the record, an earlier file)."""
         if P is None:
             return None
-        sl = self.grid.band_slice
         if isinstance(P, LineMatrix):
-            return np.array(P.on(sl))
+            return np.array(P.on(self.grid.band_slice))
         P = np.asarray(P)
-        return P if P.shape[-1] == sl.stop - sl.start and P.shape[-1] != self.grid.band_lines.size \
-            else self.grid.cut(P)
+        return self.grid.cut(P) if P.shape[-1] == self.grid.band_lines.size else P
 
     def _pairs_matrix(self, P: np.ndarray | None) -> LineMatrix | None:
         """The pairs for the run file: where they sit on the record's grid."""

@@ -140,12 +140,7 @@ def response_change(H: np.ndarray, g: np.ndarray, dU: np.ndarray, Y_ref: np.ndar
                     grid: GreyBox) -> np.ndarray:
     """The model's response change (o, n_freq) for the drive change ``dU`` (i, n_freq) from the
     played pair whose response is ``Y_ref``: ``dy = H du + g B(|v_ref + ∫dy| - |v_ref|)``."""
-    v_ref = velocity(Y_ref, grid)
-    lin = apply_lines(H, dU)
-    dY = lin
-    for _ in range(MODEL_SWEEPS):
-        dY = lin + g * grid.band(np.abs(v_ref + velocity(dY, grid)) - np.abs(v_ref))
-    return dY
+    return _ReferencePair(Y_ref, grid).response_change(H, g, dU)
 
 
 def newton_step(H: np.ndarray, Hinv: np.ndarray, g: np.ndarray, E: np.ndarray, Y_ref: np.ndarray,
@@ -154,7 +149,28 @@ def newton_step(H: np.ndarray, Hinv: np.ndarray, g: np.ndarray, E: np.ndarray, Y
     the error ``E`` (o, n_freq) of the pair with response ``Y_ref``: ``du = H+ e``, then
     ``du += H+ (e - dy(du))``, ``NEWTON_SWEEPS`` times (``Hinv`` (i, o, n_freq) the regularised
     inverse of ``H``)."""
+    ref = _ReferencePair(Y_ref, grid)          # its velocity once, not once per sweep
     dU = apply_lines(Hinv, E)
     for _ in range(NEWTON_SWEEPS):
-        dU = dU + apply_lines(Hinv, E - response_change(H, g, dU, Y_ref, grid))
+        dU = dU + apply_lines(Hinv, E - ref.response_change(H, g, dU))
     return dU
+
+
+class _ReferencePair:
+    """The played pair a change is taken from: its velocity ``v_ref`` and ``|v_ref|`` in time
+    (o, n), made once for every change asked of it (a whole record's inverse FFT each)."""
+
+    def __init__(self, Y_ref: np.ndarray, grid: GreyBox) -> None:
+        self.grid = grid
+        self.v = velocity(Y_ref, grid)
+        self.abs_v = np.abs(self.v)
+
+    def response_change(self, H: np.ndarray, g: np.ndarray, dU: np.ndarray) -> np.ndarray:
+        """See :func:`response_change` (``MODEL_SWEEPS`` fixed-point sweeps of the implicit
+        velocity term)."""
+        grid = self.grid
+        lin = apply_lines(H, dU)
+        dY = lin
+        for _ in range(MODEL_SWEEPS):
+            dY = lin + g * grid.band(np.abs(self.v + velocity(dY, grid)) - self.abs_v)
+        return dY
