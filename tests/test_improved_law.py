@@ -145,9 +145,16 @@ def test_backs_off_when_the_error_grows_and_returns_the_best_drive():
 
 
 @pytest.mark.parametrize("split", [2, 4])
-def test_resume_is_identical_to_an_uninterrupted_run(tmp_path, split):
+@pytest.mark.parametrize("coherence", [None, 0.6])
+def test_resume_is_identical_to_an_uninterrupted_run(tmp_path, split, coherence):
+    # with a coherence the line gain moves from the identification's after drive 2: the run
+    # file keeps both
+    from dataclasses import replace
+
     tg = _target(LinearRig())
     frf = LinearRig().frf(phase_error_deg=45.0)
+    if coherence is not None:
+        frf = replace(frf, multiple_coherence=np.full((4, frf.freq.size), coherence))
     full = iterate(tg, frf=frf, simulate=LinearRig(), method="improved", tol_pct=1e-9, max_iter=6,
                    **STAND_IN)
     state = tmp_path / "state.h5"
@@ -210,6 +217,47 @@ def test_improved_beats_classic_on_the_nonlinear_rig(short_case):
     # first drive's measured error (what an unchanged drive would give)
     h = i.history
     assert max(h[1]["predicted_error_pct"].values()) < h[0]["max_error_pct"]
+
+
+def test_miss_line_gain_is_one_over_one_plus_the_relative_miss():
+    """Where the model predicted the played step's change exactly the next step is a full one;
+    where it missed by as much as the change (sigma^2 = 1) it is halved; no gain off the band."""
+    from rpc.iteration._opmodel import GreyBox, miss_line_gain
+
+    rng = np.random.default_rng(3)
+    n, fs = 65536, 1024.0
+    f = np.fft.rfftfreq(n, 1 / fs)
+    grid = GreyBox(n, fs, (f >= 5.0) & (f <= 45.0))
+    cplx = lambda: rng.standard_normal((4, f.size)) + 1j * rng.standard_normal((4, f.size))  # noqa: E731
+    Y_ref, change, miss = cplx(), cplx(), cplx()
+    sigma = np.where(f < 20.0, 0.0, 1.0)                  # exact below 20 Hz, sigma^2 = 1 above
+    Y_pred = Y_ref + change
+    Y = Y_pred + sigma * miss
+    beta = miss_line_gain(Y, Y_pred, Y_ref, grid)
+    assert beta.shape == f.shape
+    np.testing.assert_allclose(beta[(f >= 5.0) & (f < 18.0)], 1.0)
+    # pooled over +-5 % of the frequency (at least 147 lines x 4 channels): within 15 % of 1/2
+    np.testing.assert_allclose(beta[(f > 23.0) & (f <= 45.0)], 0.5, rtol=0.15)
+    assert np.all(beta[~grid.band_lines] == 0)
+
+
+def test_the_line_gain_grows_from_the_identifications_where_the_model_predicts_the_rig():
+    """An identification that says coherence 0.5 everywhere gives the first step half the
+    error's correction.  The rig is the exact linear stand-in behind a 20 degree phase error of
+    the FRF: after its first pair the model predicts the rig, the measured line gain goes to ~1
+    and the next drives contract much faster than a half step would (x0.5 a drive)."""
+    from dataclasses import replace
+
+    from rpc.io import read_run
+
+    rig = LinearRig()
+    frf = rig.frf(phase_error_deg=20.0)
+    frf = replace(frf, multiple_coherence=np.full((4, frf.freq.size), 0.5))
+    res = iterate(_target(rig), frf=frf, simulate=rig, method="improved", tol_pct=1e-9, max_iter=4,
+                  taper_s=0, state_path=None, **STAND_IN)
+    e = [h["max_error_pct"] for h in res.history]
+    assert e[1] == pytest.approx(0.5 * e[0], rel=0.2)          # the identification's half step
+    assert e[2] < 0.1 * e[1] and e[3] < e[2]
 
 
 def test_local_mean_window_follows_the_frequency():

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._lines import LineMatrix, RecordFRF, apply_lines, as_line_matrix, interp_lines, smooth_frf, \
     tikhonov_inverse
-from ._opmodel import GreyBox, fit_grey_box, newton_step, response_change
+from ._opmodel import GreyBox, fit_grey_box, miss_line_gain, newton_step, response_change
 from ._settings import FS, IterationError
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
@@ -131,9 +131,11 @@ class ImprovedLaw(_Law):
       (:meth:`smoothed`);
     * next drive ``u_{k+1} = u_best + step * beta_line * du``, ``du`` the Newton step on the
       model from the best pair played so far (the drive change whose predicted response change
-      is its error ``e_best``); ``beta_line = gamma2_min / (1 + D/|G|^2)`` per line (lowest
-      multiple coherence of the responses, the BLA's distortion of one realisation over its
-      power), <= 1;
+      is its error ``e_best``); ``beta_line`` per line, <= 1: for the first step the
+      identification's ``beta_ident = gamma2_min / (1 + D/|G|^2)`` (lowest multiple coherence of
+      the responses, the BLA's distortion of one realisation over its power), then the larger of
+      it and ``1 / (1 + sigma^2)``, ``sigma^2`` how far the model missed the response change of
+      the step just played (:func:`~rpc.iteration._opmodel.miss_line_gain`);
     * ``step`` starts at ``IMPROVED_STEP_MAX`` (a full step; ``gain`` is the classic law's);
       when the mean rms error grows over the best so far the iteration is rejected and the
       step halved (back-off); after an accepted iteration it grows x1.5 up to
@@ -148,9 +150,11 @@ class ImprovedLaw(_Law):
 
     def __init__(self, *, weights: np.ndarray, band_lines: np.ndarray, n_record: int,
                  U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
-                 best_err: float = math.inf, best_iter: int = 0, **kw: Any) -> None:
+                 best_err: float = math.inf, best_iter: int = 0, beta_ident=None, **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
+        #: the identification's line gain (the first step's; the floor of every later one)
+        self.beta_ident = np.array(self.beta_line if beta_ident is None else beta_ident, float)
         self.grid = GreyBox(n_record, FS, band_lines)
         self.U_best, self.E_best, self.H_op, self.g = U_best, E_best, H_op, grey_g
         # the pairs played, on the band's lines only ((p, n, m) arrays; a run file keeps them as
@@ -229,6 +233,10 @@ class ImprovedLaw(_Law):
         Y_pred = self.predict(U)              # with the model the drive was made with
         if Y_pred is None:
             Y_pred = apply_lines(self.H, U)
+        else:
+            # the next step's line gain from how far the model missed this one
+            Y_ref = self.grid.full(self.Y_pairs[self.best_iter - 1])
+            self.beta_line = np.maximum(self.beta_ident, miss_line_gain(Y, Y_pred, Y_ref, self.grid))
         Ub, Yb = self.grid.cut(U)[None], self.grid.cut(Y)[None]
         self.U_pairs = Ub if self.U_pairs is None else np.concatenate([self.U_pairs, Ub])
         self.Y_pairs = Yb if self.Y_pairs is None else np.concatenate([self.Y_pairs, Yb])
@@ -258,7 +266,7 @@ class ImprovedLaw(_Law):
     def state(self) -> dict[str, Any]:
         return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": None, "Y_prev": None,
                 "H": self.H, "H0": self.H0, "Hinv": self.Hinv, "beta_line": self.beta_line,
-                "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g,
+                "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g, "beta_ident": self.beta_ident,
                 "U_pairs": self._pairs_matrix(self.U_pairs), "Y_pairs": self._pairs_matrix(self.Y_pairs),
                 "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
@@ -275,7 +283,8 @@ class ImprovedLaw(_Law):
                    step=float(st["step"]), weights=weights, band_lines=band_lines,
                    n_record=int(st["n_record"]), U_best=st.get("U_best"), E_best=st.get("E_best"),
                    H_op=as_line_matrix(st.get("H_op")), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
-                   Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter)
+                   Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter,
+                   beta_ident=st.get("beta_ident"))
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

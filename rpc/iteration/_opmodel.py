@@ -24,7 +24,10 @@ record's samples, ``fs`` its rate in Hz (spectra of ``numpy.fft.rfft`` of the wh
 * :func:`response_change`: the model's response change for a drive change from a played
   pair (implicit in ``v``: ``MODEL_SWEEPS`` fixed-point sweeps);
 * :func:`newton_step`: the drive change whose predicted response change is the error
-  (``NEWTON_SWEEPS`` sweeps of ``du += H+ (e - dy_model(du))``).
+  (``NEWTON_SWEEPS`` sweeps of ``du += H+ (e - dy_model(du))``);
+* :func:`miss_line_gain`: the per-line gain of the next step from how far the model missed the
+  response change of the step just played (``1 / (1 + sigma^2)``, ``sigma^2`` the miss's power
+  over the predicted change's, pooled over ``MISS_REL_WIDTH`` of each line's frequency).
 """
 
 from __future__ import annotations
@@ -32,16 +35,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-from ._lines import LineMatrix, apply_lines
+from ._lines import LineMatrix, apply_lines, local_mean
 
 __all__ = ["POOL_HALF_WIDTH", "MODEL_SHRINK", "MODEL_SWEEPS", "NEWTON_SWEEPS", "GreyBox",
            "pool_lines", "velocity", "even_feature", "fit_grey_box", "response_change",
-           "newton_step"]
+           "newton_step", "MISS_REL_WIDTH", "miss_line_gain"]
 
 POOL_HALF_WIDTH = 8     # lines each side pooled into one estimate (0.39 Hz each side at 22.6 s)
 MODEL_SHRINK = 0.01     # regularisation energy, x the band's mean pooled energy
 MODEL_SWEEPS = 3        # fixed-point sweeps of the model's implicit velocity term
 NEWTON_SWEEPS = 8       # sweeps of the Newton step on the model
+MISS_REL_WIDTH = 0.05   # half width of the window pooling the model's miss, x the line's frequency
 
 
 def pool_lines(x: np.ndarray, half_width: int = POOL_HALF_WIDTH) -> np.ndarray:
@@ -174,3 +178,27 @@ class _ReferencePair:
         for _ in range(MODEL_SWEEPS):
             dY = lin + g * grid.band(np.abs(self.v + velocity(dY, grid)) - self.abs_v)
         return dY
+
+
+def miss_line_gain(Y: np.ndarray, Y_pred: np.ndarray, Y_ref: np.ndarray, grid: GreyBox,
+                   rel_width: float = MISS_REL_WIDTH) -> np.ndarray:
+    """The gain per line (n_freq,) of a step on a model that misses by what it missed on the
+    step just played: ``1 / (1 + sigma^2)``.
+
+    ``Y`` (o, n_freq) the measured response of the drive just played, ``Y_pred`` the model's
+    prediction of it, ``Y_ref`` the response of the pair the step was taken from.  ``sigma^2`` is
+    the power of the miss ``Y - Y_pred`` over that of the predicted change ``Y_pred - Y_ref``,
+    summed over the channels and pooled over the lines within ``+-rel_width x f``
+    (:func:`~rpc.iteration._lines.local_mean`).  A step ``beta du`` whose real change misses the
+    predicted one by a relative error of variance ``sigma^2`` (uncorrelated with it) leaves the
+    least error at ``beta = 1/(1 + sigma^2)``.  The miss includes the rig's noise and its drift
+    between drives, so the gain falls as the error nears the rig's floor.  Zero outside the band's
+    lines."""
+    sl = grid.band_slice
+    f = np.arange(grid.band_lines.size)[sl] * (grid.fs / grid.n)
+    miss = np.sum(np.abs(Y[..., sl] - Y_pred[..., sl]) ** 2, axis=0)
+    change = np.sum(np.abs(Y_pred[..., sl] - Y_ref[..., sl]) ** 2, axis=0)
+    sigma2 = local_mean(f, miss, rel_width) / np.maximum(local_mean(f, change, rel_width), 1e-300)
+    beta = np.zeros(grid.band_lines.size)
+    beta[sl] = 1.0 / (1.0 + sigma2)
+    return np.where(grid.band_lines, beta, 0.0)

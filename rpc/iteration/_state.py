@@ -15,7 +15,7 @@ from ._settings import IterationError
 __all__ = ["save_state", "load_state"]
 
 _STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
-                 "H_op", "grey_g", "U_pairs", "Y_pairs")
+                 "H_op", "grey_g", "U_pairs", "Y_pairs", "beta_ident")
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
