@@ -61,7 +61,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         Classic: ``u_{k+1} = u_k + gain * beta_line * H+ e_k`` with ``beta_line = 1`` in band.
         Improved: not used (recorded with the settings); the law's step starts at
         ``IMPROVED_STEP_MAX`` = 1.0, a full step on its model, halves on back-off and is
-        multiplied per line by the distortion/coherence weight ``beta_line`` <= 1.
+        multiplied per line by ``beta_line`` <= 1 (the identification's distortion/coherence
+        weight, or more where the step just played shows the model predicting the rig).
     tol_pct : float
         Converged when every channel's rms error (% of target rms, in band) is <= this.
     max_iter : int
