@@ -174,22 +174,27 @@ def _prediction_section(rs: list[dict]) -> list[str]:
          "at). Per channel: measured / predicted rms error %. *Predicted share* = (e_start − "
          "e_measured) / (e_start − e_predicted), worst channel, e_start the error of the drive "
          "the step started from: 1 when the model predicted the whole change, < 1 when the rig "
-         "moved less than predicted.", ""]
+         "moved less than predicted. *Next line gain*: the gain per line of the step made after "
+         "this drive (the identification's coherence weight, or more where this drive's step "
+         "showed the model predicting the rig), weighted by the error it corrects; 1 = a full "
+         "step on every line.", ""]
     for r in runs:
         chans = list(r["error_pct"][0])
         L += [f"**{r['controller'].upper()} {r['speed']}**", "",
-              "| iteration | " + " | ".join(chans) + " | predicted share |",
-              "|---|" + "---|" * (len(chans) + 1)]
+              "| iteration | " + " | ".join(chans) + " | predicted share | next line gain |",
+              "|---|" + "---|" * (len(chans) + 2)]
+        gains = r.get("line_gain_next") or [None] * len(r["error_pct"])
         best = None
-        for k, (meas, pred, acc) in enumerate(zip(r["error_pct"], r["predicted_error_pct"],
-                                                  r["accepted"]), 1):
+        for k, (meas, pred, acc, gain) in enumerate(zip(r["error_pct"], r["predicted_error_pct"],
+                                                        r["accepted"], gains), 1):
             cells = [f"{meas[c]:.2f} / {pred[c]:.2f}" if pred else f"{meas[c]:.2f} / -" for c in chans]
             share = "-"
             if best is not None and pred:
                 e0 = max(best.values())
                 dp = e0 - max(pred.values())
                 share = f"{(e0 - max(meas.values())) / dp:.2f}" if abs(dp) > 1e-12 else "-"
-            L.append(f"| {k}{'' if acc else ' (rejected)'} | " + " | ".join(cells) + f" | {share} |")
+            g = "-" if gain is None else f"{gain:.2f}"
+            L.append(f"| {k}{'' if acc else ' (rejected)'} | " + " | ".join(cells) + f" | {share} | {g} |")
             if acc:
                 best = meas
         L.append("")

@@ -89,6 +89,7 @@ def run_metrics(history: Sequence[dict[str, Any]]) -> dict[str, Any]:
         # the law's model's prediction of each drive's error (improved law; None where none)
         out["predicted_error_pct"] = [None if not h.get("predicted_error_pct") else
                                       dict(h["predicted_error_pct"]) for h in history]
+        out["line_gain_next"] = [h.get("line_gain_next") for h in history]
     for tol in TOLERANCES:
         out[f"iterations_to_{tol:g}pct"] = iterations_to(worst, tol)
     if not worst:

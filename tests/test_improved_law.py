@@ -258,6 +258,9 @@ def test_the_line_gain_grows_from_the_identifications_where_the_model_predicts_t
     e = [h["max_error_pct"] for h in res.history]
     assert e[1] == pytest.approx(0.5 * e[0], rel=0.2)          # the identification's half step
     assert e[2] < 0.1 * e[1] and e[3] < e[2]
+    # each record says the gain of the step made after it, weighted by the error it corrects
+    g = [h["line_gain_next"] for h in res.history]
+    assert g[0] == pytest.approx(0.5) and g[1] > 0.9 and all(0.5 - 1e-12 <= x <= 1.0 for x in g)
 
 
 def test_local_mean_window_follows_the_frequency():

@@ -34,13 +34,15 @@ class LawStep:
     """What a law made of a played drive: the next drive spectrum, whether the played one is
     accepted, the step for the next drive (``None``: the law has no step control), a note for
     the progress line and, when the law has a model of the rig, the response it predicted for the
-    drive just played (spectrum (n_out, n_freq); ``None`` otherwise)."""
+    drive just played (spectrum (n_out, n_freq); ``None`` otherwise) and the line gain of the next
+    step, weighted by the error it corrects (``None``: the law's gain does not change)."""
 
     U_next: np.ndarray
     accepted: bool = True
     step_next: float | None = None
     note: str = ""
     Y_pred: np.ndarray | None = None      # the model's prediction of the played drive's response
+    line_gain_next: float | None = None   # sum_f beta(f) |e_best(f)|^2 / sum_f |e_best(f)|^2
 
 
 class _Law:
@@ -261,7 +263,15 @@ class ImprovedLaw(_Law):
                          self.grid.full(self.Y_pairs[self.best_iter - 1]),
                          self.grid)
         U_next = self.U_best + self.step * self.beta_line * dU
-        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred)
+        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred,
+                       line_gain_next=self._weighted_gain())
+
+    def _weighted_gain(self) -> float:
+        """The next step's line gain weighted by the error it corrects:
+        ``sum_f beta(f) sum_o |e_best|^2 / sum_f sum_o |e_best|^2`` (1 for a full step on every
+        line that holds error)."""
+        p = np.sum(np.abs(self.E_best) ** 2, axis=0)
+        return float(np.sum(self.beta_line * p) / max(float(np.sum(p)), 1e-300))
 
     def state(self) -> dict[str, Any]:
         return {"U_best": self.U_best, "E_best": self.E_best, "U_prev": None, "Y_prev": None,

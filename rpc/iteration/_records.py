@@ -25,9 +25,11 @@ class IterationRecord:
     None when not reported), ``preplay`` (the drive's predicted response beside the target's and
     the played one: ``predicted_peak``, ``predicted_rms``, ``target_peak``, ``target_rms``,
     ``played_peak``, ``played_rms``, each channel -> value, band-limited on the test part; None
-    in run files written before it) and, improved only, ``step_next`` and ``predicted_error_pct``
+    in run files written before it) and, improved only, ``step_next``, ``predicted_error_pct``
     (channel -> the rms error % the law's model predicted for this drive, on the same test part
-    and band as ``error_pct``; see :class:`rpc.iteration.ImprovedLaw`).
+    and band as ``error_pct``) and ``line_gain_next`` (the next step's line gain weighted by the
+    error it corrects, 1 = a full step on every line; None in run files written before it); see
+    :class:`rpc.iteration.ImprovedLaw`.
     """
 
     iteration: int
@@ -47,6 +49,7 @@ class IterationRecord:
     max_force_n: list[float] | None = None
     preplay: Mapping[str, Mapping[str, float]] | None = None
     predicted_error_pct: Mapping[str, float] | None = None
+    line_gain_next: float | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
@@ -67,6 +70,8 @@ class IterationRecord:
             out["preplay"] = self.preplay
         if self.predicted_error_pct is not None:
             out["predicted_error_pct"] = self.predicted_error_pct
+        if self.line_gain_next is not None:
+            out["line_gain_next"] = self.line_gain_next
         return out
 
     @classmethod
@@ -75,7 +80,7 @@ class IterationRecord:
         before it, gives ``trac=None``)."""
         return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"),
                    max_force_n=d.get("max_force_n"), preplay=d.get("preplay"),
-                   predicted_error_pct=d.get("predicted_error_pct"))
+                   predicted_error_pct=d.get("predicted_error_pct"), line_gain_next=d.get("line_gain_next"))
 
 
 @dataclass(frozen=True)

@@ -201,12 +201,13 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
         current_saturated=saturated, step_next=nxt.step_next,
         max_force_n=None if fmax is None else [float(v) for v in fmax],
         preplay=peaks,
-        predicted_error_pct=_predicted(run, nxt.Y_pred))
+        predicted_error_pct=_predicted(run, nxt.Y_pred), line_gain_next=nxt.line_gain_next)
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
         line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
     if record.predicted_error_pct:
-        line += f" (model predicted max {max(record.predicted_error_pct.values()):.2f}%)"
+        line += f" (model predicted max {max(record.predicted_error_pct.values()):.2f}%"
+        line += ")" if nxt.line_gain_next is None else f"; next line gain {nxt.line_gain_next:.2f})"
     line = f"iteration {k}: {line}{nxt.note}"
     msgs = []
     if not cur_ok:
