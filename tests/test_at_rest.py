@@ -175,13 +175,18 @@ def test_old_run_file_without_trac_resumes(tmp_path):
 
 
 # -- a record length with a large prime factor: rest added up to a fast FFT length ------------
-def test_record_length_pads_a_slow_fft_length_only(monkeypatch):
-    from rpc.iteration._taper import FFT_MAX_WORK, largest_prime_factor, record_length
+def test_record_length_pads_a_slow_or_long_record_only(monkeypatch):
+    from scipy.fft import next_fast_len
+
+    from rpc.iteration._taper import FFT_MAX_WORK, LONG_RECORD, largest_prime_factor, record_length
 
     assert [largest_prime_factor(n) for n in (1, 2, 12, 6054, 3688119)] == [1, 2, 3, 1009, 5939]
-    assert FFT_MAX_WORK == 1e9
+    assert FFT_MAX_WORK == 1e9 and LONG_RECORD == 2 ** 17
     assert record_length(23122, 1024) == 23122                     # the default road: 2 11 1051
-    assert record_length(618684, 1024) == 618684                   # 10 min: largest factor 109
+    assert record_length(618684, 1024) == 622080                   # 10 min: longer than LONG_RECORD
+    assert record_length(560377, 1024) == 562500                   # 499 x 1123: 472 -> 32 ms an FFT
+    assert record_length(2 ** 17 + 1, 1024) == next_fast_len(2 ** 17 + 1, real=True)
+    assert record_length(65041, 1024) == 65041                     # the profile at 20 mph: short
     assert record_length(3688119, 1024) == 3732480                 # 60 min: 4.8 s -> 0.7 s an FFT
     assert record_length(3688119, 0) == 3688119                     # taper off: the periodic record
     monkeypatch.setattr("rpc.iteration._taper.FFT_MAX_WORK", 1e6)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST", "record_length",
-           "FFT_MAX_WORK", "largest_prime_factor"]
+           "FFT_MAX_WORK", "LONG_RECORD", "largest_prime_factor"]
 
 #: A record of n samples whose largest prime factor p has n p above this gets zeros after its
 #: lead-out up to the next 2-3-5-smooth length (:func:`record_length`): numpy's FFT (pocketfft)
@@ -28,6 +28,14 @@ __all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST", "re
 #: next smooth length; below it the transform takes well under a second (the default road's
 #: record, 23 122 = 2 11 1051, takes milliseconds and is left as it is).
 FFT_MAX_WORK = 1e9
+
+#: A record longer than this (samples; 128 s at 1024 Hz) always gets zeros after its lead-out up
+#: to the next 2-3-5-smooth length: the improved law transforms the whole record some 60 times a
+#: drive, and a long record's length rarely factors well.  A 10-minute road (618 684 =
+#: 2^2 3 11 43 109) took 242 ms a transform of its four channels, 56 ms at 622 080; a 9-minute
+#: one (560 377 = 499 x 1123) 472 ms against 32 ms at 562 500 (one step of the improved law on
+#: it: 32 s).
+LONG_RECORD = 2 ** 17
 
 # |x|, |x'| and |x''| (first and second differences times fs, fs^2) allowed at the first and
 # last sample of a drive: 10 um, 1 mm/s, 0.5 m/s^2.  The default road's untapered drive starts
@@ -77,10 +85,11 @@ def largest_prime_factor(n: int) -> int:
 
 def record_length(n_span: int, pad: int) -> int:
     """Samples of the record the iteration works on for a span (lead-in, target, lead-out) of
-    ``n_span``: the span itself, or with the taper on (``pad`` > 0) and ``n_span`` times its
-    largest prime factor above :data:`FFT_MAX_WORK`, the next 2-3-5-smooth length (the drive
-    then rests at zero over the added samples, the target is zero there: the window is zero)."""
-    if pad == 0 or n_span * largest_prime_factor(n_span) <= FFT_MAX_WORK:
+    ``n_span``: the span itself, or with the taper on (``pad`` > 0) and either ``n_span`` above
+    :data:`LONG_RECORD` or ``n_span`` times its largest prime factor above :data:`FFT_MAX_WORK`,
+    the next 2-3-5-smooth length (the drive then rests at zero over the added samples, the target
+    is zero there: the window is zero)."""
+    if pad == 0 or (n_span <= LONG_RECORD and n_span * largest_prime_factor(n_span) <= FFT_MAX_WORK):
         return int(n_span)
     from scipy.fft import next_fast_len
 
