@@ -248,13 +248,11 @@ def test_the_line_gain_grows_from_the_identifications_where_the_model_predicts_t
     and the next drives contract much faster than a half step would (x0.5 a drive)."""
     from dataclasses import replace
 
-    from rpc.io import read_run
-
     rig = LinearRig()
     frf = rig.frf(phase_error_deg=20.0)
     frf = replace(frf, multiple_coherence=np.full((4, frf.freq.size), 0.5))
     res = iterate(_target(rig), frf=frf, simulate=rig, method="improved", tol_pct=1e-9, max_iter=4,
-                  taper_s=0, state_path=None, **STAND_IN)
+                  taper_s=0, **STAND_IN)
     e = [h["max_error_pct"] for h in res.history]
     assert e[1] == pytest.approx(0.5 * e[0], rel=0.2)          # the identification's half step
     assert e[2] < 0.1 * e[1] and e[3] < e[2]
