@@ -110,8 +110,11 @@ class TimeHistory:
         return self.units[self.index(name)]
 
     def select(self, names: Iterable[str]) -> "TimeHistory":
-        """A new TimeHistory holding only ``names``, in that order."""
+        """A TimeHistory holding only ``names``, in that order: this one itself when ``names`` are
+        its own channels in its order (a TimeHistory is a value; a long record is not copied)."""
         names = list(names)
+        if tuple(names) == self.names:
+            return self
         idx = [self.index(n) for n in names]
         return TimeHistory(self.data[idx], self.fs, tuple(names),
                            tuple(self.units[i] for i in idx), self.t0, self.meta)

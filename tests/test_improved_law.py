@@ -65,6 +65,19 @@ def test_grey_box_fit_recovers_a_known_rig():
     assert np.all(c[:, ~grid.band_lines] == 1) and np.all(g[:, ~grid.band_lines] == 0)
 
 
+def test_kept_pair_features_give_the_same_fit():
+    """The law keeps each pair's even feature (made once); the fit with them is the fit that
+    makes them again."""
+    from rpc.iteration._opmodel import fit_grey_box, pair_features
+
+    grid, H0, c_true, g_true, rig, U = _grey_case(2)
+    Us = np.array([grid.cut(U), grid.cut(1.2 * U)])
+    Ys = np.array([grid.cut(rig(U)), grid.cut(rig(1.2 * U))])
+    F = np.concatenate([pair_features(Ys[:1], grid), pair_features(Ys[1:], grid)])
+    for a, b in zip(fit_grey_box(H0, Us, Ys, grid), fit_grey_box(H0, Us, Ys, grid, F)):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_newton_step_on_the_model_reaches_a_target_the_linear_step_misses():
     from rpc.iteration._lines import tikhonov_inverse
     from rpc.iteration._opmodel import fit_grey_box, newton_step

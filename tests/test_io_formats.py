@@ -186,3 +186,14 @@ def test_error_hierarchy_and_one_line_messages():
     assert str(e) == "a.h5: /responses: bad thing here"
     assert (e.path, e.obj, e.problem) == ("a.h5", "/responses", "bad thing here")
     assert str(OutputExistsError("b.h5")) == "b.h5: file exists; refusing to overwrite (use force=True / --force)"
+
+
+def test_select_keeps_the_history_when_nothing_changes():
+    """Selecting a history's own channels in its order is the history itself (no copy of a long
+    record); any other selection is a new one with those rows."""
+    from plant.signals import TimeHistory
+
+    th = TimeHistory(np.arange(12.0).reshape(3, 4), 1024.0, ("a", "b", "c"), ("m",) * 3)
+    assert th.select(["a", "b", "c"]) is th
+    sub = th.select(["c", "a"])
+    assert sub.names == ("c", "a") and np.array_equal(sub.data, th.data[[2, 0]])

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._lines import LineMatrix, RecordFRF, apply_lines, as_line_matrix, interp_lines, smooth_frf, \
     tikhonov_inverse
-from ._opmodel import GreyBox, fit_grey_box, miss_line_gain, newton_step, response_change
+from ._opmodel import GreyBox, fit_grey_box, miss_line_gain, newton_step, pair_features, response_change
 from ._settings import FS, IterationError
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
@@ -162,6 +162,8 @@ class ImprovedLaw(_Law):
         # the pairs played, on the band's lines only ((p, n, m) arrays; a run file keeps them as
         # LineMatrix, an earlier one on every line)
         self.U_pairs, self.Y_pairs = self._pairs(U_pairs), self._pairs(Y_pairs)
+        # their even features B|v(Y)|, made once per pair (not kept in the run file: remade here)
+        self.F_pairs = None if self.Y_pairs is None else pair_features(self.Y_pairs, self.grid)
         self.best_err, self.best_iter = best_err, best_iter
 
     def _pairs(self, P: "np.ndarray | LineMatrix | None") -> np.ndarray | None:
@@ -228,8 +230,12 @@ class ImprovedLaw(_Law):
         pair (the identified FRF alone then predicts it, ``H0 U``)."""
         if self.U_best is None:
             return None
-        Y_ref = self.grid.full(self.Y_pairs[self.best_iter - 1])
+        Y_ref = self._best_response()
         return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
+
+    def _best_response(self) -> np.ndarray:
+        """The best pair's response on every line of the record (o, n_freq)."""
+        return self.grid.full(self.Y_pairs[self.best_iter - 1])
 
     def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float) -> LawStep:
         Y_pred = self.predict(U)              # with the model the drive was made with
@@ -237,11 +243,13 @@ class ImprovedLaw(_Law):
             Y_pred = apply_lines(self.H, U)
         else:
             # the next step's line gain from how far the model missed this one
-            Y_ref = self.grid.full(self.Y_pairs[self.best_iter - 1])
-            self.beta_line = np.maximum(self.beta_ident, miss_line_gain(Y, Y_pred, Y_ref, self.grid))
+            self.beta_line = np.maximum(self.beta_ident,
+                                        miss_line_gain(Y, Y_pred, self._best_response(), self.grid))
         Ub, Yb = self.grid.cut(U)[None], self.grid.cut(Y)[None]
+        Fb = pair_features(Yb, self.grid)
         self.U_pairs = Ub if self.U_pairs is None else np.concatenate([self.U_pairs, Ub])
         self.Y_pairs = Yb if self.Y_pairs is None else np.concatenate([self.Y_pairs, Yb])
+        self.F_pairs = Fb if self.F_pairs is None else np.concatenate([self.F_pairs, Fb])
         accepted, note = True, ""
         if err <= self.best_err:
             if self.U_best is not None:
@@ -254,14 +262,12 @@ class ImprovedLaw(_Law):
             self.step = IMPROVED_BACKOFF * self.step
             note = f" (error grew: back to iteration {self.best_iter}, step {self.step:.3g})"
         # the model from every pair, the rejected ones too
-        c, self.g = fit_grey_box(self.H0, self.U_pairs, self.Y_pairs, self.grid)
+        c, self.g = fit_grey_box(self.H0, self.U_pairs, self.Y_pairs, self.grid, self.F_pairs)
         self.H_op = self.H0.scale_rows(c)
         self.H = self.H_op
         self.Hinv = None                       # the earlier inverse freed before the new one is made
         self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
-        dU = newton_step(self.H, self.Hinv, self.g, self.E_best,
-                         self.grid.full(self.Y_pairs[self.best_iter - 1]),
-                         self.grid)
+        dU = newton_step(self.H, self.Hinv, self.g, self.E_best, self._best_response(), self.grid)
         U_next = self.U_best + self.step * self.beta_line * dU
         return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred,
                        line_gain_next=self._weighted_gain())

@@ -38,7 +38,7 @@ from scipy.ndimage import uniform_filter1d
 from ._lines import LineMatrix, apply_lines, local_mean
 
 __all__ = ["POOL_HALF_WIDTH", "MODEL_SHRINK", "MODEL_SWEEPS", "NEWTON_SWEEPS", "GreyBox",
-           "pool_lines", "velocity", "even_feature", "fit_grey_box", "response_change",
+           "pool_lines", "velocity", "even_feature", "pair_features", "fit_grey_box", "response_change",
            "newton_step", "MISS_REL_WIDTH", "miss_line_gain"]
 
 POOL_HALF_WIDTH = 8     # lines each side pooled into one estimate (0.39 Hz each side at 22.6 s)
@@ -104,17 +104,26 @@ def even_feature(Y: np.ndarray, grid: GreyBox) -> np.ndarray:
     return grid.band(np.abs(velocity(Y, grid)))
 
 
+def pair_features(Y_pairs: np.ndarray, grid: GreyBox) -> np.ndarray:
+    """``B|v(Y)|`` (p, o, m) of each played response ``Y_pairs`` (p, o, m), both on the band's
+    lines ``grid.band_slice`` (:func:`even_feature`: two whole-record FFTs per pair)."""
+    sl = grid.band_slice
+    return np.array([even_feature(grid.full(Y), grid)[:, sl] for Y in Y_pairs])
+
+
 def fit_grey_box(H0: "np.ndarray | LineMatrix", U_pairs: np.ndarray, Y_pairs: np.ndarray,
-                 grid: GreyBox) -> tuple[np.ndarray, np.ndarray]:
+                 grid: GreyBox, F_pairs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``c`` (o, n_freq) and ``g`` (o, n_freq) with ``Y ~ c (H0 U) + g B|v(Y)|`` over every pair
     (``U_pairs`` (p, i, m) drives played, ``Y_pairs`` (p, o, m) their band-limited responses,
     both on the band's lines ``grid.band_slice`` only: a pair is a tenth of its record's
     spectrum so): per channel and line a 2x2 least-squares problem pooled over neighbouring
-    lines, regularised towards ``c = 1``, ``g = 0``; ``c = 1``, ``g = 0`` out of band."""
+    lines, regularised towards ``c = 1``, ``g = 0``; ``c = 1``, ``g = 0`` out of band.
+    ``F_pairs``: the pairs' :func:`pair_features` when the caller keeps them (they do not change
+    as pairs are added); made here otherwise."""
     sl = grid.band_slice
     H0b = H0.on(sl) if isinstance(H0, LineMatrix) else np.asarray(H0)[..., sl]
     P = np.einsum("oif,pif->pof", H0b, U_pairs)
-    F = np.array([even_feature(grid.full(Y), grid)[:, sl] for Y in Y_pairs])
+    F = pair_features(Y_pairs, grid) if F_pairs is None else F_pairs
     # the pooled sums on the band's lines alone: every term is zero beyond them, as the pooling
     # (zero beyond the ends) takes it
     a11 = pool_lines(np.sum(np.abs(P) ** 2, axis=0))

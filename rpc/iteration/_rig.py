@@ -29,7 +29,7 @@ def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, A
         # segment by segment: only the chosen channels at the drive's rate and the peaks are
         # kept, so a long drive costs memory at 1024 Hz x the channels, not 5 kHz x 39
         p = play_drive(rig, drive, channels, abort=abort)
-        r = p.responses if p.responses.names == tuple(channels) else p.responses.select(channels)
+        r = p.responses.select(channels)
         return r.with_meta(
             max_current_a=[float(v) for v in p.max_current_a],
             max_current_time_s=[float(v) for v in p.max_current_time_s],

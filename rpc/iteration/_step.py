@@ -174,7 +174,7 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     lims, rated_current = run.cfg.limits, run.rated_current
     if out.fs != fs:
         out = resample_history(out, fs)
-    y = out.data if tuple(out.names) == tuple(chans) else out.select(chans).data
+    y = out.select(chans).data
     if y.shape[1] < n:
         y = np.hstack([y, np.repeat(y[:, -1:], n - y.shape[1], axis=1)])
     y = y[:, :n]

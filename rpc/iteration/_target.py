@@ -26,7 +26,7 @@ def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None) -
     if missing:
         raise IterationError(f"unknown channel(s) {', '.join(missing)}; the target has "
                              f"{', '.join(target.names)}")
-    sel = target if tuple(target.names) == tuple(chans) else target.select(chans)   # no copy if as is
+    sel = target.select(chans)
     if not np.all(np.isfinite(sel.data)):
         bad = [n for n, row in zip(sel.names, sel.data) if not np.all(np.isfinite(row))]
         raise IterationError(f"target has NaN or infinite samples in {', '.join(bad)}")
