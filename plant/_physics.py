@@ -433,7 +433,7 @@ def road_derivatives(y, w, wd, m, bus, dy, aux):
     bus_derivatives(y, w, wd, 4 * m, 4 * m, 1, bus, dy, aux)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def run_road(y, w, wd, h, bus, defl0, out, info, liftoff):
     """On-the-road simulation: the bus alone, its tyres on prescribed contact-point motion.
 

@@ -20,7 +20,8 @@ from .parameters import BusParameters, default_bus, default_rig_settings, pack_b
 from .errors import ToolkitError
 from .signals import SignalError
 
-__all__ = ["RoadResult", "simulate_road", "RoadSimulationError"]
+__all__ = ["RoadResult", "simulate_road", "RoadSimulationError", "WheelInputs", "sample_wheel_inputs",
+           "run_bus"]
 
 
 class RoadSimulationError(ToolkitError, RuntimeError):
@@ -81,27 +82,56 @@ def simulate_road(wheel_inputs: TimeHistory | np.ndarray, *, fs: float | None = 
     _check_wheel_data(data)
     bus = bus or default_bus()
     fs_sim = float(fs_sim or default_rig_settings().control_rate)
-    h = 1.0 / fs_sim
-    t_end = (data.shape[1] - 1) / fs_in
-    n = int(np.floor(t_end * fs_sim + 1e-9))
+    out, liftoff = run_bus(sample_wheel_inputs(data, fs_in, fs_sim), bus)
+    meta.update({"mode": "on the road", "bus_file": bus.source_file, "bus_sha256": bus.source_hash,
+                 "simulation_rate_hz": fs_sim})
+    return RoadResult(TimeHistory(out.T, fs_sim, ROAD_CHANNELS, ROAD_UNITS, meta=meta), liftoff)
+
+
+@dataclass(frozen=True)
+class WheelInputs:
+    """Four wheel inputs sampled for the integrator: contact heights ``w`` and velocities ``wd``
+    (m, m/s) on the half-step grid, time-major and flat (``(2 n + 1) * 4``), for ``n`` steps at
+    ``fs_sim`` Hz.  Made once (:func:`sample_wheel_inputs`) and run on any bus (:func:`run_bus`):
+    the spline is most of an on-the-road run's cost."""
+
+    w: np.ndarray
+    wd: np.ndarray
+    n: int
+    fs_sim: float
+
+
+def sample_wheel_inputs(data: np.ndarray, fs_in: float, fs_sim: float | None = None) -> WheelInputs:
+    """The wheel inputs ``data`` (4, n_in) m at ``fs_in`` Hz sampled for a run at ``fs_sim`` Hz
+    (default the rig's control rate): the quintic spline the rig's drive uses
+    (:func:`plant.drive.sample_quintic`), on the half-step grid."""
     from .drive import sample_quintic   # the drive interpolation, shared with the rig
 
+    fs_sim = float(fs_sim or default_rig_settings().control_rate)
+    n = road_steps(data.shape[1], fs_in, fs_sim)
     s = sample_quintic(data, fs_in, 2.0 * fs_sim, 2 * n + 1)     # half-step grid, time-major
-    w = np.ascontiguousarray(s[:, :, 0]).ravel()
-    wd = np.ascontiguousarray(s[:, :, 1]).ravel()
+    return WheelInputs(np.ascontiguousarray(s[:, :, 0]).ravel(),
+                       np.ascontiguousarray(s[:, :, 1]).ravel(), n, fs_sim)
+
+
+def run_bus(inputs: WheelInputs, bus: BusParameters | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The bus (default ``data/bus_12m.toml``) from its static equilibrium on the first inputs,
+    run over ``inputs``: ROAD_CHANNELS (n, n_channels) at ``inputs.fs_sim`` and each tyre's time
+    off the road (s, (4,)).  Raises :class:`RoadSimulationError` when the state becomes NaN."""
+    bus = bus or default_bus()
+    h = 1.0 / inputs.fs_sim
     packed = pack_bus(bus)
-    eq = bus_equilibrium(packed, w[:4])
+    eq = bus_equilibrium(packed, inputs.w[:4])
     y = eq.state.copy()
-    out = np.zeros((n, len(ROAD_CHANNELS)))
+    out = np.zeros((inputs.n, len(ROAD_CHANNELS)))
     info = np.zeros(3)
     liftoff = np.zeros(4)
-    status = ph.run_road(y, w, wd, h, packed, np.ascontiguousarray(eq.deflection), out, info, liftoff)
+    status = ph.run_road(y, inputs.w, inputs.wd, h, packed, np.ascontiguousarray(eq.deflection),
+                         out, info, liftoff)
     if status != ph.STATUS_OK:
         raise RoadSimulationError(f"on-the-road run stopped at t = {info[2] * h:.4f} s: the state "
                                   f"became NaN/Inf (state index {int(info[1])})")
-    meta.update({"mode": "on the road", "bus_file": bus.source_file, "bus_sha256": bus.source_hash,
-                 "simulation_rate_hz": fs_sim})
-    return RoadResult(TimeHistory(out.T, fs_sim, ROAD_CHANNELS, ROAD_UNITS, meta=meta), liftoff * h)
+    return out, liftoff * h
 
 
 #: Simulated seconds per segment of :func:`simulate_road_segments` (a multiple of 0.125 s, so

@@ -58,6 +58,12 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "target are tapered to rest (C2 smoothstep: position, velocity and "
                    "acceleration zero at both ends); the error is measured on the target's span.  "
                    "0 turns it off (the periodic drive, not at rest).")
+@click.option("--specimen", "specimen", default="default", show_default=True,
+              help="The improved law's physical model of the specimen: the bus file its fit starts "
+                   "from (TOML like data/bus_12m.toml), 'default' (data/bus_12m_nominal.toml, the "
+                   "lab's datasheet model of the simulated bus) or 'none' (the grey-box model "
+                   "alone).  Used when the responses are bus channels and the record is at most "
+                   "128 s; the classic law ignores it.")
 @click.option("--drive", "drive_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Also write the final drive to FILE (RPC III .drv/.rsp, HDF5 .h5 or CSV by "
                    "suffix), its limits and at-rest check in the file's metadata.")
@@ -67,7 +73,7 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
               help="Run file (HDF5 iteration_run), written after every iteration.")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
-                external, rig_name, taper, drive_path, abort_level, abort_factor, abort_servo_error,
+                external, rig_name, taper, specimen, drive_path, abort_level, abort_factor, abort_servo_error,
                 preplay_factor, abort_ramp, as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from plant.units import parse_band, parse_tolerance
@@ -113,7 +119,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
     safety = safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_factor, abort_ramp)
     settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
-                                 band=band_hz, channels=chans, taper_s=taper_s, safety=safety)
+                                 band=band_hz, channels=chans, taper_s=taper_s, safety=safety,
+                                 specimen=specimen)
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     if frf_path is not None and not os.path.exists(frf_path):

@@ -177,16 +177,18 @@ def _prediction_section(rs: list[dict]) -> list[str]:
          "moved less than predicted. *Next line gain*: the gain per line of the step made after "
          "this drive (the identification's coherence weight, or more where this drive's step "
          "showed the model predicting the rig), weighted by the error it corrects; 1 = a full "
-         "step on every line.", ""]
+         "step on every line.  *Next model*: the model that step was made on (*specimen*: the "
+         "physical model of the bus fitted to the played pairs; *grey-box*: the per-line model).", ""]
     for r in runs:
         chans = list(r["error_pct"][0])
         L += [f"**{r['controller'].upper()} {r['speed']}**", "",
-              "| iteration | " + " | ".join(chans) + " | predicted share | next line gain |",
-              "|---|" + "---|" * (len(chans) + 2)]
+              "| iteration | " + " | ".join(chans) + " | predicted share | next line gain | next model |",
+              "|---|" + "---|" * (len(chans) + 3)]
         gains = r.get("line_gain_next") or [None] * len(r["error_pct"])
+        models = r.get("model_next") or [None] * len(r["error_pct"])
         best = None
-        for k, (meas, pred, acc, gain) in enumerate(zip(r["error_pct"], r["predicted_error_pct"],
-                                                        r["accepted"], gains), 1):
+        for k, (meas, pred, acc, gain, model) in enumerate(zip(r["error_pct"], r["predicted_error_pct"],
+                                                               r["accepted"], gains, models), 1):
             cells = [f"{meas[c]:.2f} / {pred[c]:.2f}" if pred else f"{meas[c]:.2f} / -" for c in chans]
             share = "-"
             if best is not None and pred:
@@ -194,7 +196,8 @@ def _prediction_section(rs: list[dict]) -> list[str]:
                 dp = e0 - max(pred.values())
                 share = f"{(e0 - max(meas.values())) / dp:.2f}" if abs(dp) > 1e-12 else "-"
             g = "-" if gain is None else f"{gain:.2f}"
-            L.append(f"| {k}{'' if acc else ' (rejected)'} | " + " | ".join(cells) + f" | {share} | {g} |")
+            L.append(f"| {k}{'' if acc else ' (rejected)'} | " + " | ".join(cells)
+                     + f" | {share} | {g} | {model or '-'} |")
             if acc:
                 best = meas
         L.append("")

@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from plant.channels import SPINDLE_CHANNELS, drive_channels
+from plant.channels import PLATE_CHANNELS, SPINDLE_CHANNELS, drive_channels
 from plant.errors import ToolkitError
 from plant.imperfections import DEFAULT_RIG
 from plant.parameters import default_actuator, file_hash
@@ -87,7 +87,8 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = DEFAUL
                abort: Any = None) -> tuple[TimeHistory, dict[str, Any]]:
     """Play ``drive`` (the four ``drive_*_pos`` channels, m) on the simulated rig and return every
     measured response channel of a road target (names and units of
-    :data:`rpc.targets.TARGET_CHANNELS`) at the drive's rate and length, and a summary (limits,
+    :data:`rpc.targets.TARGET_CHANNELS`) and the four load-plate positions
+    (:data:`plant.channels.PLATE_CHANNELS`) at the drive's rate and length, and a summary (limits,
     valve current).  ``rig``: only ``"ideal"`` today (the model as identified, deterministic);
     ``seed`` is recorded.  A drive over the limits (:func:`rpc.iteration.check_drive`) is refused
     unless ``check_limits=False``.  ``abort`` (:class:`innerloop.AbortLevels`): the rig watches
@@ -98,6 +99,8 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = DEFAUL
 
     from .iteration import LIMITS, check_drive
     from .targets import TARGET_CHANNELS
+
+    recorded = tuple(TARGET_CHANNELS) + tuple(PLATE_CHANNELS)    # a lab records its plates' LVDTs too
 
     if rig not in RIGS:
         raise ExternalError(f"unknown rig {rig!r}; only {', '.join(RIGS)} exists today")
@@ -123,10 +126,10 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = DEFAUL
     aborted = None
     try:
         res = r.simulate(d, abort=abort)
-        out = res.responses(TARGET_CHANNELS, d.fs, d.n_samples)
+        out = res.responses(recorded, d.fs, d.n_samples)
     except RigAbortError as exc:           # the record up to the abort and the ramp-down, kept
         res, aborted = exc.partial, exc.record()
-        out = res.responses(TARGET_CHANNELS, d.fs)
+        out = res.responses(recorded, d.fs)
     imax = {c: float(np.max(np.abs(res.outputs[f"valve_{c}_current"]))) for c in ("FL", "FR", "RR", "RL")}
     info = {"controller": ctrl.name, "controller_description": ctrl.describe(), "rig": rig,
             "seed": seed, "fs": d.fs, "n_samples": d.n_samples, "duration_s": d.duration,
@@ -149,10 +152,12 @@ def find_response(directory: str | Path, stem: str) -> Path | None:
     return found[0] if found else None
 
 
-def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_samples: int) -> TimeHistory:
+def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_samples: int,
+                  optional: Sequence[str] = ()) -> TimeHistory:
     """A recorded response, checked against the drive it answers: the ``channels`` present, the
     same length in time; another rate (>= 256 Hz, as for targets) is resampled to ``fs`` with the
-    toolkit's anti-alias FIR.  Returns the chosen channels at ``fs``, ``n_samples`` long."""
+    toolkit's anti-alias FIR.  Returns the chosen channels, and those of ``optional`` the file
+    holds, at ``fs``, ``n_samples`` long."""
     from .io import read_timehistory_any
     from .iteration import MIN_FS
 
@@ -161,7 +166,7 @@ def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_sam
     missing = [c for c in channels if c not in th.names]
     if missing:
         raise ExternalError(f"{path}: no channel(s) {', '.join(missing)} (it has {', '.join(th.names)})")
-    th = th.select(tuple(channels))
+    th = th.select(tuple(channels) + tuple(c for c in optional if c in th.names and c not in channels))
     want_s = n_samples / fs
     if th.fs != fs:
         n_at = want_s * th.fs
@@ -401,6 +406,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     from .iteration._preplay import check_recorded, preplay_line
     from innerloop import RigAbortError
     from .iteration._state import load_state, save_state
+    from .iteration._specimen import specimen_for
     from .iteration._step import check_next, drive_history, measure_step, setup_run
 
     say = progress or (lambda m: None)
@@ -413,6 +419,9 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     yt = prepare_target(target, cfg.channels)
     run = setup_run(yt, cfg, "external", hs, act.rated_current)
     settings_rec = run.settings_record()
+    # the improved law's physical model, when the lab's response files hold the plate positions
+    nominal = specimen_for(cfg, run.chans, run.n)
+    settings_rec["specimen"] = None if nominal is None else nominal.source_hash
     Law, w = run.law_class, cfg.weight_array()
     record_of = lambda k: _alternatives(directory, response_stem(k))  # noqa: E731
 
@@ -429,6 +438,8 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
                                       f"{' ...' if len(stale) > 3 else ''}: use an empty folder for a new run")
         law = Law.start(record_frf(frf, run.chans, run.f, run.inb, cfg.band, say), gain=cfg.gain,
                         weights=w, band_lines=run.inb)
+        if nominal is not None:
+            law.use_specimen(nominal, run.chans)
         U, k_done, records, files = law.first_drive(run.Yt), 0, [], []
         drive_th = resp_th = None
         converged, limits_ok, message = False, True, ""
@@ -455,6 +466,8 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
         records = [IterationRecord.from_dict(h) for h in hist]
         files = list(ext.get("files", []))
         law = Law.from_state(st, weights=w, band_lines=run.inb)
+        if nominal is not None:
+            law.use_specimen(nominal, run.chans)
         U, k_done = st["U"], int(st["k"])
         converged, limits_ok = bool(st.get("converged")), bool(st.get("limits_ok", True))
         message = str(st.get("message") or "")
@@ -550,7 +563,8 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
         if f["sha256"] == sha:
             raise ExternalError(f"{resp_path} is the same file as {f['file']} (SHA-256 {sha[:12]}...), "
                                 f"already used for iteration {f['iteration']}: a response arrived twice")
-    resp = read_response(resp_path, channels=run.chans, fs=run.fs, n_samples=run.n)
+    resp = read_response(resp_path, channels=run.chans, fs=run.fs, n_samples=run.n,
+                         optional=PLATE_CHANNELS if nominal is not None else ())
     try:
         check_recorded(run, resp)         # the lab's rig should have stopped: the run file stays as it was
     except RigAbortError as exc:

@@ -90,6 +90,7 @@ def run_metrics(history: Sequence[dict[str, Any]]) -> dict[str, Any]:
         out["predicted_error_pct"] = [None if not h.get("predicted_error_pct") else
                                       dict(h["predicted_error_pct"]) for h in history]
         out["line_gain_next"] = [h.get("line_gain_next") for h in history]
+        out["model_next"] = [h.get("model_next") for h in history]
     for tol in TOLERANCES:
         out[f"iterations_to_{tol:g}pct"] = iterations_to(worst, tol)
     if not worst:
@@ -278,12 +279,14 @@ def _recording_simulator(rig: Any, settings: "IterationSettings"):
     from .iteration._settings import response_channels
 
     chans = response_channels(settings.channels)
-    simulate, rig_obj = rig_simulator(rig, chans)
+    # the plates too when the improved law may use its physical model (iterate decides)
+    simulate, rig_obj = rig_simulator(rig, chans, plates=settings.method == "improved"
+                                      and settings.specimen is not None)
     pairs = PlayedPairs()
 
     def recording(drive, **kwargs):       # abort= goes to the rig, as without the recording
         out = simulate(drive, **kwargs)
-        pairs.add(drive.data, out.data, drive.fs)
+        pairs.add(drive.data, out.select(chans).data, drive.fs)
         return out
 
     recording.checks_abort = True         # iterate() then runs it as its own rig simulator

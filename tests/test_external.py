@@ -16,7 +16,7 @@ from plant.imperfections import DEFAULT_RIG
 import pytest
 from click.testing import CliRunner
 
-from plant.channels import SPINDLE_CHANNELS, drive_channels
+from plant.channels import PLATE_CHANNELS, SPINDLE_CHANNELS, drive_channels
 from plant.signals import TimeHistory
 from rpc.cli import main
 from rpc.io import read_frf, read_rpc3, read_run, read_timehistory_any, write_timehistory_any
@@ -54,7 +54,8 @@ def test_play_round_trip(tmp_path, suffix):
     assert info["seed"] == 3 and info["rig"] == DEFAULT_RIG and info["limits_ok"]
     got = read_timehistory_any(out)
     want, _ = play_drive(read_rpc3(drv), controller="pid", seed=3)     # the same seed: the same noise
-    assert got.names == TARGET_CHANNELS and got.units == want.units
+    # a lab's record: the responses and the plates' LVDTs (the improved law's physical model)
+    assert got.names == TARGET_CHANNELS + PLATE_CHANNELS and got.units == want.units
     assert got.fs == 1024.0 and got.n_samples == 4096
     tol = np.max(np.abs(want.data), axis=1, keepdims=True) / 32752 if suffix == ".rsp" else 1e-12
     assert np.all(np.abs(got.data - want.data) <= tol + 1e-15)

@@ -310,7 +310,8 @@ def test_settings_object_gives_the_same_run_and_records_round_trip():
     assert list(b.history[0]) == ["iteration", "error_pct", "psd_error_pct", "peak_error_pct",
                                   "trac", "damage_ratio", "max_error_pct", "mean_error_pct", "step",
                                   "accepted", "limits", "max_current_a", "current_saturated",
-                                  "step_next", "preplay", "predicted_error_pct", "line_gain_next"]
+                                  "step_next", "preplay", "predicted_error_pct", "line_gain_next",
+                                  "model_next"]
     with pytest.raises(IterationError, match="not both"):
         iterate(tg, s, gain=0.3, frf=rig.frf(), simulate=rig, **STAND_IN)
 

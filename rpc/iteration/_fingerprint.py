@@ -24,8 +24,9 @@ __all__ = ["input_fingerprint", "frf_sha256", "check_resume", "check_resume_sett
 
 # the settings a resumed run must share with the saved one (max_iter may grow)
 RESUME_KEYS = ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "weights",
-               "taper_s", "n_samples", "fs", "limits", "half_stroke_m", "rated_current_a")
-_RESUME_DEFAULTS = {"taper_s": 0.0}      # run files written before the taper had none
+               "taper_s", "n_samples", "fs", "limits", "half_stroke_m", "rated_current_a", "specimen")
+# run files written before the taper had none, before the physical model none
+_RESUME_DEFAULTS = {"taper_s": 0.0, "specimen": None}
 
 
 def _sha(*parts: Any) -> str:

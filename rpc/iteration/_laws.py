@@ -16,8 +16,10 @@ import numpy as np
 
 from ._lines import LineMatrix, RecordFRF, apply_lines, as_line_matrix, interp_lines, smooth_frf, \
     tikhonov_inverse
-from ._opmodel import GreyBox, fit_grey_box, miss_line_gain, newton_step, pair_features, response_change
+from ._opmodel import GreyBox, fit_grey_box, line_gain_from_miss, miss_line_gain, newton_step, \
+    pair_features, response_change
 from ._settings import FS, IterationError
+from ._specimen import FIT_FIRST_NFEV, FIT_NFEV, FIT_PAIRS, SPECIMEN_FALLBACK, SpecimenModel, SpecimenRef
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
            "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF"]
@@ -43,6 +45,7 @@ class LawStep:
     note: str = ""
     Y_pred: np.ndarray | None = None      # the model's prediction of the played drive's response
     line_gain_next: float | None = None   # sum_f beta(f) |e_best(f)|^2 / sum_f |e_best(f)|^2
+    model: str | None = None              # the model the next step was made on (improved law)
 
 
 class _Law:
@@ -152,7 +155,9 @@ class ImprovedLaw(_Law):
 
     def __init__(self, *, weights: np.ndarray, band_lines: np.ndarray, n_record: int,
                  U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
-                 best_err: float = math.inf, best_iter: int = 0, beta_ident=None, **kw: Any) -> None:
+                 best_err: float = math.inf, best_iter: int = 0, beta_ident=None,
+                 plate_pairs=None, specimen_theta=None, specimen_used: bool = False,
+                 **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
         #: the identification's line gain (the first step's; the floor of every later one)
@@ -165,6 +170,14 @@ class ImprovedLaw(_Law):
         # their even features B|v(Y)|, made once per pair (not kept in the run file: remade here)
         self.F_pairs = None if self.Y_pairs is None else pair_features(self.Y_pairs, self.grid)
         self.best_err, self.best_iter = best_err, best_iter
+        # the physical model of the specimen (:meth:`use_specimen`; None: the grey-box alone),
+        # the plates measured with each pair (p, 4, n) and the pair its last step started from
+        self.specimen: SpecimenModel | None = None
+        self.plate_pairs = None if plate_pairs is None else np.array(plate_pairs, float)
+        self._theta = None if specimen_theta is None else np.array(specimen_theta, float)
+        self._specimen_used = bool(specimen_used)
+        self._ref: SpecimenRef | None = None
+        self.model_note = ""
 
     def _pairs(self, P: "np.ndarray | LineMatrix | None") -> np.ndarray | None:
         """Played spectra (p, n, ...) on the band's lines: as kept, or cut from a run file's
@@ -230,6 +243,8 @@ class ImprovedLaw(_Law):
         pair (the identified FRF alone then predicts it, ``H0 U``)."""
         if self.U_best is None:
             return None
+        if self._ref is not None:             # the step was made on the physical model
+            return self._ref.Y + self.specimen.change(self._ref, U - self._ref.U)
         Y_ref = self._best_response()
         return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
 
@@ -237,14 +252,87 @@ class ImprovedLaw(_Law):
         """The best pair's response on every line of the record (o, n_freq)."""
         return self.grid.full(self.Y_pairs[self.best_iter - 1])
 
-    def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float) -> LawStep:
+    # -- the physical model ------------------------------------------------------------------------
+    @property
+    def wants_plates(self) -> bool:
+        """Whether :meth:`update` uses the measured plate positions (the physical model is on)."""
+        return self.specimen is not None
+
+    def use_specimen(self, nominal, channels) -> None:
+        """Make the next steps on the physical model of the specimen
+        (:class:`~rpc.iteration._specimen.SpecimenModel`) starting from the bus ``nominal``, as
+        long as every pair comes with its measured plates.  A law from a run file gets back the
+        model its last step was made on (its fitted scales and pairs)."""
+        self.specimen = SpecimenModel(nominal, channels, self.grid, theta=self._theta)
+        if self._specimen_used and self.plate_pairs is not None and self.U_best is not None:
+            self._specimen_model(refit=False)
+
+    def _specimen_model(self, refit: bool) -> SpecimenRef:
+        """Fit the physical model to the pairs (``refit``; the first fit from the nominal bus
+        on every pair, later ones from the last fit on the latest ``FIT_PAIRS``), then its output
+        factor and plate response on every pair; returns the best pair as the step's start."""
+        sp, grid = self.specimen, self.grid
+        inputs = [sp.inputs(x) for x in self.plate_pairs]
+        Ys = [grid.full(Y) for Y in self.Y_pairs]
+        if refit:
+            first = self._theta is None
+            sel = slice(None) if first else slice(-FIT_PAIRS, None)
+            runs = sp.runs
+            res = sp.fit(inputs[sel], Ys[sel], FIT_FIRST_NFEV if first else FIT_NFEV)
+            self._theta = sp.theta
+            self.model_note = f"; specimen fit {res:.2f} % in {sp.runs - runs} runs"
+        Bs = [sp.spectra(x) for x in inputs]
+        sp.c = sp.output_factor(Bs, Ys)
+        sp.fit_plates([grid.full(U) for U in self.U_pairs], [grid.band(x) for x in self.plate_pairs])
+        b = self.best_iter - 1
+        self._ref = SpecimenRef(self.U_best, self.plate_pairs[b], Bs[b], Ys[b])
+        return self._ref
+
+    def _specimen_step(self) -> np.ndarray | None:
+        """The Newton step on the physical model from the best pair, or None when the model
+        cannot make one (its residual over ``SPECIMEN_FALLBACK`` of the error: the grey-box's
+        step is used).  The first step's line gain is the larger of the identification's and
+        what the model's own miss on u0's pair says (``1 / (1 + sigma^2)``, the miss's power
+        over the error's, as :func:`miss_line_gain`)."""
+        ref = self._specimen_model(refit=True)
+        if self.U_pairs.shape[0] == 1:
+            self.beta_line = np.maximum(self.beta_ident, line_gain_from_miss(
+                ref.Y - self.specimen.c * ref.B, self.E_best, self.grid))
+        dU, r = self.specimen.newton_step(ref, self.E_best, self.Hinv, apply_lines)
+        self.model_note += f", its step leaves {100 * r:.2g} % of the error"
+        if r > SPECIMEN_FALLBACK:
+            self._ref = None
+            self.model_note += " (grey-box step)"
+            return None
+        return dU
+
+    def _add_plates(self, plates: np.ndarray | None) -> None:
+        """Keep the measured plates of the pair being added; the physical model needs those of
+        every pair, so a pair without them ends their keeping (the grey-box goes on alone)."""
+        if self.specimen is None:
+            return
+        n_pairs = 0 if self.U_pairs is None else self.U_pairs.shape[0]
+        kept = 0 if self.plate_pairs is None else self.plate_pairs.shape[0]
+        if plates is None or kept != n_pairs:
+            self.plate_pairs = None
+            self.specimen = None
+            return
+        P = np.asarray(plates, float)[None]
+        self.plate_pairs = P if self.plate_pairs is None else np.concatenate([self.plate_pairs, P])
+
+    def update(self, k: int, U: np.ndarray, Y: np.ndarray, E: np.ndarray, err: float,
+               plates: np.ndarray | None = None) -> LawStep:
+        """The next drive after iteration ``k`` played ``U`` (spectrum as played) and measured
+        ``Y`` (band-limited), error ``E`` and mean rms error ``err`` %; ``plates`` (4, n) the
+        plate positions measured, which the physical model needs (:attr:`wants_plates`)."""
         Y_pred = self.predict(U)              # with the model the drive was made with
         if Y_pred is None:
             Y_pred = apply_lines(self.H, U)
         else:
             # the next step's line gain from how far the model missed this one
-            self.beta_line = np.maximum(self.beta_ident,
-                                        miss_line_gain(Y, Y_pred, self._best_response(), self.grid))
+            base = self._best_response() if self._ref is None else self._ref.Y
+            self.beta_line = np.maximum(self.beta_ident, miss_line_gain(Y, Y_pred, base, self.grid))
+        self._add_plates(plates)
         Ub, Yb = self.grid.cut(U)[None], self.grid.cut(Y)[None]
         Fb = pair_features(Yb, self.grid)
         self.U_pairs = Ub if self.U_pairs is None else np.concatenate([self.U_pairs, Ub])
@@ -267,10 +355,17 @@ class ImprovedLaw(_Law):
         self.H = self.H_op
         self.Hinv = None                       # the earlier inverse freed before the new one is made
         self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
-        dU = newton_step(self.H, self.Hinv, self.g, self.E_best, self._best_response(), self.grid)
+        self._ref, self.model_note, dU = None, "", None
+        self._specimen_used = False
+        if self.specimen is not None:         # it has every pair's plates (_add_plates)
+            dU = self._specimen_step()
+            self._specimen_used = dU is not None
+        if dU is None:
+            dU = newton_step(self.H, self.Hinv, self.g, self.E_best, self._best_response(), self.grid)
         U_next = self.U_best + self.step * self.beta_line * dU
-        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note, Y_pred=Y_pred,
-                       line_gain_next=self._weighted_gain())
+        return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note + self.model_note,
+                       Y_pred=Y_pred, line_gain_next=self._weighted_gain(),
+                       model="specimen" if self._specimen_used else "grey-box")
 
     def _weighted_gain(self) -> float:
         """The next step's line gain weighted by the error it corrects:
@@ -284,6 +379,8 @@ class ImprovedLaw(_Law):
                 "H": self.H, "H0": self.H0, "Hinv": self.Hinv, "beta_line": self.beta_line,
                 "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g, "beta_ident": self.beta_ident,
                 "U_pairs": self._pairs_matrix(self.U_pairs), "Y_pairs": self._pairs_matrix(self.Y_pairs),
+                "plate_pairs": self.plate_pairs, "specimen_theta": self._theta,
+                "specimen_used": bool(self._specimen_used),
                 "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
 
@@ -300,7 +397,9 @@ class ImprovedLaw(_Law):
                    n_record=int(st["n_record"]), U_best=st.get("U_best"), E_best=st.get("E_best"),
                    H_op=as_line_matrix(st.get("H_op")), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
                    Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter,
-                   beta_ident=st.get("beta_ident"))
+                   beta_ident=st.get("beta_ident"), plate_pairs=st.get("plate_pairs"),
+                   specimen_theta=st.get("specimen_theta"),
+                   specimen_used=bool(st.get("specimen_used") or False))
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

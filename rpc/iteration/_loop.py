@@ -10,11 +10,12 @@ from innerloop import RigAbortError, RigLimitError
 from plant.signals import TimeHistory
 
 from ._lines import record_frf
+from ._specimen import specimen_for
 from ._preplay import aborted_run, check_recorded, preplay_line
 from ._records import IterationRecord, IterationResult
 from ._rig import Simulate, rig_simulator
 from ._fingerprint import check_resume, frf_sha256, input_fingerprint, nothing_to_resume
-from ._settings import IterationError, IterationSettings, PlaySafety, check_band_lines
+from ._settings import FS, IterationError, IterationSettings, PlaySafety, check_band_lines
 from ._state import load_state, save_state
 from ._step import check_next, drive_history, measure_step, setup_run
 from ._target import prepare_target
@@ -116,8 +117,12 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     # the rig checks the abort levels itself, sample by sample: the default simulate, or a wrapper
     # of it that says it forwards ``abort=`` to the rig (``simulate.checks_abort = True``)
     own_rig = simulate is None or bool(getattr(simulate, "checks_abort", False))
+    # the improved law's physical model of the specimen: on bus channels and records <= 128 s,
+    # when the rig measures its plates (ours does; a custom simulate that gives none: grey-box)
+    nominal = specimen_for(cfg, chans, yt_th.n_samples + 2 * int(round(cfg.taper_s * FS)))
     if simulate is None:
-        simulate, rig = rig_simulator(rig_obj if rig_obj is not None else controller, chans)
+        simulate, rig = rig_simulator(rig_obj if rig_obj is not None else controller, chans,
+                                      plates=nominal is not None)
     if rig is not None:
         half_stroke = rig.actuator.half_stroke if half_stroke is None else half_stroke
         rated_current = rig.actuator.rated_current if rated_current is None else rated_current
@@ -131,6 +136,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     Law = run.law_class
     check_band_lines(cfg.band, f)
     settings_rec["inputs"] = input_fingerprint(yt_th, frf, rig, controller, half_stroke, rated_current)
+    settings_rec["specimen"] = None if nominal is None else nominal.source_hash
 
     records: list[IterationRecord] = []
     drive_th = resp_th = None
@@ -144,6 +150,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         check_resume(saved, settings_rec, state_path)
         records = [IterationRecord.from_dict(h) for h in hist]
         law = Law.from_state(st, weights=w, band_lines=inb)
+        if nominal is not None:
+            law.use_specimen(nominal, chans)
         U, k_done = st["U"], int(st["k"])
         converged, limits_ok = bool(st.get("converged")), bool(st.get("limits_ok", True))
         message = str(st.get("message") or "")
@@ -166,6 +174,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             settings_rec["inputs"]["frf_sha256"] = frf_sha256(frf)
         law = Law.start(record_frf(frf, chans, f, inb, band, say), gain=cfg.gain, weights=w,
                         band_lines=inb)
+        if nominal is not None:
+            law.use_specimen(nominal, chans)
         U, k_done = law.first_drive(run.Yt), 0
 
     def save(done: bool) -> None:

@@ -39,7 +39,7 @@ from ._lines import LineMatrix, apply_lines, local_mean
 
 __all__ = ["POOL_HALF_WIDTH", "MODEL_SHRINK", "MODEL_SWEEPS", "NEWTON_SWEEPS", "GreyBox",
            "pool_lines", "velocity", "even_feature", "pair_features", "fit_grey_box", "response_change",
-           "newton_step", "MISS_REL_WIDTH", "miss_line_gain"]
+           "newton_step", "MISS_REL_WIDTH", "miss_line_gain", "line_gain_from_miss"]
 
 POOL_HALF_WIDTH = 8     # lines each side pooled into one estimate (0.39 Hz each side at 22.6 s)
 MODEL_SHRINK = 0.01     # regularisation energy, x the band's mean pooled energy
@@ -203,11 +203,19 @@ def miss_line_gain(Y: np.ndarray, Y_pred: np.ndarray, Y_ref: np.ndarray, grid: G
     least error at ``beta = 1/(1 + sigma^2)``.  The miss includes the rig's noise and its drift
     between drives, so the gain falls as the error nears the rig's floor.  Zero outside the band's
     lines."""
+    return line_gain_from_miss(Y - Y_pred, Y_pred - Y_ref, grid, rel_width)
+
+
+def line_gain_from_miss(miss: np.ndarray, change: np.ndarray, grid: GreyBox,
+                        rel_width: float = MISS_REL_WIDTH) -> np.ndarray:
+    """``1 / (1 + sigma^2)`` per line (n_freq,), ``sigma^2`` the power of ``miss`` (o, n_freq)
+    over that of ``change`` (o, n_freq), each summed over the channels and pooled over the lines
+    within ``+-rel_width x f`` (:func:`miss_line_gain`); zero outside the band's lines."""
     sl = grid.band_slice
     f = np.arange(grid.band_lines.size)[sl] * (grid.fs / grid.n)
-    miss = np.sum(np.abs(Y[..., sl] - Y_pred[..., sl]) ** 2, axis=0)
-    change = np.sum(np.abs(Y_pred[..., sl] - Y_ref[..., sl]) ** 2, axis=0)
-    sigma2 = local_mean(f, miss, rel_width) / np.maximum(local_mean(f, change, rel_width), 1e-300)
+    m2 = np.sum(np.abs(miss[..., sl]) ** 2, axis=0)
+    c2 = np.sum(np.abs(change[..., sl]) ** 2, axis=0)
+    sigma2 = local_mean(f, m2, rel_width) / np.maximum(local_mean(f, c2, rel_width), 1e-300)
     beta = np.zeros(grid.band_lines.size)
     beta[sl] = 1.0 / (1.0 + sigma2)
     return np.where(grid.band_lines, beta, 0.0)

@@ -28,7 +28,9 @@ class IterationRecord:
     in run files written before it) and, improved only, ``step_next``, ``predicted_error_pct``
     (channel -> the rms error % the law's model predicted for this drive, on the same test part
     and band as ``error_pct``) and ``line_gain_next`` (the next step's line gain weighted by the
-    error it corrects, 1 = a full step on every line; None in run files written before it); see
+    error it corrects, 1 = a full step on every line; None in run files written before it) and
+    ``model_next`` (the model the next step was made on: ``"specimen"``, the physical model of
+    the specimen, or ``"grey-box"``; None in run files written before it); see
     :class:`rpc.iteration.ImprovedLaw`.
     """
 
@@ -50,6 +52,7 @@ class IterationRecord:
     preplay: Mapping[str, Mapping[str, float]] | None = None
     predicted_error_pct: Mapping[str, float] | None = None
     line_gain_next: float | None = None
+    model_next: str | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
@@ -72,6 +75,8 @@ class IterationRecord:
             out["predicted_error_pct"] = self.predicted_error_pct
         if self.line_gain_next is not None:
             out["line_gain_next"] = self.line_gain_next
+        if self.model_next is not None:
+            out["model_next"] = self.model_next
         return out
 
     @classmethod
@@ -80,7 +85,8 @@ class IterationRecord:
         before it, gives ``trac=None``)."""
         return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"),
                    max_force_n=d.get("max_force_n"), preplay=d.get("preplay"),
-                   predicted_error_pct=d.get("predicted_error_pct"), line_gain_next=d.get("line_gain_next"))
+                   predicted_error_pct=d.get("predicted_error_pct"), line_gain_next=d.get("line_gain_next"),
+                   model_next=d.get("model_next"))
 
 
 @dataclass(frozen=True)

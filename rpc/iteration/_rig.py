@@ -11,7 +11,7 @@ __all__ = ["rig_simulator", "Simulate"]
 Simulate = Callable[[TimeHistory], TimeHistory]
 
 
-def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, Any]:
+def rig_simulator(controller: Any, channels: Sequence[str], plates: bool = False) -> tuple[Simulate, Any]:
     """A ``simulate(drive) -> responses`` callable for the rig (responses at the drive's rate,
     ``meta['max_current_a']`` the per-corner max |valve current| at 5 kHz, ``max_force_n`` the
     per-corner max |A_b p_b - A_t p_t|, and the times of both maxima, ``max_current_time_s``,
@@ -20,8 +20,14 @@ def rig_simulator(controller: Any, channels: Sequence[str]) -> tuple[Simulate, A
     ``controller``: ``"nlc"``/``"pid"`` (the shipped rig, paper gains) or an
     :class:`innerloop.Rig` (used as built).  ``simulate(drive, abort=levels)`` has the rig check
     :class:`innerloop.AbortLevels` at every control sample (:class:`innerloop.RigAbortError`,
-    its ``partial`` an :class:`innerloop.PlayedDrive`)."""
+    its ``partial`` an :class:`innerloop.PlayedDrive`).  ``plates``: the four load-plate
+    positions are measured too (:data:`plant.channels.PLATE_CHANNELS`, for the improved law's
+    physical model)."""
     from innerloop import Rig, controller_from_name, play_drive
+    from plant.channels import PLATE_CHANNELS
+
+    if plates:
+        channels = tuple(channels) + tuple(c for c in PLATE_CHANNELS if c not in channels)
 
     rig = controller if isinstance(controller, Rig) else Rig(controller_from_name(controller))
 

@@ -148,6 +148,12 @@ class IterationSettings:
     safety : :class:`PlaySafety` (default: refuse a drive predicted above 1.5 x the target's
         peak, abort at 2 x the target's peak per response channel and at 30 mm servo error);
         not part of what a resumed run must match.
+    specimen : the improved law's physical model of the specimen
+        (:mod:`rpc.iteration._specimen`): ``"default"`` (the nominal bus
+        ``data/bus_12m_nominal.toml``), a bus TOML file the fit starts from, or None/``"none"``
+        (the grey-box alone).  Used by the improved law when the rig measures its plate
+        positions, every response channel is a bus output and the record is at most 128 s;
+        stored as the string given (None for "none"), the file checked here.
 
     Raises :class:`IterationError` naming the bad value.
     """
@@ -162,6 +168,7 @@ class IterationSettings:
     limits: Mapping[str, float] | None = None
     taper_s: float = 1.0
     safety: PlaySafety | None = None
+    specimen: str | None = "default"
 
     def __post_init__(self) -> None:
         put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -208,6 +215,16 @@ class IterationSettings:
         if not (0 <= taper <= MAX_TAPER_S):
             raise IterationError(f"taper {taper:g} s must be >= 0 and <= {MAX_TAPER_S:g} s (0 = off)")
         put("taper_s", taper)
+        spec = None if self.specimen is None else str(self.specimen).strip()
+        spec = None if spec is None or spec.lower() == "none" else spec
+        if spec is not None and spec.lower() != "default":
+            from plant.parameters import load_bus
+
+            try:
+                load_bus(spec)
+            except (ParameterError, OSError) as exc:
+                raise IterationError(f"specimen model {spec}: {exc}") from None
+        put("specimen", "default" if spec is not None and spec.lower() == "default" else spec)
         if self.safety is None:
             put("safety", PlaySafety())
         elif not isinstance(self.safety, PlaySafety):

@@ -15,7 +15,7 @@ from ._settings import IterationError
 __all__ = ["save_state", "load_state"]
 
 _STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
-                 "H_op", "grey_g", "U_pairs", "Y_pairs", "beta_ident")
+                 "H_op", "grey_g", "U_pairs", "Y_pairs", "beta_ident", "plate_pairs", "specimen_theta")
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
@@ -47,7 +47,7 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
     signals.update(extra_signals or {})
     meta = {"settings": settings, "history": history,
             "scalars": {k: (None if isinstance(state[k], float) and not math.isfinite(state[k]) else state[k])
-                        for k in ("step", "best_err", "best_iter", "k", "n_record") if k in state},
+                        for k in ("step", "best_err", "best_iter", "k", "n_record", "specimen_used") if k in state},
             "done": state.get("done", False), "message": state.get("message", ""),
             "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False),
             "aborted": state.get("aborted"), "line_matrices": line_matrices}

@@ -22,6 +22,7 @@ from ._metrics import check_drive, metrics, rms_error_pct
 from ._preplay import abort_levels_for, played_peaks, predict
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
+from ._specimen import plate_records
 from ._taper import pad_target, record_length, taper_window
 
 __all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "measure_step", "drive_history",
@@ -192,7 +193,10 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     f_lim = lims["force_fraction"] * run.rated_force if run.rated_force else None
     force_ok = fmax is None or f_lim is None or max(fmax) <= f_lim * (1 + 1e-9)
     step = float(law.step)
-    nxt = law.update(k, U, Y, E, m["mean_error_pct"])
+    if getattr(law, "wants_plates", False):        # the improved law's physical model
+        nxt = law.update(k, U, Y, E, m["mean_error_pct"], plates=plate_records(out, n))
+    else:
+        nxt = law.update(k, U, Y, E, m["mean_error_pct"])
     record = IterationRecord(
         iteration=k, **m, step=step, accepted=nxt.accepted,
         limits={kk: chk[kk] for kk in ("peak_position_m", "peak_velocity_mps", "peak_acceleration_mps2",
@@ -201,7 +205,8 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
         current_saturated=saturated, step_next=nxt.step_next,
         max_force_n=None if fmax is None else [float(v) for v in fmax],
         preplay=peaks,
-        predicted_error_pct=_predicted(run, nxt.Y_pred), line_gain_next=nxt.line_gain_next)
+        predicted_error_pct=_predicted(run, nxt.Y_pred), line_gain_next=nxt.line_gain_next,
+        model_next=nxt.model)
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
         line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")

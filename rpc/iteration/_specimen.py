@@ -1,0 +1,268 @@
+"""The improved law's physical model of the specimen, fitted from the pairs the rig played.
+
+The grey-box of :mod:`rpc.iteration._opmodel` maps drives to responses per line of the spectrum;
+it cannot follow what one drive change does to a bus whose dampers switch between rebound and
+bump (its miss of the first step is 5-6 % of the target, docs/iteration.md).  This model is the
+specimen's own physics instead: the bus model class of :mod:`plant` (seven degrees of freedom,
+air springs, asymmetric dampers, tyres), run on the load-plate positions the rig measured, with
+its parameters fitted to the responses measured, never taken from the simulated plant:
+
+    x_p = H_p u            (drive -> plate, per line, from the played pairs)
+    y   = c B S_theta(x_p)  (S_theta the bus on plates x_p, B the band limit, c per channel/line)
+
+* ``theta``: the log-scale of each mass, inertia, stiffness and damping of a nominal bus (the
+  lab's datasheet model: ``data/bus_12m_nominal.toml`` by default), and of its spring and damper
+  tables (rebound and bump apart), fitted by least squares to the played pairs' responses
+  (:meth:`SpecimenModel.fit`, scipy's trust-region ``least_squares``).  The geometry (wheelbase,
+  track, spring spacing) is the nominal file's: a lab measures it.
+* ``c``: a complex factor per response channel and line (pooled over ``POOL_HALF_WIDTH`` lines
+  each side, all pairs) that carries what is linear and not the bus: the transducers and the
+  data-acquisition chain (filters, delays), drawn towards 1 where there is little energy.
+* ``H_p``: each plate's response to its own drive, per line, pooled the same way and drawn
+  towards 1 (the plate follows its command) where the drive holds little energy.
+
+A drive change ``du`` from the played pair ``b`` then changes the responses by
+``c (S(x_p,b + H_p du) - S(x_p,b))``: the bus runs on the measured plates of that pair, moved
+by the change, so the switching of its dampers is the one of the test, not of a linearisation.
+
+Shapes as in :mod:`rpc.iteration._opmodel`: spectra ``(n_channels, n_freq)`` on the record's
+grid (``numpy.fft.rfft`` of the whole record at ``grid.fs``), time records ``(4, n)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from plant.channels import BUS_CHANNELS, PLATE_CHANNELS
+from plant.on_road import RoadSimulationError, WheelInputs, run_bus, sample_wheel_inputs
+from plant.channels import ROAD_CHANNELS
+from plant.parameters import BusParameters, data_dir, load_bus
+from plant.signals import TimeHistory, fit_length, resample_history
+
+from ._opmodel import GreyBox, pool_lines
+
+__all__ = ["SpecimenModel", "SpecimenRef", "plate_records", "fitted_names", "scaled_bus", "specimen_applies",
+           "default_specimen_file", "load_specimen", "specimen_for", "SPECIMEN_RATE", "FIT_FIRST_NFEV", "FIT_NFEV",
+           "FIT_PAIRS", "LOG_BOUND", "MAX_SPECIMEN_SAMPLES", "PLATE_SHRINK", "OUTPUT_SHRINK", "SPECIMEN_SWEEPS",
+           "SPECIMEN_FALLBACK"]
+
+SPECIMEN_RATE = 2048.0          # Hz: the model bus's integration rate (2 x the iteration's; its
+#                                 responses differ from a 5 kHz run's by 0.003 % in band)
+FIT_FIRST_NFEV = 15             # least-squares iterations of the first fit (from the nominal bus)
+FIT_NFEV = 3                    # ... of each later fit (from the last one)
+FIT_PAIRS = 3                   # the latest pairs a later fit uses (the first uses u0's)
+FIT_DIFF_STEP = 1e-3            # relative step of the fit's finite-difference Jacobian
+LOG_BOUND = 1.0                 # each scale within exp(-1) .. exp(1) of the nominal value
+PLATE_SHRINK = 1e-6             # drive -> plate prior (1) energy, x the band's mean pooled energy
+OUTPUT_SHRINK = 1e-6            # output factor prior (1) energy, x the band's mean pooled energy
+SPECIMEN_SWEEPS = 5             # model runs of the Newton step on this model
+SPECIMEN_FALLBACK = 0.5         # a Newton step leaving more than this of the error: the grey-box's
+MAX_SPECIMEN_SAMPLES = 2 ** 17  # records longer than this (128 s): the grey-box alone
+DEFAULT_SPECIMEN_FILE = "bus_12m_nominal.toml"
+_GEOMETRY = ("lf", "lr", "d_front", "d_rear", "b_front", "b_rear")
+
+
+def default_specimen_file() -> Path:
+    """The shipped nominal model of the simulated bus (``data/bus_12m_nominal.toml``)."""
+    return data_dir() / DEFAULT_SPECIMEN_FILE
+
+
+def load_specimen(spec: "str | Path | BusParameters | None") -> BusParameters | None:
+    """The nominal bus the model starts from: a bus TOML file, a :class:`BusParameters`, or
+    ``"default"`` (:func:`default_specimen_file`); None or ``"none"``: no physical model."""
+    if spec is None or isinstance(spec, BusParameters):
+        return spec
+    if str(spec).strip().lower() == "none":
+        return None
+    return load_bus(default_specimen_file() if str(spec).strip().lower() == "default" else spec)
+
+
+def specimen_for(settings, channels, n_samples: int) -> BusParameters | None:
+    """The nominal bus of a run's physical model (:func:`load_specimen` of
+    ``settings.specimen``), or None when the run has none: the classic law, ``specimen`` None,
+    or a run the model cannot serve (:func:`specimen_applies`; ``n_samples`` the record's
+    length with its lead-in and lead-out)."""
+    if settings.method != "improved":
+        return None
+    nominal = load_specimen(settings.specimen)
+    return nominal if nominal is not None and specimen_applies(channels, n_samples) else None
+
+
+def specimen_applies(channels, n_samples: int) -> bool:
+    """Whether the physical model can serve a run: every response channel is one the bus model
+    gives (:data:`plant.channels.BUS_CHANNELS`) and the record is at most
+    :data:`MAX_SPECIMEN_SAMPLES` long (each model run is a whole-record simulation)."""
+    return all(c in BUS_CHANNELS for c in channels) and n_samples <= MAX_SPECIMEN_SAMPLES
+
+
+def fitted_names(bus: BusParameters) -> tuple[str, ...]:
+    """The scales the fit moves: every non-zero mass, inertia, stiffness and damping of ``bus``,
+    its spring tables' forces, and its damper tables' forces in rebound and in bump apart
+    (``damper_f_front:rebound`` ...); not the geometry."""
+    names: list[str] = []
+    for fl in fields(bus):
+        v = getattr(bus, fl.name)
+        if fl.name in _GEOMETRY or fl.name.startswith(("spring_c_", "damper_v_")) \
+                or isinstance(v, str):
+            continue
+        if fl.name.startswith("damper_f_"):
+            names += [fl.name + ":rebound", fl.name + ":bump"]
+        elif isinstance(v, np.ndarray) or v != 0:
+            names.append(fl.name)
+    return tuple(names)
+
+
+def scaled_bus(base: BusParameters, names, theta: np.ndarray) -> BusParameters:
+    """``base`` with each named value times ``exp(theta)`` (:func:`fitted_names`)."""
+    changes: dict[str, object] = {}
+    for name, t in zip(names, np.exp(np.asarray(theta, float))):
+        key, _, part = name.partition(":")
+        v = changes.get(key, getattr(base, key))
+        if part:
+            side = getattr(base, key.replace("_f_", "_v_")) > 0           # rebound: v > 0
+            v = np.where(side if part == "rebound" else ~side, v * t, v)
+        else:
+            v = v * t
+        changes[key] = v
+    return base.replace(**changes)
+
+
+@dataclass(frozen=True)
+class SpecimenRef:
+    """The played pair a step starts from: its drive spectrum ``U`` (i, n_freq), measured plates
+    ``xp`` (4, n) m, the model's responses on them ``B`` and the measured ``Y`` (o, n_freq)."""
+
+    U: np.ndarray
+    xp: np.ndarray
+    B: np.ndarray
+    Y: np.ndarray
+
+
+class SpecimenModel:
+    """The bus model class with fitted parameters (see the module's doc).
+
+    nominal : the bus the fit starts from; channels : the response channels (bus outputs);
+    grid : the record's grid and band; theta : the fitted log-scales (zeros: the nominal)."""
+
+    def __init__(self, nominal: BusParameters, channels, grid: GreyBox,
+                 theta: np.ndarray | None = None) -> None:
+        self.nominal, self.channels, self.grid = nominal, tuple(channels), grid
+        self.names = fitted_names(nominal)
+        self.theta = np.zeros(len(self.names)) if theta is None else np.array(theta, float)
+        if self.theta.shape != (len(self.names),):
+            raise ValueError(f"{self.theta.size} specimen scales for {len(self.names)} parameters")
+        self._idx = [ROAD_CHANNELS.index(c) for c in self.channels]
+        self.c: np.ndarray | None = None            # (o, n_freq) output factor
+        self.Hp: np.ndarray | None = None           # (4, n_freq) drive -> own plate
+        self.runs = 0                               # model runs made (for the progress note)
+
+    # -- the bus ---------------------------------------------------------------------------------
+    def bus(self, theta: np.ndarray | None = None) -> BusParameters:
+        return scaled_bus(self.nominal, self.names, self.theta if theta is None else theta)
+
+    def inputs(self, xp: np.ndarray) -> WheelInputs:
+        """Measured plates (4, n) m at ``grid.fs`` sampled for the model's runs (once per pair)."""
+        return sample_wheel_inputs(np.asarray(xp, float), self.grid.fs, SPECIMEN_RATE)
+
+    def spectra(self, inputs: WheelInputs, bus: BusParameters | None = None) -> np.ndarray:
+        """The model bus on ``inputs``: its response channels' band-limited spectra (o, n_freq)
+        on the record's grid.  Raises :class:`plant.on_road.RoadSimulationError`."""
+        out, _ = run_bus(inputs, bus or self.bus())
+        self.runs += 1
+        th = TimeHistory(np.ascontiguousarray(out[:, self._idx].T), SPECIMEN_RATE, self.channels,
+                         ("",) * len(self.channels))
+        y = fit_length(resample_history(th, self.grid.fs).data, self.grid.n)
+        return self.grid.band(y)
+
+    # -- the fit ---------------------------------------------------------------------------------
+    def output_factor(self, Bs, Ys) -> np.ndarray:
+        """``c`` (o, n_freq): per channel and line the least-squares factor of ``Y ~ c B`` over
+        the pairs, pooled, drawn towards 1 by ``OUTPUT_SHRINK`` x the band's mean energy (a
+        guard for lines without energy: the drives' and responses' spectra span decades, and a
+        prior that counts where they are weak moves the factor off the DAQ chain's phase)."""
+        inb = self.grid.band_lines
+        num = sum(pool_lines(np.conj(B) * Y) for B, Y in zip(Bs, Ys))
+        den = sum(pool_lines(np.abs(B) ** 2) for B in Bs).real
+        m = OUTPUT_SHRINK * np.mean(den[:, inb], axis=1, keepdims=True)
+        m = np.where(m > 0, m, 1.0)
+        return np.where(inb, (num + m) / (den + m), 1.0)
+
+    def fit(self, inputs: list[WheelInputs], Ys: list[np.ndarray], nfev: int) -> float:
+        """Fit ``theta`` (from its value now, at most ``nfev`` trust-region iterations) and then
+        ``c`` to the pairs (plates sampled by :meth:`inputs`, responses ``Ys``); returns the
+        residual rms as % of the responses' (in band, all pairs).  A bus that cannot run (NaN)
+        counts as a large residual."""
+        from scipy.optimize import least_squares
+
+        inb = self.grid.band_lines
+        scale = [np.sqrt(np.sum(np.abs(Y[:, inb]) ** 2, axis=-1, keepdims=True)) for Y in Ys]
+        size = sum(2 * Y[:, inb].size for Y in Ys)
+        worst = np.full(size, 10.0)
+
+        def residual(theta: np.ndarray) -> np.ndarray:
+            try:
+                bus = self.bus(theta)
+                Bs = [self.spectra(x, bus) for x in inputs]
+            except RoadSimulationError:
+                return worst
+            c = self.output_factor(Bs, Ys)
+            r = np.concatenate([((Y - c * B)[:, inb] / s).ravel() for B, Y, s in zip(Bs, Ys, scale)])
+            return np.concatenate([r.real, r.imag])
+
+        sol = least_squares(residual, self.theta, method="trf", x_scale=0.1, diff_step=FIT_DIFF_STEP,
+                            max_nfev=int(nfev), bounds=(-LOG_BOUND, LOG_BOUND))
+        self.theta = np.array(sol.x, float)
+        return 100.0 * float(np.linalg.norm(sol.fun)) / math.sqrt(2 * len(Ys) * len(self.channels))
+
+    def fit_plates(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> None:
+        """``H_p`` (4, n_freq): each plate's band-limited spectrum ``X`` from its own drive's
+        ``U`` over the pairs, pooled, drawn towards 1 by ``PLATE_SHRINK`` x the band's mean drive
+        energy (a line the drives did not excite: the plate follows its command; a prior that
+        counted where the drive is weak, 1 % of the mean, left 3.4 % after the first step
+        instead of 0.9 %: the plate's lag and the DAQ's phase are not 1)."""
+        inb = self.grid.band_lines
+        num = sum(pool_lines(np.conj(U) * X) for U, X in zip(Us, Xs))
+        den = sum(pool_lines(np.abs(U) ** 2) for U in Us).real
+        m = PLATE_SHRINK * np.mean(den[:, inb], axis=1, keepdims=True)
+        m = np.where(m > 0, m, 1.0)
+        self.Hp = np.where(inb, (num + m) / (den + m), 0.0)
+
+    # -- the model's response to a drive change ---------------------------------------------------
+    def change(self, ref: SpecimenRef, dU: np.ndarray) -> np.ndarray:
+        """The response change (o, n_freq) for the drive change ``dU`` (4, n_freq) from the pair
+        ``ref``: ``c (S(x_p,ref + H_p du) - S(x_p,ref))``."""
+        xp = ref.xp + np.fft.irfft(self.Hp * dU, n=self.grid.n, axis=-1)
+        return self.c * (self.spectra(self.inputs(xp)) - ref.B)
+
+    def newton_step(self, ref: SpecimenRef, E: np.ndarray, Hinv, apply) -> tuple[np.ndarray, float]:
+        """The drive change whose model response change is the error ``E`` of ``ref``:
+        ``du = H+ e``, then ``du += H+ (e - dy(du))``, ``SPECIMEN_SWEEPS`` model runs (``Hinv`` the
+        law's inverse, ``apply(Hinv, X)`` its product); the sweep that leaves the least residual
+        is kept.  Returns it and that residual's rms over the error's (1: no better than no
+        step; a bus that cannot run on a sweep ends the sweeps)."""
+        e2 = float(np.sum(np.abs(E) ** 2))
+        best, best_r = np.zeros_like(apply(Hinv, E)), 1.0
+        dU = apply(Hinv, E)
+        for _ in range(SPECIMEN_SWEEPS):
+            try:
+                R = E - self.change(ref, dU)
+            except RoadSimulationError:
+                break
+            r = math.sqrt(float(np.sum(np.abs(R) ** 2)) / max(e2, 1e-300))
+            if r < best_r:
+                best, best_r = dU, r
+            dU = dU + apply(Hinv, R)
+        return best, best_r
+
+
+def plate_records(out: TimeHistory, n: int) -> np.ndarray | None:
+    """The four measured plate positions (4, n) of a played record at the iteration's rate
+    (held at their last value if the record is short), or None when it has none."""
+    if not all(c in out.names for c in PLATE_CHANNELS):
+        return None
+    x = out.select(list(PLATE_CHANNELS)).data
+    return fit_length(x, n) if x.shape[1] != n else np.array(x, float)

@@ -1,0 +1,166 @@
+"""The improved law's physical model of the specimen (rpc.iteration._specimen)."""
+
+import numpy as np
+import pytest
+
+from plant.channels import PLATE_CHANNELS, SPINDLE_CHANNELS
+from plant.parameters import load_bus
+from plant.signals import TimeHistory
+from rpc.iteration import IterationError, IterationSettings, iterate
+from rpc.iteration._opmodel import GreyBox
+from rpc.iteration._specimen import SpecimenModel, fitted_names, load_specimen, scaled_bus, \
+    specimen_applies
+
+FS = 1024.0
+
+
+def _plates(seed, n=6144, amp=0.004):
+    """Four road-like plate records (4, n) m: random, 0.5-30 Hz, displacement falling as 1/f,
+    at rest at both ends."""
+    rng = np.random.default_rng(seed)
+    f = np.fft.rfftfreq(n, 1 / FS)
+    X = (rng.normal(size=(4, f.size)) + 1j * rng.normal(size=(4, f.size)))
+    X *= np.where((f >= 0.5) & (f <= 30), 1 / np.maximum(f, 0.5), 0)
+    x = np.fft.irfft(X, n=n, axis=1)
+    t = np.arange(n) / n
+    x *= np.sin(np.pi * t) ** 2
+    return amp * x / np.max(np.abs(x))
+
+
+def _grid(n=6144):
+    f = np.fft.rfftfreq(n, 1 / FS)
+    return GreyBox(n, FS, (f >= 0.5) & (f <= 50))
+
+
+def test_the_scales_move_the_named_values_only():
+    bus = load_bus()
+    names = fitted_names(bus)
+    assert "lf" not in names and "b_front" not in names          # the geometry is measured
+    assert "k_pitch" not in names                                # zero in the file: nothing to scale
+    assert {"damper_f_front:rebound", "damper_f_front:bump", "spring_f_rear"} <= set(names)
+    same = scaled_bus(bus, names, np.zeros(len(names)))
+    assert same.sprung_mass == bus.sprung_mass
+    np.testing.assert_array_equal(same.damper_f_rear, bus.damper_f_rear)
+    theta = np.zeros(len(names))
+    theta[names.index("damper_f_front:rebound")] = np.log(2.0)
+    theta[names.index("sprung_mass")] = np.log(0.5)
+    b = scaled_bus(bus, names, theta)
+    reb = bus.damper_v_front > 0
+    np.testing.assert_allclose(b.damper_f_front[reb], 2 * bus.damper_f_front[reb])
+    np.testing.assert_array_equal(b.damper_f_front[~reb], bus.damper_f_front[~reb])
+    assert b.sprung_mass == pytest.approx(0.5 * bus.sprung_mass)
+    assert b.front_mass == bus.front_mass and b.lf == bus.lf
+
+
+def test_the_fit_finds_the_bus_from_a_wrong_nominal_and_predicts_a_change():
+    """A bus 'measured' on its plates through a DAQ-like phase lag: fitted from a nominal whose
+    every value is 10-25 % off, the model explains the record and predicts the response change
+    of new plates within 2 % of the change (the nominal model misses it by over 10 %)."""
+    grid = _grid()
+    true_bus = load_bus()
+    names = fitted_names(true_bus)
+    rng = np.random.default_rng(3)
+    off = np.log(rng.uniform(1.1, 1.25, len(names)) ** rng.choice([-1, 1], len(names)))
+    nominal = scaled_bus(true_bus, names, off)
+    f = np.fft.rfftfreq(grid.n, 1 / FS)
+    lag = np.exp(-2j * np.pi * f * 1.5e-3)                       # 1.5 ms: 27 deg at 50 Hz
+    truth = SpecimenModel(true_bus, SPINDLE_CHANNELS, grid)
+    x1 = _plates(1)
+    x2 = x1 + 0.5 * _plates(2)
+    Y1 = lag * truth.spectra(truth.inputs(x1))
+    dY = lag * truth.spectra(truth.inputs(x2)) - Y1
+
+    def miss(model):
+        B1 = model.spectra(model.inputs(x1))
+        model.c = model.output_factor([B1], [Y1])
+        pred = model.c * (model.spectra(model.inputs(x2)) - B1)
+        return np.sqrt(np.sum(np.abs(pred - dY) ** 2) / np.sum(np.abs(dY) ** 2))
+
+    model = SpecimenModel(nominal, SPINDLE_CHANNELS, grid)
+    assert miss(model) > 0.10
+    res = model.fit([model.inputs(x1)], [Y1], nfev=15)
+    assert res < 0.5                                             # % of the responses
+    assert miss(model) < 0.02
+
+
+def test_settings_check_the_specimen_file(tmp_path):
+    assert IterationSettings().specimen == "default"
+    assert IterationSettings(specimen="none").specimen is None
+    assert load_specimen("none") is None and load_specimen("default").name
+    bad = tmp_path / "bus.toml"
+    bad.write_text("[sprung]\nmass = 3\n")
+    with pytest.raises(IterationError, match="specimen model"):
+        IterationSettings(specimen=str(bad))
+    with pytest.raises(IterationError, match="specimen model"):
+        IterationSettings(specimen=str(tmp_path / "missing.toml"))
+
+
+def test_the_model_serves_bus_channels_and_records_up_to_128_s():
+    assert specimen_applies(SPINDLE_CHANNELS, 2 ** 17)
+    assert not specimen_applies(SPINDLE_CHANNELS, 2 ** 17 + 1)
+    assert not specimen_applies(("plate_FL_pos",), 1000)
+
+
+def test_cli_names_a_bad_specimen_file_in_one_line(tmp_path):
+    from click.testing import CliRunner
+    from rpc.cli import main
+
+    out = tmp_path / "run.h5"
+    r = CliRunner().invoke(main, ["iterate", "--method", "improved", "--specimen",
+                                  str(tmp_path / "nope.toml"), "-o", str(out)])
+    assert r.exit_code != 0 and "specimen model" in r.output
+    assert len(r.output.strip().splitlines()) == 1 and not out.exists()
+
+
+# -- on the rig --------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def rig_case():
+    from innerloop import controller_from_name, make_rig
+    from rpc.identify import identify_rig
+    from rpc.targets import make_road_target
+
+    tg = make_road_target(length_m=100.0, speed_mps=20.0, fs=1024.0)
+    rig = make_rig(controller_from_name("nlc"), "ideal")
+    frf = identify_rig(rig, target=tg, band=(0.5, 50.0), seed=0, n_realisations=2).frf
+    return tg, rig, frf
+
+
+def test_the_physical_model_lands_the_second_drive_where_the_grey_box_does_not(rig_case):
+    tg, rig, frf = rig_case
+    runs = {s: iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2,
+                                                       specimen=s), frf=frf, controller=rig)
+            for s in ("default", "none")}
+    phys, grey = runs["default"].history, runs["none"].history
+    assert [h["model_next"] for h in phys] == ["specimen"] * 2
+    assert [h["model_next"] for h in grey] == ["grey-box"] * 2
+    assert phys[0]["max_error_pct"] == pytest.approx(grey[0]["max_error_pct"])   # the same u0
+    assert phys[1]["max_error_pct"] < 2.0 < grey[1]["max_error_pct"]
+    assert phys[1]["max_error_pct"] < 0.5 * grey[1]["max_error_pct"]
+
+
+def test_resume_with_the_physical_model_is_identical(rig_case, tmp_path):
+    tg, rig, frf = rig_case
+    cfg = lambda n: IterationSettings(method="improved", tol_pct=0.01, max_iter=n)  # noqa: E731
+    full = iterate(tg.responses, cfg(3), frf=frf, controller=rig)
+    path = tmp_path / "run.h5"
+    iterate(tg.responses, cfg(2), frf=frf, controller=rig, state_path=path)
+    rest = iterate(tg.responses, cfg(3), controller=rig, state_path=path, resume=True)
+    assert [r.error_pct for r in rest.records] == [r.error_pct for r in full.records]
+    np.testing.assert_array_equal(rest.drive.data, full.drive.data)
+    # another nominal model is another run: refused
+    with pytest.raises(IterationError, match="specimen"):
+        iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=3,
+                                                specimen="none"),
+                controller=rig, state_path=path, resume=True)
+
+
+def test_a_simulator_without_plates_leaves_the_grey_box(rig_case):
+    """A rig that does not measure its plates (a custom simulate): the grey-box makes every step."""
+    from rpc.iteration import rig_simulator
+
+    tg, rig, frf = rig_case
+    sim, _ = rig_simulator(rig, SPINDLE_CHANNELS)
+    res = iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2),
+                  frf=frf, controller=rig, simulate=sim)
+    assert [h["model_next"] for h in res.history] == ["grey-box"] * 2
+    assert all(c not in PLATE_CHANNELS for c in res.channels)
