@@ -118,8 +118,19 @@ def test_end_to_end_matches_simulated_loop(tmp_path, road, controller, method):
     assert res.exit_code == 0, res.output
     meta = read_run(run).meta
     ext_hist = meta["history"]
-    sim = iterate(read_target(road).responses, controller=controller, frf=read_frf(frf), method=method)
+    # the simulated loop as the external one sees the rig: drives in, responses and plates out
+    # (no model of the lab's inner loop: the improved law's plates follow its drives linearly)
+    from innerloop import make_rig
+    from rpc.iteration import rig_simulator
+
+    rig = make_rig(controller, "ideal")
+    simulate, _ = rig_simulator(rig, SPINDLE_CHANNELS, plates=True)
+    sim = iterate(read_target(road).responses, controller=rig, simulate=simulate, frf=read_frf(frf),
+                  method=method)
     assert sim.converged
+    if method == "improved":
+        models = [h.get("model_next") for h in ext_hist]
+        assert models[0] == "specimen" and models == [h.get("model_next") for h in sim.history]
     assert len(ext_hist) == sim.iterations                      # as few drives as the simulated loop
     assert calls == sim.iterations + 1
     for a, b in zip(ext_hist, sim.history):                     # int16 files: same numbers to ~1e-3 %

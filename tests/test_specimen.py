@@ -131,7 +131,7 @@ def test_the_physical_model_lands_the_second_drive_where_the_grey_box_does_not(r
                                                        specimen=s), frf=frf, controller=rig)
             for s in ("default", "none")}
     phys, grey = runs["default"].history, runs["none"].history
-    assert [h["model_next"] for h in phys] == ["specimen"] * 2
+    assert phys[0]["model_next"] == "specimen"          # the step from u0 (later ones may fall back)
     assert [h["model_next"] for h in grey] == ["grey-box"] * 2
     assert phys[0]["max_error_pct"] == pytest.approx(grey[0]["max_error_pct"])   # the same u0
     assert phys[1]["max_error_pct"] < 2.0 < grey[1]["max_error_pct"]

@@ -157,7 +157,7 @@ class ImprovedLaw(_Law):
                  U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
                  best_err: float = math.inf, best_iter: int = 0, beta_ident=None,
                  plate_pairs=None, specimen_theta=None, specimen_used: bool = False,
-                 **kw: Any) -> None:
+                 servo_phi=None, **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
         #: the identification's line gain (the first step's; the floor of every later one)
@@ -175,6 +175,7 @@ class ImprovedLaw(_Law):
         self.specimen: SpecimenModel | None = None
         self.plate_pairs = None if plate_pairs is None else np.array(plate_pairs, float)
         self._theta = None if specimen_theta is None else np.array(specimen_theta, float)
+        self._phi = None if servo_phi is None else np.array(servo_phi, float)
         self._specimen_used = bool(specimen_used)
         self._ref: SpecimenRef | None = None
         self.model_note = ""
@@ -258,12 +259,15 @@ class ImprovedLaw(_Law):
         """Whether :meth:`update` uses the measured plate positions (the physical model is on)."""
         return self.specimen is not None
 
-    def use_specimen(self, nominal, channels) -> None:
+    def use_specimen(self, nominal, channels, servo=None) -> None:
         """Make the next steps on the physical model of the specimen
         (:class:`~rpc.iteration._specimen.SpecimenModel`) starting from the bus ``nominal``, as
-        long as every pair comes with its measured plates.  A law from a run file gets back the
-        model its last step was made on (its fitted scales and pairs)."""
-        self.specimen = SpecimenModel(nominal, channels, self.grid, theta=self._theta)
+        long as every pair comes with its measured plates; ``servo`` the lab's model of its
+        inner loop (:class:`~rpc.iteration._specimen.ServoModel`; None: the plates follow the
+        drives linearly).  A law from a run file gets back the model its last step was made on
+        (its fitted scales and pairs)."""
+        self.specimen = SpecimenModel(nominal, channels, self.grid, theta=self._theta, servo=servo,
+                                      phi=self._phi)
         if self._specimen_used and self.plate_pairs is not None and self.U_best is not None:
             self._specimen_model(refit=False)
 
@@ -283,9 +287,20 @@ class ImprovedLaw(_Law):
             self.model_note = f"; specimen fit {res:.2f} % in {sp.runs - runs} runs"
         Bs = [sp.spectra(x) for x in inputs]
         sp.c = sp.output_factor(Bs, Ys)
-        sp.fit_plates([grid.full(U) for U in self.U_pairs], [grid.band(x) for x in self.plate_pairs])
+        Us = [grid.full(U) for U in self.U_pairs]
+        Xs = [grid.band(x) for x in self.plate_pairs]
         b = self.best_iter - 1
-        self._ref = SpecimenRef(self.U_best, self.plate_pairs[b], Bs[b], Ys[b])
+        Xm = None
+        if sp.servo is not None:
+            if refit and sp.phi is None:          # once, to the plates of the first pairs
+                res = sp.fit_servo(Us, Xs)
+                self._phi = sp.phi
+                self.model_note += f", servo fit {res:.2f} %"
+            Xm = [sp.servo_plates(U) for U in Us]
+            sp.fit_plates(Xm, Xs)
+        else:
+            sp.fit_plates(Us, Xs)
+        self._ref = SpecimenRef(Us[b], self.plate_pairs[b], Bs[b], Ys[b], None if Xm is None else Xm[b])
         return self._ref
 
     def _specimen_step(self) -> np.ndarray | None:
@@ -299,7 +314,7 @@ class ImprovedLaw(_Law):
             self.beta_line = np.maximum(self.beta_ident, line_gain_from_miss(
                 ref.Y - self.specimen.c * ref.B, self.E_best, self.grid))
         dU, r = self.specimen.newton_step(ref, self.E_best, self.Hinv, apply_lines)
-        self.model_note += f", its step leaves {100 * r:.2g} % of the error"
+        self.model_note += f", its step leaves {100 * r:.3g} % of the error"
         if r > SPECIMEN_FALLBACK:
             self._ref = None
             self.model_note += " (grey-box step)"
@@ -379,7 +394,7 @@ class ImprovedLaw(_Law):
                 "H": self.H, "H0": self.H0, "Hinv": self.Hinv, "beta_line": self.beta_line,
                 "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g, "beta_ident": self.beta_ident,
                 "U_pairs": self._pairs_matrix(self.U_pairs), "Y_pairs": self._pairs_matrix(self.Y_pairs),
-                "plate_pairs": self.plate_pairs, "specimen_theta": self._theta,
+                "plate_pairs": self.plate_pairs, "specimen_theta": self._theta, "servo_phi": self._phi,
                 "specimen_used": bool(self._specimen_used),
                 "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
@@ -398,7 +413,7 @@ class ImprovedLaw(_Law):
                    H_op=as_line_matrix(st.get("H_op")), grey_g=st.get("grey_g"), U_pairs=st.get("U_pairs"),
                    Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter,
                    beta_ident=st.get("beta_ident"), plate_pairs=st.get("plate_pairs"),
-                   specimen_theta=st.get("specimen_theta"),
+                   specimen_theta=st.get("specimen_theta"), servo_phi=st.get("servo_phi"),
                    specimen_used=bool(st.get("specimen_used") or False))
 
 

@@ -10,7 +10,7 @@ from innerloop import RigAbortError, RigLimitError
 from plant.signals import TimeHistory
 
 from ._lines import record_frf
-from ._specimen import specimen_for
+from ._specimen import ServoModel, specimen_for
 from ._preplay import aborted_run, check_recorded, preplay_line
 from ._records import IterationRecord, IterationResult
 from ._rig import Simulate, rig_simulator
@@ -137,6 +137,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     check_band_lines(cfg.band, f)
     settings_rec["inputs"] = input_fingerprint(yt_th, frf, rig, controller, half_stroke, rated_current)
     settings_rec["specimen"] = None if nominal is None else nominal.source_hash
+    # the lab's model of its inner loop, for the toolkit's rigs (a custom simulate: none)
+    servo = ServoModel.of_rig(rig) if nominal is not None and rig is not None and own_rig else None
 
     records: list[IterationRecord] = []
     drive_th = resp_th = None
@@ -151,7 +153,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         records = [IterationRecord.from_dict(h) for h in hist]
         law = Law.from_state(st, weights=w, band_lines=inb)
         if nominal is not None:
-            law.use_specimen(nominal, chans)
+            law.use_specimen(nominal, chans, servo)
         U, k_done = st["U"], int(st["k"])
         converged, limits_ok = bool(st.get("converged")), bool(st.get("limits_ok", True))
         message = str(st.get("message") or "")
@@ -175,7 +177,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
         law = Law.start(record_frf(frf, chans, f, inb, band, say), gain=cfg.gain, weights=w,
                         band_lines=inb)
         if nominal is not None:
-            law.use_specimen(nominal, chans)
+            law.use_specimen(nominal, chans, servo)
         U, k_done = law.first_drive(run.Yt), 0
 
     def save(done: bool) -> None:

@@ -7,7 +7,7 @@ specimen's own physics instead: the bus model class of :mod:`plant` (seven degre
 air springs, asymmetric dampers, tyres), run on the load-plate positions the rig measured, with
 its parameters fitted to the responses measured, never taken from the simulated plant:
 
-    x_p = H_p u            (drive -> plate, per line, from the played pairs)
+    x_p = H_p R_phi(u)      (drive -> plate: the lab's model of its inner loop R, or u itself)
     y   = c B S_theta(x_p)  (S_theta the bus on plates x_p, B the band limit, c per channel/line)
 
 * ``theta``: the log-scale of each mass, inertia, stiffness and damping of a nominal bus (the
@@ -18,12 +18,21 @@ its parameters fitted to the responses measured, never taken from the simulated 
 * ``c``: a complex factor per response channel and line (pooled over ``POOL_HALF_WIDTH`` lines
   each side, all pairs) that carries what is linear and not the bus: the transducers and the
   data-acquisition chain (filters, delays), drawn towards 1 where there is little energy.
-* ``H_p``: each plate's response to its own drive, per line, pooled the same way and drawn
-  towards 1 (the plate follows its command) where the drive holds little energy.
+* ``R_phi`` (:class:`ServoModel`, when the rig is one of the toolkit's): the lab's model of its
+  inner loop, run with the fitted bus on its plates: the controller as tuned, the actuator's
+  nameplate values as the NLC believes them, the valve's datasheet spool and the controller's
+  one-sample delay; not the oil's temperature, the transducers' noise or the DAQ chain.
+  ``phi`` scales its rated flow, bulk modulus and viscous friction, fitted once to the plates
+  measured with u0 (:meth:`SpecimenModel.fit_servo`).  PID + Delta-p's rear plates follow a drive
+  change 11-14 % off linear (its loop crosses over at 8 Hz, below the wheel hop, so the plate
+  moves with the tyre force): without ``R`` that is the model's miss;
+* ``H_p``: each plate's response to its own drive (or to the servo model's plate), per line,
+  pooled the same way and drawn towards 1 where the drive holds no energy.
 
 A drive change ``du`` from the played pair ``b`` then changes the responses by
-``c (S(x_p,b + H_p du) - S(x_p,b))``: the bus runs on the measured plates of that pair, moved
-by the change, so the switching of its dampers is the one of the test, not of a linearisation.
+``c (S(x_p,b + H_p (R(u_b + du) - R(u_b))) - S(x_p,b))``: the bus runs on the measured plates
+of that pair, moved by the change, so the switching of its dampers is the one of the test, not
+of a linearisation.
 
 Shapes as in :mod:`rpc.iteration._opmodel`: spectra ``(n_channels, n_freq)`` on the record's
 grid (``numpy.fft.rfft`` of the whole record at ``grid.fs``), time records ``(4, n)``.
@@ -37,15 +46,18 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.channels import BUS_CHANNELS, PLATE_CHANNELS
+from dataclasses import replace
+from typing import Any
+
+from plant.channels import BUS_CHANNELS, PLATE_CHANNELS, ROAD_CHANNELS, drive_channels
+from plant.errors import ToolkitError
 from plant.on_road import RoadSimulationError, WheelInputs, run_bus, sample_wheel_inputs
-from plant.channels import ROAD_CHANNELS
-from plant.parameters import BusParameters, data_dir, load_bus
+from plant.parameters import ActuatorParameters, BusParameters, data_dir, load_bus
 from plant.signals import TimeHistory, fit_length, resample_history
 
 from ._opmodel import GreyBox, pool_lines
 
-__all__ = ["SpecimenModel", "SpecimenRef", "plate_records", "fitted_names", "scaled_bus", "specimen_applies",
+__all__ = ["SpecimenModel", "SpecimenRef", "ServoModel", "plate_records", "SERVO_SCALES", "SERVO_FIT_NFEV", "fitted_names", "scaled_bus", "specimen_applies",
            "default_specimen_file", "load_specimen", "specimen_for", "SPECIMEN_RATE", "FIT_FIRST_NFEV", "FIT_NFEV",
            "FIT_PAIRS", "LOG_BOUND", "MAX_SPECIMEN_SAMPLES", "PLATE_SHRINK", "OUTPUT_SHRINK", "SPECIMEN_SWEEPS",
            "SPECIMEN_FALLBACK"]
@@ -62,6 +74,8 @@ OUTPUT_SHRINK = 1e-6            # output factor prior (1) energy, x the band's m
 SPECIMEN_SWEEPS = 5             # model runs of the Newton step on this model
 SPECIMEN_FALLBACK = 0.5         # a Newton step leaving more than this of the error: the grey-box's
 MAX_SPECIMEN_SAMPLES = 2 ** 17  # records longer than this (128 s): the grey-box alone
+SERVO_SCALES = ("rated_flow", "bulk_modulus", "viscous_friction")   # the servo model's fitted scales
+SERVO_FIT_NFEV = 6              # least-squares iterations of the servo model's one fit
 DEFAULT_SPECIMEN_FILE = "bus_12m_nominal.toml"
 _GEOMETRY = ("lf", "lr", "d_front", "d_rear", "b_front", "b_rear")
 
@@ -132,14 +146,53 @@ def scaled_bus(base: BusParameters, names, theta: np.ndarray) -> BusParameters:
 
 
 @dataclass(frozen=True)
+class ServoModel:
+    """The lab's model of its inner loop (see the module's doc): ``controller`` as tuned,
+    ``actuator`` its nameplate values, ``imperfections`` the valve's spool and the controller's
+    delay only (None: the ideal rig's actuator alone)."""
+
+    controller: Any
+    actuator: ActuatorParameters
+    imperfections: Any = None
+
+    @classmethod
+    def of_rig(cls, rig: Any) -> "ServoModel":
+        """The model a lab has of :class:`innerloop.Rig` ``rig``: its controller; the actuator as
+        its NLC believes it (``[nlc_model]`` of data/realistic.toml) or, on the ideal rig, as
+        built; of the realistic rig's imperfections the spool, the delay and the valve's null
+        leakage (datasheet and controller values), not the oil, the sensors or the DAQ."""
+        imp = rig.imperfections
+        act = rig.nlc_model or (imp.nlc_model_actuator(rig.actuator) if imp is not None else None) \
+            or rig.actuator
+        if imp is not None:
+            imp = imp.replace(sensors=False, daq=False, oil=False)
+        return cls(rig.controller, act, imp)
+
+    def plates(self, u: np.ndarray, fs: float, bus: BusParameters, phi: np.ndarray) -> np.ndarray:
+        """The model's plate positions (4, n) m for the drives ``u`` (4, n) m at ``fs`` Hz, the
+        bus ``bus`` on them and the actuator scaled by ``exp(phi)`` (:data:`SERVO_SCALES`).
+        Raises :class:`plant.errors.ToolkitError` when the model rig leaves its envelope."""
+        from innerloop import NLC, Rig
+
+        act = replace(self.actuator, **{k: getattr(self.actuator, k) * float(np.exp(p))
+                                         for k, p in zip(SERVO_SCALES, phi)})
+        rig = Rig(self.controller, bus=bus, actuator=act, imperfections=self.imperfections,
+                  nlc_model=self.actuator if isinstance(self.controller, NLC) else None)
+        res = rig.simulate(TimeHistory(u, fs, drive_channels(), ("m",) * 4))
+        return res.responses(list(PLATE_CHANNELS), fs, u.shape[1]).data
+
+
+@dataclass(frozen=True)
 class SpecimenRef:
     """The played pair a step starts from: its drive spectrum ``U`` (i, n_freq), measured plates
-    ``xp`` (4, n) m, the model's responses on them ``B`` and the measured ``Y`` (o, n_freq)."""
+    ``xp`` (4, n) m, the model's responses on them ``B`` and the measured ``Y`` (o, n_freq), and
+    the servo model's plates for its drive ``Xm`` (4, n_freq; None without a servo model)."""
 
     U: np.ndarray
     xp: np.ndarray
     B: np.ndarray
     Y: np.ndarray
+    Xm: np.ndarray | None = None
 
 
 class SpecimenModel:
@@ -149,8 +202,12 @@ class SpecimenModel:
     grid : the record's grid and band; theta : the fitted log-scales (zeros: the nominal)."""
 
     def __init__(self, nominal: BusParameters, channels, grid: GreyBox,
-                 theta: np.ndarray | None = None) -> None:
+                 theta: np.ndarray | None = None, servo: ServoModel | None = None,
+                 phi: np.ndarray | None = None) -> None:
         self.nominal, self.channels, self.grid = nominal, tuple(channels), grid
+        self.servo = servo
+        #: the servo model's fitted log-scales (None: not fitted yet)
+        self.phi = None if phi is None else np.array(phi, float)
         self.names = fitted_names(nominal)
         self.theta = np.zeros(len(self.names)) if theta is None else np.array(theta, float)
         if self.theta.shape != (len(self.names),):
@@ -207,7 +264,7 @@ class SpecimenModel:
             try:
                 bus = self.bus(theta)
                 Bs = [self.spectra(x, bus) for x in inputs]
-            except RoadSimulationError:
+            except ToolkitError:               # the bus cannot run (NaN, no equilibrium)
                 return worst
             c = self.output_factor(Bs, Ys)
             r = np.concatenate([((Y - c * B)[:, inb] / s).ravel() for B, Y, s in zip(Bs, Ys, scale)])
@@ -218,9 +275,43 @@ class SpecimenModel:
         self.theta = np.array(sol.x, float)
         return 100.0 * float(np.linalg.norm(sol.fun)) / math.sqrt(2 * len(Ys) * len(self.channels))
 
+    def servo_plates(self, U: np.ndarray, phi: np.ndarray | None = None) -> np.ndarray:
+        """The servo model's band-limited plate spectra (4, n_freq) for the drive spectrum ``U``
+        (band-limited first), with the fitted bus.  Raises :class:`plant.errors.ToolkitError`."""
+        u = np.fft.irfft(np.where(self.grid.band_lines, U, 0), n=self.grid.n, axis=-1)
+        x = self.servo.plates(u, self.grid.fs, self.bus(), self.phi if phi is None else phi)
+        self.runs += 1
+        return self.grid.band(x)
+
+    def fit_servo(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> float:
+        """Fit ``phi`` (from 0, ``SERVO_FIT_NFEV`` iterations, each scale within
+        ``exp(+-LOG_BOUND)``) so that the servo model's plates, through ``H_p``
+        (:meth:`fit_plates`), give the measured ``Xs`` for the drives ``Us``; returns the
+        residual rms as % of the plates'."""
+        from scipy.optimize import least_squares
+
+        inb = self.grid.band_lines
+        scale = [np.sqrt(np.sum(np.abs(X[:, inb]) ** 2, axis=-1, keepdims=True)) for X in Xs]
+        size = sum(2 * X[:, inb].size for X in Xs)
+
+        def residual(phi: np.ndarray) -> np.ndarray:
+            try:
+                Xm = [self.servo_plates(U, phi) for U in Us]
+            except ToolkitError:
+                return np.full(size, 10.0)
+            self.fit_plates(Xm, Xs)
+            r = np.concatenate([((X - self.Hp * M)[:, inb] / s).ravel() for X, M, s in zip(Xs, Xm, scale)])
+            return np.concatenate([r.real, r.imag])
+
+        sol = least_squares(residual, np.zeros(len(SERVO_SCALES)), method="trf", x_scale=0.1,
+                            diff_step=FIT_DIFF_STEP, max_nfev=SERVO_FIT_NFEV,
+                            bounds=(-LOG_BOUND, LOG_BOUND))
+        self.phi = np.array(sol.x, float)
+        return 100.0 * float(np.linalg.norm(sol.fun)) / math.sqrt(2 * len(Xs) * 4)
+
     def fit_plates(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> None:
         """``H_p`` (4, n_freq): each plate's band-limited spectrum ``X`` from its own drive's
-        ``U`` over the pairs, pooled, drawn towards 1 by ``PLATE_SHRINK`` x the band's mean drive
+        ``U`` (or the servo model's plate spectrum) over the pairs, pooled, drawn towards 1 by ``PLATE_SHRINK`` x the band's mean drive
         energy (a line the drives did not excite: the plate follows its command; a prior that
         counted where the drive is weak, 1 % of the mean, left 3.4 % after the first step
         instead of 0.9 %: the plate's lag and the DAQ's phase are not 1)."""
@@ -234,8 +325,10 @@ class SpecimenModel:
     # -- the model's response to a drive change ---------------------------------------------------
     def change(self, ref: SpecimenRef, dU: np.ndarray) -> np.ndarray:
         """The response change (o, n_freq) for the drive change ``dU`` (4, n_freq) from the pair
-        ``ref``: ``c (S(x_p,ref + H_p du) - S(x_p,ref))``."""
-        xp = ref.xp + np.fft.irfft(self.Hp * dU, n=self.grid.n, axis=-1)
+        ``ref``: ``c (S(x_p,ref + dx_p) - S(x_p,ref))``, ``dx_p = H_p du`` or, with a servo
+        model, ``H_p (R(u_ref + du) - R(u_ref))``."""
+        dX = self.Hp * (dU if ref.Xm is None else self.servo_plates(ref.U + dU) - ref.Xm)
+        xp = ref.xp + np.fft.irfft(dX, n=self.grid.n, axis=-1)
         return self.c * (self.spectra(self.inputs(xp)) - ref.B)
 
     def newton_step(self, ref: SpecimenRef, E: np.ndarray, Hinv, apply) -> tuple[np.ndarray, float]:
@@ -250,7 +343,7 @@ class SpecimenModel:
         for _ in range(SPECIMEN_SWEEPS):
             try:
                 R = E - self.change(ref, dU)
-            except RoadSimulationError:
+            except ToolkitError:               # the model bus or rig left its envelope
                 break
             r = math.sqrt(float(np.sum(np.abs(R) ** 2)) / max(e2, 1e-300))
             if r < best_r:

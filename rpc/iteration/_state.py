@@ -15,7 +15,8 @@ from ._settings import IterationError
 __all__ = ["save_state", "load_state"]
 
 _STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
-                 "H_op", "grey_g", "U_pairs", "Y_pairs", "beta_ident", "plate_pairs", "specimen_theta")
+                 "H_op", "grey_g", "U_pairs", "Y_pairs", "beta_ident", "plate_pairs", "specimen_theta",
+                 "servo_phi")
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
