@@ -14,6 +14,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from plant.errors import ToolkitError
+
 from ._lines import LineMatrix, RecordFRF, apply_lines, as_line_matrix, interp_lines, smooth_frf, \
     tikhonov_inverse
 from ._opmodel import GreyBox, fit_grey_box, line_gain_from_miss, miss_line_gain, newton_step, \
@@ -157,7 +159,7 @@ class ImprovedLaw(_Law):
                  U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
                  best_err: float = math.inf, best_iter: int = 0, beta_ident=None,
                  plate_pairs=None, specimen_theta=None, specimen_used: bool = False,
-                 servo_phi=None, **kw: Any) -> None:
+                 servo_phi=None, specimen_retired: bool = False, **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
         #: the identification's line gain (the first step's; the floor of every later one)
@@ -177,6 +179,8 @@ class ImprovedLaw(_Law):
         self._theta = None if specimen_theta is None else np.array(specimen_theta, float)
         self._phi = None if servo_phi is None else np.array(servo_phi, float)
         self._specimen_used = bool(specimen_used)
+        #: a drive made on the physical model was rejected: the grey-box makes the later steps
+        self._specimen_retired = bool(specimen_retired)
         self._ref: SpecimenRef | None = None
         self.model_note = ""
 
@@ -309,16 +313,21 @@ class ImprovedLaw(_Law):
         step is used).  The first step's line gain is the larger of the identification's and
         what the model's own miss on u0's pair says (``1 / (1 + sigma^2)``, the miss's power
         over the error's, as :func:`miss_line_gain`)."""
-        ref = self._specimen_model(refit=True)
-        if self.U_pairs.shape[0] == 1:
-            self.beta_line = np.maximum(self.beta_ident, line_gain_from_miss(
-                ref.Y - self.specimen.c * ref.B, self.E_best, self.grid))
+        try:
+            ref = self._specimen_model(refit=True)
+        except ToolkitError as exc:            # the model bus or rig cannot run on these pairs
+            self._ref = None
+            self.model_note += f"; physical model failed ({exc}): grey-box step"
+            return None
         dU, r = self.specimen.newton_step(ref, self.E_best, self.Hinv, apply_lines)
         self.model_note += f", its step leaves {100 * r:.3g} % of the error"
         if r > SPECIMEN_FALLBACK:
             self._ref = None
             self.model_note += " (grey-box step)"
             return None
+        if self.U_pairs.shape[0] == 1:
+            self.beta_line = np.maximum(self.beta_ident, line_gain_from_miss(
+                ref.Y - self.specimen.c * ref.B, self.E_best, self.grid))
         return dU
 
     def _add_plates(self, plates: np.ndarray | None) -> None:
@@ -364,6 +373,12 @@ class ImprovedLaw(_Law):
             accepted = False
             self.step = IMPROVED_BACKOFF * self.step
             note = f" (error grew: back to iteration {self.best_iter}, step {self.step:.3g})"
+            if self._specimen_used:
+                # the physical model's step made it worse: near the floor it chases what it
+                # cannot resolve (realistic rig, PID + dp at 35 mph: 0.66 % best, then 0.68,
+                # 1.57, ... 4.35 % with the step halved every drive); the grey-box goes on
+                self._specimen_retired = True
+                note += "; the grey-box makes the steps from here"
         # the model from every pair, the rejected ones too
         c, self.g = fit_grey_box(self.H0, self.U_pairs, self.Y_pairs, self.grid, self.F_pairs)
         self.H_op = self.H0.scale_rows(c)
@@ -372,7 +387,7 @@ class ImprovedLaw(_Law):
         self.Hinv = tikhonov_inverse(self.H, self.tikhonov, self.weights)
         self._ref, self.model_note, dU = None, "", None
         self._specimen_used = False
-        if self.specimen is not None:         # it has every pair's plates (_add_plates)
+        if self.specimen is not None and not self._specimen_retired:   # with every pair's plates
             dU = self._specimen_step()
             self._specimen_used = dU is not None
         if dU is None:
@@ -395,7 +410,7 @@ class ImprovedLaw(_Law):
                 "DU": None, "DY": None, "H_op": self.H_op, "grey_g": self.g, "beta_ident": self.beta_ident,
                 "U_pairs": self._pairs_matrix(self.U_pairs), "Y_pairs": self._pairs_matrix(self.Y_pairs),
                 "plate_pairs": self.plate_pairs, "specimen_theta": self._theta, "servo_phi": self._phi,
-                "specimen_used": bool(self._specimen_used),
+                "specimen_used": bool(self._specimen_used), "specimen_retired": bool(self._specimen_retired),
                 "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
 
@@ -414,7 +429,8 @@ class ImprovedLaw(_Law):
                    Y_pairs=st.get("Y_pairs"), best_err=best_err, best_iter=best_iter,
                    beta_ident=st.get("beta_ident"), plate_pairs=st.get("plate_pairs"),
                    specimen_theta=st.get("specimen_theta"), servo_phi=st.get("servo_phi"),
-                   specimen_used=bool(st.get("specimen_used") or False))
+                   specimen_used=bool(st.get("specimen_used") or False),
+                   specimen_retired=bool(st.get("specimen_retired") or False))
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}
