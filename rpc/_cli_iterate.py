@@ -215,9 +215,10 @@ def _parse_seconds(text: str, option: str) -> float:
 
 
 def _best_iteration(res) -> int | None:
-    """The iteration whose drive is the result (the last accepted one)."""
-    acc = [r.iteration for r in res.records if r.accepted]
-    return acc[-1] if acc else None
+    """The iteration whose drive is the result (:func:`rpc.iteration._step.result_iteration`)."""
+    from .iteration._step import result_iteration
+
+    return result_iteration(res.records, res.method) if res.records else None
 
 
 def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> None:

@@ -407,7 +407,8 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     from innerloop import RigAbortError
     from .iteration._state import load_state, save_state
     from .iteration._specimen import specimen_for
-    from .iteration._step import check_next, drive_history, measure_step, setup_run
+    from .iteration._step import check_next, drive_history, keeps_result, measure_step, \
+        result_iteration, setup_run
 
     say = progress or (lambda m: None)
     import time
@@ -507,8 +508,9 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
         nonlocal limits_ok, message
         if k > cfg.max_iter:
             message = not_converged_message(k_done, records, cfg)
-            if records and not records[-1].accepted:
-                message += f" (result: the best drive, iteration {law.best_iter})"
+            best = result_iteration(records, cfg.method) if records else None
+            if records and best != records[-1].iteration:
+                message += f" (result: the best drive, iteration {best})"
             save(True, None)
             return finish("not_converged")
         u, chk, over = check_next(run, U, k, law, base())
@@ -577,7 +579,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
         raise ExternalError(over)
     step = measure_step(run, law, k, U, chk, resp)
     records.append(step.record)
-    if step.accepted:
+    if keeps_result(records, cfg.method):       # the best drive played, never a rejected one
         drive_th, resp_th = drive_history(run, u), step.response
     U, k_done = step.U_next, k
     files.append({"iteration": k, "role": "response", "file": resp_path.name, "sha256": sha,

@@ -11,8 +11,8 @@ metric has one definition:
 - ``contraction``, ``contraction_per_iteration``, ``floor_pct``, ``floor_iteration``,
   ``floor_reached_at``, ``stalled`` (:func:`run_metrics`);
 - ``final_error_pct`` (and ``final_error_pct_per_channel``): the error of the drive the run
-  returned, i.e. the last accepted drive (the improved law returns its best accepted drive after
-  a back-off, never a rejected one);
+  returned: classic, the last drive; improved, its accepted drive of least error, never a
+  rejected one (:func:`rpc.iteration._step.result_iteration`);
 - ``max_current_ma``: the largest valve current of any drive played;
 - ``drive_vs_road``: how close the returned drive comes to the road under the wheels
   (:func:`drive_vs_road`), when the target carries its wheel inputs.
@@ -134,18 +134,19 @@ def drive_vs_road(drive: np.ndarray, road: np.ndarray, fs: float,
             "rms_diff_pct": {c: float(100 * a / max(b, 1e-300)) for c, a, b in zip(CORNERS, diff, rr)}}
 
 
-def returned_entry(history: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
-    """The history entry of the drive a run returned: the last accepted one (None if none)."""
-    for h in reversed(history):
-        if h.get("accepted", True):
-            return h
-    return None
+def returned_entry(result: "IterationResult") -> Mapping[str, Any] | None:
+    """The history entry of the drive a run returned (None if none;
+    :func:`rpc.iteration._step.result_iteration`)."""
+    from .iteration._step import result_iteration
+
+    it = result_iteration(result.records, result.method) if result.records else None
+    return None if it is None else result.history[it - 1]
 
 
 def outer_loop_figures(result: "IterationResult") -> dict[str, Any]:
     """Every figure of merit of one iteration run (see the module doc), JSON-ready."""
     out = run_metrics(result.history)
-    final = returned_entry(result.history)
+    final = returned_entry(result)
     out["final_error_pct"] = None if final is None else float(final["max_error_pct"])
     out["final_error_pct_per_channel"] = None if final is None else dict(final["error_pct"])
     tr = None if final is None else final.get("trac")

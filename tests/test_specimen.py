@@ -164,3 +164,31 @@ def test_a_simulator_without_plates_leaves_the_grey_box(rig_case):
                   frf=frf, controller=rig, simulate=sim)
     assert [h["model_next"] for h in res.history] == ["grey-box"] * 2
     assert all(c not in PLATE_CHANNELS for c in res.channels)
+
+
+def test_a_rejected_drive_of_the_physical_model_hands_the_steps_to_the_grey_box(rig_case):
+    """The rig answers the second drive 1.8 x too strongly: that drive is rejected, and the steps
+    after it are the grey-box's (the physical model, which made it, is not trusted again)."""
+    from rpc.iteration import rig_simulator
+
+    tg, rig, frf = rig_case
+    sim, _ = rig_simulator(rig, SPINDLE_CHANNELS, plates=True)
+    calls = []
+
+    def glitch(drive):
+        out = sim(drive)
+        calls.append(1)
+        if len(calls) != 2:
+            return out
+        data = out.data.copy()
+        idx = [out.names.index(c) for c in SPINDLE_CHANNELS]
+        data[idx] *= 1.8
+        return TimeHistory(data, out.fs, out.names, out.units, meta=out.meta)
+
+    lines = []
+    res = iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=4),
+                  frf=frf, controller=rig, simulate=glitch, progress=lines.append)
+    h = res.history
+    assert [x["accepted"] for x in h][:2] == [True, False]
+    assert [x["model_next"] for x in h] == ["specimen", "grey-box", "grey-box", "grey-box"]
+    assert any("the grey-box makes the steps from here" in line for line in lines)

@@ -24,13 +24,15 @@ from ._settings import FS, IterationError
 from ._specimen import FIT_FIRST_NFEV, FIT_NFEV, FIT_PAIRS, SPECIMEN_FALLBACK, SpecimenModel, SpecimenRef
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
-           "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF"]
+           "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF", "IMPROVED_DRIFT_MARGIN"]
 
 CLASSIC_TIKHONOV = 1e-3           # lambda / sigma_max per line (classic)
 IMPROVED_TIKHONOV = 1e-2          # lambda / sigma_max per line (improved)
 IMPROVED_STEP_MAX = 1.0           # the improved law's first step, and its cap
 IMPROVED_STEP_GROWTH = 1.5        # step x this after an accepted iteration (not the first)
 IMPROVED_BACKOFF = 0.5            # step x this when the error grew
+IMPROVED_DRIFT_MARGIN = 0.25      # an error up to (1 + this) x the least so far is the rig's drift,
+#                                   not divergence: the drive is accepted as the next step's base
 
 
 @dataclass(frozen=True)
@@ -159,7 +161,8 @@ class ImprovedLaw(_Law):
                  U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
                  best_err: float = math.inf, best_iter: int = 0, beta_ident=None,
                  plate_pairs=None, specimen_theta=None, specimen_used: bool = False,
-                 servo_phi=None, specimen_retired: bool = False, **kw: Any) -> None:
+                 servo_phi=None, specimen_retired: bool = False, min_err: float | None = None,
+                 **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
         #: the identification's line gain (the first step's; the floor of every later one)
@@ -172,6 +175,8 @@ class ImprovedLaw(_Law):
         # their even features B|v(Y)|, made once per pair (not kept in the run file: remade here)
         self.F_pairs = None if self.Y_pairs is None else pair_features(self.Y_pairs, self.grid)
         self.best_err, self.best_iter = best_err, best_iter
+        #: the least mean error of an accepted drive (the reference of the back-off)
+        self.min_err = best_err if min_err is None else float(min_err)
         # the physical model of the specimen (:meth:`use_specimen`; None: the grey-box alone),
         # the plates measured with each pair (p, 4, n) and the pair its last step started from
         self.specimen: SpecimenModel | None = None
@@ -363,11 +368,15 @@ class ImprovedLaw(_Law):
         self.Y_pairs = Yb if self.Y_pairs is None else np.concatenate([self.Y_pairs, Yb])
         self.F_pairs = Fb if self.F_pairs is None else np.concatenate([self.F_pairs, Fb])
         accepted, note = True, ""
-        if err <= self.best_err:
+        if err <= self.min_err * (1 + IMPROVED_DRIFT_MARGIN):
+            # the base of the next step; within the margin over the least error it is the rig's
+            # drift (the oil warming between drives: a drive played again is worse), and the
+            # step is taken from where the rig is now, not from a drive it no longer reproduces
             if self.U_best is not None:
                 self.step = min(IMPROVED_STEP_MAX, self.step * IMPROVED_STEP_GROWTH)
             self.U_best, self.E_best = U, E
             self.best_err, self.best_iter = err, k
+            self.min_err = min(self.min_err, err)
         else:
             # diverging: back off to the best drive with half the step
             accepted = False
@@ -411,6 +420,7 @@ class ImprovedLaw(_Law):
                 "U_pairs": self._pairs_matrix(self.U_pairs), "Y_pairs": self._pairs_matrix(self.Y_pairs),
                 "plate_pairs": self.plate_pairs, "specimen_theta": self._theta, "servo_phi": self._phi,
                 "specimen_used": bool(self._specimen_used), "specimen_retired": bool(self._specimen_retired),
+                "min_err": self.min_err,
                 "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
 
@@ -430,7 +440,8 @@ class ImprovedLaw(_Law):
                    beta_ident=st.get("beta_ident"), plate_pairs=st.get("plate_pairs"),
                    specimen_theta=st.get("specimen_theta"), servo_phi=st.get("servo_phi"),
                    specimen_used=bool(st.get("specimen_used") or False),
-                   specimen_retired=bool(st.get("specimen_retired") or False))
+                   specimen_retired=bool(st.get("specimen_retired") or False),
+                   min_err=None if st.get("min_err") is None else float(st["min_err"]))
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

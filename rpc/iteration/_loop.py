@@ -17,7 +17,7 @@ from ._rig import Simulate, rig_simulator
 from ._fingerprint import check_resume, frf_sha256, input_fingerprint, nothing_to_resume
 from ._settings import FS, IterationError, IterationSettings, PlaySafety, check_band_lines
 from ._state import load_state, save_state
-from ._step import check_next, drive_history, measure_step, setup_run
+from ._step import check_next, drive_history, keeps_result, measure_step, result_iteration, setup_run
 from ._target import prepare_target
 
 if TYPE_CHECKING:
@@ -213,7 +213,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             break
         step = measure_step(run, law, k, U, chk, out)
         records.append(step.record)
-        if step.accepted:                 # the result is the best drive played, never a rejected one
+        if keeps_result(records, cfg.method):     # the best drive played, never a rejected one
             drive_th, resp_th = d_th, step.response
         U, k_done = step.U_next, k
         say(step.line)
@@ -230,8 +230,9 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             save(done=False)
     if not message:
         message = not_converged_message(k_done, records, cfg)
-    if records and not converged and not records[-1].accepted:
-        message += f" (result: the best drive, iteration {law.best_iter})"
+    best = result_iteration(records, cfg.method) if records else None
+    if records and not converged and best != records[-1].iteration:
+        message += f" (result: the best drive, iteration {best})"
     if state_path is not None:
         save(done=True)
     return _result(cfg, controller, records, drive_th, resp_th, converged, limits_ok, message, chans,

@@ -26,7 +26,7 @@ from ._specimen import plate_records
 from ._taper import pad_target, record_length, taper_window
 
 __all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "measure_step", "drive_history",
-           "played_drive"]
+           "played_drive", "keeps_result", "result_iteration"]
 
 
 @dataclass
@@ -248,3 +248,24 @@ def _at(out: TimeHistory, key: str, j: int) -> str:
     """`` at t = ... s`` from ``out.meta[key][j]`` when the simulator gave it, else empty."""
     t = out.meta.get(key)
     return "" if t is None else f" at t = {float(t[j]):.4f} s"
+
+
+def keeps_result(records, method: str) -> bool:
+    """Whether the drive of the last of ``records`` becomes the run's result: classic, every
+    drive (the last one played); improved, an accepted drive whose mean error is the least of
+    the accepted ones (the law may accept a drive a little worse than its best, the rig's drift,
+    as the base of its next step; the result stays the best)."""
+    last = records[-1]
+    if method != "improved":
+        return True
+    return last.accepted and all(last.mean_error_pct <= r.mean_error_pct
+                                 for r in records[:-1] if r.accepted)
+
+
+def result_iteration(records, method: str) -> int | None:
+    """The iteration whose drive is the run's result (:func:`keeps_result`), None if none."""
+    it = None
+    for k in range(1, len(records) + 1):
+        if records[k - 1].accepted and keeps_result(records[:k], method):
+            it = records[k - 1].iteration
+    return it
