@@ -21,7 +21,8 @@ from ._lines import LineMatrix, RecordFRF, apply_lines, as_line_matrix, interp_l
 from ._opmodel import GreyBox, fit_grey_box, line_gain_from_miss, miss_line_gain, newton_step, \
     pair_features, response_change
 from ._settings import FS, IterationError
-from ._specimen import FIT_FIRST_NFEV, FIT_NFEV, FIT_PAIRS, SPECIMEN_FALLBACK, SpecimenModel, SpecimenRef
+from ._specimen import FIT_FIRST_NFEV, FIT_NFEV, FIT_PAIRS, SPECIMEN_FALLBACK, SPECIMEN_TRUST, \
+    SpecimenModel, SpecimenRef
 
 __all__ = ["ClassicLaw", "ImprovedLaw", "LawStep", "LAWS", "CLASSIC_TIKHONOV", "IMPROVED_TIKHONOV",
            "IMPROVED_STEP_GROWTH", "IMPROVED_STEP_MAX", "IMPROVED_BACKOFF", "IMPROVED_DRIFT_MARGIN"]
@@ -31,7 +32,7 @@ IMPROVED_TIKHONOV = 1e-2          # lambda / sigma_max per line (improved)
 IMPROVED_STEP_MAX = 1.0           # the improved law's first step, and its cap
 IMPROVED_STEP_GROWTH = 1.5        # step x this after an accepted iteration (not the first)
 IMPROVED_BACKOFF = 0.5            # step x this when the error grew
-IMPROVED_DRIFT_MARGIN = 0.25      # an error up to (1 + this) x the least so far is the rig's drift,
+IMPROVED_DRIFT_MARGIN = 0.10      # an error up to (1 + this) x the least so far is the rig's drift,
 #                                   not divergence: the drive is accepted as the next step's base
 
 
@@ -161,7 +162,8 @@ class ImprovedLaw(_Law):
                  U_best=None, E_best=None, H_op=None, grey_g=None, U_pairs=None, Y_pairs=None,
                  best_err: float = math.inf, best_iter: int = 0, beta_ident=None,
                  plate_pairs=None, specimen_theta=None, specimen_used: bool = False,
-                 servo_phi=None, specimen_retired: bool = False, min_err: float | None = None,
+                 servo_phi=None, servo_used: bool = True, specimen_retired: bool = False,
+                 min_err: float | None = None,
                  **kw: Any) -> None:
         super().__init__(**kw)
         self.weights, self.band_lines = weights, band_lines
@@ -183,10 +185,12 @@ class ImprovedLaw(_Law):
         self.plate_pairs = None if plate_pairs is None else np.array(plate_pairs, float)
         self._theta = None if specimen_theta is None else np.array(specimen_theta, float)
         self._phi = None if servo_phi is None else np.array(servo_phi, float)
+        self._servo_used = bool(servo_used)      # False: the servo model lost to linear plates
         self._specimen_used = bool(specimen_used)
         #: a drive made on the physical model was rejected: the grey-box makes the later steps
         self._specimen_retired = bool(specimen_retired)
         self._ref: SpecimenRef | None = None
+        self._fit_res = math.inf                 # the last fit's residual, % of the responses
         self.model_note = ""
 
     def _pairs(self, P: "np.ndarray | LineMatrix | None") -> np.ndarray | None:
@@ -275,8 +279,8 @@ class ImprovedLaw(_Law):
         inner loop (:class:`~rpc.iteration._specimen.ServoModel`; None: the plates follow the
         drives linearly).  A law from a run file gets back the model its last step was made on
         (its fitted scales and pairs)."""
-        self.specimen = SpecimenModel(nominal, channels, self.grid, theta=self._theta, servo=servo,
-                                      phi=self._phi)
+        self.specimen = SpecimenModel(nominal, channels, self.grid, theta=self._theta,
+                                      servo=servo if self._servo_used else None, phi=self._phi)
         if self._specimen_used and self.plate_pairs is not None and self.U_best is not None:
             self._specimen_model(refit=False)
 
@@ -292,7 +296,7 @@ class ImprovedLaw(_Law):
             sel = slice(None) if first else slice(-FIT_PAIRS, None)
             runs = sp.runs
             res = sp.fit(inputs[sel], Ys[sel], FIT_FIRST_NFEV if first else FIT_NFEV)
-            self._theta = sp.theta
+            self._theta, self._fit_res = sp.theta, res
             self.model_note = f"; specimen fit {res:.2f} % in {sp.runs - runs} runs"
         Bs = [sp.spectra(x) for x in inputs]
         sp.c = sp.output_factor(Bs, Ys)
@@ -302,9 +306,11 @@ class ImprovedLaw(_Law):
         Xm = None
         if sp.servo is not None:
             if refit and sp.phi is None:          # once, to the plates of the first pairs
-                res = sp.fit_servo(Us, Xs)
-                self._phi = sp.phi
-                self.model_note += f", servo fit {res:.2f} %"
+                served, linear = sp.fit_servo(Us, Xs)
+                self._phi, self._servo_used = sp.phi, sp.servo is not None
+                self.model_note += (f", plates {served:.2f} % off with the servo model, {linear:.2f} % "
+                                    f"linear in the drives: {'servo' if sp.servo else 'linear'}")
+        if sp.servo is not None:
             Xm = [sp.servo_plates(U) for U in Us]
             sp.fit_plates(Xm, Xs)
         else:
@@ -314,8 +320,9 @@ class ImprovedLaw(_Law):
 
     def _specimen_step(self) -> np.ndarray | None:
         """The Newton step on the physical model from the best pair, or None when the model
-        cannot make one (its residual over ``SPECIMEN_FALLBACK`` of the error: the grey-box's
-        step is used).  The first step's line gain is the larger of the identification's and
+        cannot make one (the error is below ``SPECIMEN_TRUST`` x the fit's residual, what the
+        model cannot resolve; or its step leaves over ``SPECIMEN_FALLBACK`` of the error: the
+        grey-box's step is used).  The first step's line gain is the larger of the identification's and
         what the model's own miss on u0's pair says (``1 / (1 + sigma^2)``, the miss's power
         over the error's, as :func:`miss_line_gain`)."""
         try:
@@ -323,6 +330,13 @@ class ImprovedLaw(_Law):
         except ToolkitError as exc:            # the model bus or rig cannot run on these pairs
             self._ref = None
             self.model_note += f"; physical model failed ({exc}): grey-box step"
+            return None
+        if self.best_err < SPECIMEN_TRUST * self._fit_res:
+            # near the model's own miss its steps chase what it cannot resolve (the measured
+            # profile at 20-35 mph: 2.6 % after its first step, 3.3-3.9 % after the next)
+            self._ref = None
+            self.model_note += (f"; the error is within {SPECIMEN_TRUST:g} x the fit's residual: "
+                                "grey-box step")
             return None
         dU, r = self.specimen.newton_step(ref, self.E_best, self.Hinv, apply_lines)
         self.model_note += f", its step leaves {100 * r:.3g} % of the error"
@@ -421,6 +435,7 @@ class ImprovedLaw(_Law):
                 "plate_pairs": self.plate_pairs, "specimen_theta": self._theta, "servo_phi": self._phi,
                 "specimen_used": bool(self._specimen_used), "specimen_retired": bool(self._specimen_retired),
                 "min_err": self.min_err,
+                "servo_used": bool(self._servo_used),
                 "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
 
@@ -441,7 +456,8 @@ class ImprovedLaw(_Law):
                    specimen_theta=st.get("specimen_theta"), servo_phi=st.get("servo_phi"),
                    specimen_used=bool(st.get("specimen_used") or False),
                    specimen_retired=bool(st.get("specimen_retired") or False),
-                   min_err=None if st.get("min_err") is None else float(st["min_err"]))
+                   min_err=None if st.get("min_err") is None else float(st["min_err"]),
+                   servo_used=bool(True if st.get("servo_used") is None else st["servo_used"]))
 
 
 LAWS: dict[str, type[_Law]] = {"classic": ClassicLaw, "improved": ImprovedLaw}

@@ -59,7 +59,7 @@ from ._opmodel import GreyBox, pool_lines
 
 __all__ = ["SpecimenModel", "SpecimenRef", "ServoModel", "plate_records", "SERVO_SCALES", "SERVO_FIT_NFEV", "fitted_names", "scaled_bus", "specimen_applies",
            "default_specimen_file", "load_specimen", "specimen_for", "SPECIMEN_RATE", "FIT_FIRST_NFEV", "FIT_NFEV",
-           "FIT_PAIRS", "LOG_BOUND", "MAX_SPECIMEN_SAMPLES", "PLATE_SHRINK", "OUTPUT_SHRINK", "SPECIMEN_SWEEPS",
+           "FIT_PAIRS", "SPECIMEN_TRUST", "LOG_BOUND", "MAX_SPECIMEN_SAMPLES", "PLATE_SHRINK", "OUTPUT_SHRINK", "SPECIMEN_SWEEPS",
            "SPECIMEN_FALLBACK"]
 
 SPECIMEN_RATE = 2048.0          # Hz: the model bus's integration rate (2 x the iteration's; its
@@ -73,6 +73,7 @@ PLATE_SHRINK = 1e-6             # drive -> plate prior (1) energy, x the band's 
 OUTPUT_SHRINK = 1e-6            # output factor prior (1) energy, x the band's mean pooled energy
 SPECIMEN_SWEEPS = 5             # model runs of the Newton step on this model
 SPECIMEN_FALLBACK = 0.5         # a Newton step leaving more than this of the error: the grey-box's
+SPECIMEN_TRUST = 3.0            # an error below this x the fit's residual: the grey-box's step
 MAX_SPECIMEN_SAMPLES = 2 ** 17  # records longer than this (128 s): the grey-box alone
 SERVO_SCALES = ("rated_flow", "bulk_modulus", "viscous_friction")   # the servo model's fitted scales
 SERVO_FIT_NFEV = 6              # least-squares iterations of the servo model's one fit
@@ -283,31 +284,42 @@ class SpecimenModel:
         self.runs += 1
         return self.grid.band(x)
 
-    def fit_servo(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> float:
+    def fit_servo(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> tuple[float, float]:
         """Fit ``phi`` (from 0, ``SERVO_FIT_NFEV`` iterations, each scale within
         ``exp(+-LOG_BOUND)``) so that the servo model's plates, through ``H_p``
-        (:meth:`fit_plates`), give the measured ``Xs`` for the drives ``Us``; returns the
-        residual rms as % of the plates'."""
+        (:meth:`fit_plates`), give the measured ``Xs`` for the drives ``Us``.  Returns the
+        residual rms as % of the plates' with the servo model and with plates linear in the
+        drives (``H_p`` from ``Us``); the model keeps the servo only when it explains the plates
+        better (:attr:`servo` None otherwise: the NLC's plates follow its drives linearly, the
+        PID + dp's rear ones do not)."""
         from scipy.optimize import least_squares
 
         inb = self.grid.band_lines
         scale = [np.sqrt(np.sum(np.abs(X[:, inb]) ** 2, axis=-1, keepdims=True)) for X in Xs]
         size = sum(2 * X[:, inb].size for X in Xs)
+        norm = math.sqrt(2 * len(Xs) * 4)
+
+        def misfit(Ms) -> np.ndarray:
+            self.fit_plates(Ms, Xs)
+            r = np.concatenate([((X - self.Hp * M)[:, inb] / s).ravel() for X, M, s in zip(Xs, Ms, scale)])
+            return np.concatenate([r.real, r.imag])
+
+        linear = 100.0 * float(np.linalg.norm(misfit(Us))) / norm
 
         def residual(phi: np.ndarray) -> np.ndarray:
             try:
-                Xm = [self.servo_plates(U, phi) for U in Us]
+                return misfit([self.servo_plates(U, phi) for U in Us])
             except ToolkitError:
                 return np.full(size, 10.0)
-            self.fit_plates(Xm, Xs)
-            r = np.concatenate([((X - self.Hp * M)[:, inb] / s).ravel() for X, M, s in zip(Xs, Xm, scale)])
-            return np.concatenate([r.real, r.imag])
 
         sol = least_squares(residual, np.zeros(len(SERVO_SCALES)), method="trf", x_scale=0.1,
                             diff_step=FIT_DIFF_STEP, max_nfev=SERVO_FIT_NFEV,
                             bounds=(-LOG_BOUND, LOG_BOUND))
         self.phi = np.array(sol.x, float)
-        return 100.0 * float(np.linalg.norm(sol.fun)) / math.sqrt(2 * len(Xs) * 4)
+        served = 100.0 * float(np.linalg.norm(sol.fun)) / norm
+        if served >= linear:
+            self.servo = None
+        return served, linear
 
     def fit_plates(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> None:
         """``H_p`` (4, n_freq): each plate's band-limited spectrum ``X`` from its own drive's

@@ -49,7 +49,7 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
     meta = {"settings": settings, "history": history,
             "scalars": {k: (None if isinstance(state[k], float) and not math.isfinite(state[k]) else state[k])
                         for k in ("step", "best_err", "best_iter", "k", "n_record", "specimen_used",
-                                  "specimen_retired", "min_err") if k in state},
+                                  "specimen_retired", "min_err", "servo_used") if k in state},
             "done": state.get("done", False), "message": state.get("message", ""),
             "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False),
             "aborted": state.get("aborted"), "line_matrices": line_matrices}
