@@ -407,8 +407,8 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     from innerloop import RigAbortError
     from .iteration._state import load_state, save_state
     from .iteration._specimen import specimen_for
-    from .iteration._step import check_next, drive_history, keeps_result, measure_step, \
-        result_iteration, setup_run
+    from .iteration._step import check_next, check_retreating, drive_history, keeps_result, \
+        measure_step, result_iteration, setup_run
 
     say = progress or (lambda m: None)
     import time
@@ -505,7 +505,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
 
     def next_drive(k: int) -> ExternalStep:
         """Check drive ``k`` (spectrum U), write it and wait; or stop at a limit / max_iter."""
-        nonlocal limits_ok, message
+        nonlocal limits_ok, message, U
         if k > cfg.max_iter:
             message = not_converged_message(k_done, records, cfg)
             best = result_iteration(records, cfg.method) if records else None
@@ -513,7 +513,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
                 message += f" (result: the best drive, iteration {best})"
             save(True, None)
             return finish("not_converged")
-        u, chk, over = check_next(run, U, k, law, base())
+        U, u, chk, over = check_retreating(run, U, k, law, base(), say)
         if over:
             limits_ok, message = False, over + " (not written)"
             say(message)

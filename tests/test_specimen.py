@@ -127,9 +127,14 @@ def rig_case():
 
 def test_the_physical_model_lands_the_second_drive_where_the_grey_box_does_not(rig_case):
     tg, rig, frf = rig_case
+    lines = []
     runs = {s: iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2,
-                                                       specimen=s), frf=frf, controller=rig)
+                                                       specimen=s), frf=frf, controller=rig,
+                       progress=lines.append if s == "default" else None)
             for s in ("default", "none")}
+    # the bus fitted, then the lab's model of the inner loop against plates linear in the drive
+    first = next(line for line in lines if line.startswith("iteration 1:") and "max|i|" in line)
+    assert "specimen fit" in first and "with the servo model" in first and "linear in the drives" in first
     phys, grey = runs["default"].history, runs["none"].history
     assert phys[0]["model_next"] == "specimen"          # the step from u0 (later ones may fall back)
     assert [h["model_next"] for h in grey] == ["grey-box"] * 2
@@ -192,3 +197,24 @@ def test_a_rejected_drive_of_the_physical_model_hands_the_steps_to_the_grey_box(
     assert [x["accepted"] for x in h][:2] == [True, False]
     assert [x["model_next"] for x in h] == ["specimen", "grey-box", "grey-box", "grey-box"]
     assert any("the grey-box makes the steps from here" in line for line in lines)
+
+
+def test_a_step_over_a_limit_is_halved_before_it_is_refused(rig_case):
+    """A stroke limit between u0's peak and the full second step's: that drive is not played, the
+    improved law halves its step from the same base until the drive is within, and plays it."""
+    tg, rig, frf = rig_case
+    free = iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2),
+                   frf=frf, controller=rig)
+    p0, p1 = (max(r.limits["peak_position_m"]) for r in free.records)
+    assert p1 > p0                                    # the full step reaches further than u0
+    limit = 0.5 * (p0 + p1)
+    lines = []
+    cfg = IterationSettings(method="improved", tol_pct=0.01, max_iter=2,
+                            limits={"stroke_fraction": limit / rig.actuator.half_stroke})
+    res = iterate(tg.responses, cfg, frf=frf, controller=rig, progress=lines.append)
+    halved = [line for line in lines if "the step halved to" in line]
+    assert halved and all(line.startswith("iteration 2:") and "position" in line for line in halved)
+    assert res.iterations == 2 and res.limits_ok, res.message
+    assert res.records[1].step == pytest.approx(0.5 ** len(halved))
+    assert max(res.records[1].limits["peak_position_m"]) <= limit
+    assert res.records[1].max_error_pct < res.records[0].max_error_pct

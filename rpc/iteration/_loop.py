@@ -17,7 +17,8 @@ from ._rig import Simulate, rig_simulator
 from ._fingerprint import check_resume, frf_sha256, input_fingerprint, nothing_to_resume
 from ._settings import FS, IterationError, IterationSettings, PlaySafety, check_band_lines
 from ._state import load_state, save_state
-from ._step import check_next, drive_history, keeps_result, measure_step, result_iteration, setup_run
+from ._step import check_retreating, drive_history, keeps_result, measure_step, result_iteration, \
+    setup_run
 from ._target import prepare_target
 
 if TYPE_CHECKING:
@@ -189,7 +190,8 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
 
     while k_done < cfg.max_iter:
         k = k_done + 1
-        u, chk, over = check_next(run, U, k, law, None if drive_th is None else (drive_th, resp_th))
+        U, u, chk, over = check_retreating(run, U, k, law, None if drive_th is None else (drive_th, resp_th),
+                                           say)
         if over:
             limits_ok = False
             message = over

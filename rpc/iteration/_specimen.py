@@ -41,26 +41,25 @@ grid (``numpy.fft.rfft`` of the whole record at ``grid.fs``), time records ``(4,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from dataclasses import replace
-from typing import Any
-
 from plant.channels import BUS_CHANNELS, PLATE_CHANNELS, ROAD_CHANNELS, drive_channels
 from plant.errors import ToolkitError
-from plant.on_road import RoadSimulationError, WheelInputs, run_bus, sample_wheel_inputs
+from plant.on_road import WheelInputs, run_bus, sample_wheel_inputs
 from plant.parameters import ActuatorParameters, BusParameters, data_dir, load_bus
 from plant.signals import TimeHistory, fit_length, resample_history
 
 from ._opmodel import GreyBox, pool_lines
 
-__all__ = ["SpecimenModel", "SpecimenRef", "ServoModel", "plate_records", "SERVO_SCALES", "SERVO_FIT_NFEV", "fitted_names", "scaled_bus", "specimen_applies",
-           "default_specimen_file", "load_specimen", "specimen_for", "SPECIMEN_RATE", "FIT_FIRST_NFEV", "FIT_NFEV",
-           "FIT_PAIRS", "SPECIMEN_TRUST", "LOG_BOUND", "MAX_SPECIMEN_SAMPLES", "PLATE_SHRINK", "OUTPUT_SHRINK", "SPECIMEN_SWEEPS",
-           "SPECIMEN_FALLBACK"]
+__all__ = ["SpecimenModel", "SpecimenRef", "ServoModel", "plate_records", "fitted_names", "scaled_bus",
+           "specimen_applies", "specimen_for", "default_specimen_file", "load_specimen",
+           "SPECIMEN_RATE", "FIT_FIRST_NFEV", "FIT_NFEV", "FIT_PAIRS", "LOG_BOUND", "PLATE_SHRINK",
+           "OUTPUT_SHRINK", "SPECIMEN_SWEEPS", "SPECIMEN_FALLBACK", "SPECIMEN_TRUST",
+           "MAX_SPECIMEN_SAMPLES", "SERVO_SCALES", "SERVO_FIT_NFEV"]
 
 SPECIMEN_RATE = 2048.0          # Hz: the model bus's integration rate (2 x the iteration's; its
 #                                 responses differ from a 5 kHz run's by 0.003 % in band)
@@ -228,7 +227,8 @@ class SpecimenModel:
 
     def spectra(self, inputs: WheelInputs, bus: BusParameters | None = None) -> np.ndarray:
         """The model bus on ``inputs``: its response channels' band-limited spectra (o, n_freq)
-        on the record's grid.  Raises :class:`plant.on_road.RoadSimulationError`."""
+        on the record's grid.  Raises :class:`plant.on_road.RoadSimulationError` (the state
+        became NaN) or :class:`plant.equilibrium.EquilibriumError`."""
         out, _ = run_bus(inputs, bus or self.bus())
         self.runs += 1
         th = TimeHistory(np.ascontiguousarray(out[:, self._idx].T), SPECIMEN_RATE, self.channels,
@@ -323,8 +323,8 @@ class SpecimenModel:
 
     def fit_plates(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> None:
         """``H_p`` (4, n_freq): each plate's band-limited spectrum ``X`` from its own drive's
-        ``U`` (or the servo model's plate spectrum) over the pairs, pooled, drawn towards 1 by ``PLATE_SHRINK`` x the band's mean drive
-        energy (a line the drives did not excite: the plate follows its command; a prior that
+        ``U`` (or the servo model's plate spectrum) over the pairs, pooled, drawn towards 1 by
+        ``PLATE_SHRINK`` x the band's mean drive energy (a line the drives did not excite: the plate follows its command; a prior that
         counted where the drive is weak, 1 % of the mean, left 3.4 % after the first step
         instead of 0.9 %: the plate's lag and the DAQ's phase are not 1)."""
         inb = self.grid.band_lines

@@ -16,7 +16,7 @@ __all__ = ["save_state", "load_state"]
 
 _STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
                  "H_op", "grey_g", "U_pairs", "Y_pairs", "beta_ident", "plate_pairs", "specimen_theta",
-                 "servo_phi")
+                 "servo_phi", "step_dir")
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,

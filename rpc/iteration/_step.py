@@ -25,8 +25,10 @@ from ._settings import FS, IterationSettings
 from ._specimen import plate_records
 from ._taper import pad_target, record_length, taper_window
 
-__all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "measure_step", "drive_history",
-           "played_drive", "keeps_result", "result_iteration"]
+__all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "check_retreating", "measure_step",
+           "drive_history", "played_drive", "keeps_result", "result_iteration", "LIMIT_RETREATS"]
+
+LIMIT_RETREATS = 4      # an improved step over a limit is halved at most this often before it is refused
 
 
 @dataclass
@@ -162,6 +164,27 @@ def check_next(run: RunSetup, U: np.ndarray, k: int, law=None,
         chk["preplay"], refused = predict(run, law.H, Up, k, base, own)
         msg = msg or refused
     return u, chk, msg
+
+
+def check_retreating(run: RunSetup, U: np.ndarray, k: int, law, base, say) -> tuple[np.ndarray, np.ndarray, dict[str, Any], str]:
+    """:func:`check_next`, and while the drive is over a limit and the law can shorten its step
+    (the improved law's ``retreat``: the step halved from the same base), at most
+    ``LIMIT_RETREATS`` times, the shorter drive checked again; ``say`` gets a line for each.
+    Returns the law's spectrum of the drive to play (or to refuse), the drive, its check and
+    the refusal message (empty when it may be played).  A target that needs a drive at a
+    limit lets the iteration stop short of it rather than at its first step (the measured
+    profile at 55 mph, ideal rig, PID + dp: the second drive was 0.07 % over the rear plates'
+    deliverable velocity)."""
+    u, chk, over = check_next(run, U, k, law, base)
+    for _ in range(LIMIT_RETREATS):
+        U_short = law.retreat() if over and hasattr(law, "retreat") else None
+        if U_short is None:
+            break
+        say(f"iteration {k}: {over.split('over the limit: ', 1)[-1]}: the step halved to "
+            f"{law.step:.3g}, checked again")
+        U = U_short
+        u, chk, over = check_next(run, U, k, law, base)
+    return U, u, chk, over
 
 
 def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
