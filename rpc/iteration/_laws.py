@@ -176,8 +176,9 @@ class ImprovedLaw(_Law):
         # their even features B|v(Y)|, made once per pair (not kept in the run file: remade here)
         self.F_pairs = None if self.Y_pairs is None else pair_features(self.Y_pairs, self.grid)
         self.best_err, self.best_iter = best_err, best_iter
-        #: the last step's direction (line gain included): the next drive is U_best + step x it
-        self._step_dir = None if step_dir is None else np.asarray(step_dir)
+        #: the last step's direction (line gain included) on the band's lines: the next drive is
+        #: U_best + step x it (zero beyond the band)
+        self._step_dir = self._pairs(step_dir)
         #: the least mean error of an accepted drive (the reference of the back-off)
         self.min_err = best_err if min_err is None else float(min_err)
         # the physical model of the specimen (:meth:`use_specimen`; None: the grey-box alone),
@@ -416,8 +417,8 @@ class ImprovedLaw(_Law):
             self._specimen_used = dU is not None
         if dU is None:
             dU = newton_step(self.H, self.Hinv, self.g, self.E_best, self._best_response(), self.grid)
-        self._step_dir = self.beta_line * dU
-        U_next = self.U_best + self.step * self._step_dir
+        self._step_dir = self.grid.cut(self.beta_line * dU)
+        U_next = self.U_best + self.step * self.grid.full(self._step_dir)
         return LawStep(U_next, accepted=accepted, step_next=float(self.step), note=note + self.model_note,
                        Y_pred=Y_pred, line_gain_next=self._weighted_gain(),
                        model="specimen" if self._specimen_used else "grey-box")
@@ -428,7 +429,7 @@ class ImprovedLaw(_Law):
         if self._step_dir is None or self.U_best is None:
             return None
         self.step = IMPROVED_BACKOFF * self.step
-        return self.U_best + self.step * self._step_dir
+        return self.U_best + self.step * self.grid.full(self._step_dir)
 
     def _weighted_gain(self) -> float:
         """The next step's line gain weighted by the error it corrects:
@@ -444,7 +445,7 @@ class ImprovedLaw(_Law):
                 "U_pairs": self._pairs_matrix(self.U_pairs), "Y_pairs": self._pairs_matrix(self.Y_pairs),
                 "plate_pairs": self.plate_pairs, "specimen_theta": self._theta, "servo_phi": self._phi,
                 "specimen_used": bool(self._specimen_used), "specimen_retired": bool(self._specimen_retired),
-                "min_err": self.min_err, "step_dir": self._step_dir,
+                "min_err": self.min_err, "step_dir": self._pairs_matrix(self._step_dir),
                 "servo_used": bool(self._servo_used),
                 "step": float(self.step), "best_err": self.best_err,
                 "best_iter": int(self.best_iter), "n_record": int(self.grid.n)}
