@@ -218,3 +218,18 @@ def test_a_step_over_a_limit_is_halved_before_it_is_refused(rig_case):
     assert res.records[1].step == pytest.approx(0.5 ** len(halved))
     assert max(res.records[1].limits["peak_position_m"]) <= limit
     assert res.records[1].max_error_pct < res.records[0].max_error_pct
+
+
+def test_the_result_is_the_accepted_drive_of_least_error():
+    """The improved law may accept a drive a little worse than its best (the rig's drift) as its
+    next base; the result stays the best accepted one.  Classic: the last drive."""
+    from types import SimpleNamespace as R
+
+    from rpc.iteration._step import keeps_result, result_iteration
+
+    recs = [R(iteration=1, accepted=True, mean_error_pct=20.0), R(iteration=2, accepted=True, mean_error_pct=0.60),
+            R(iteration=3, accepted=True, mean_error_pct=0.64), R(iteration=4, accepted=False, mean_error_pct=0.50),
+            R(iteration=5, accepted=True, mean_error_pct=0.58)]
+    assert [keeps_result(recs[:k], "improved") for k in range(1, 6)] == [True, True, False, False, True]
+    assert result_iteration(recs[:4], "improved") == 2 and result_iteration(recs, "improved") == 5
+    assert result_iteration(recs[:3], "classic") == 3

@@ -130,8 +130,15 @@ class ClassicLaw(_Law):
 
 
 class ImprovedLaw(_Law):
-    """Newton steps on a grey-box model of the rig fitted from every (drive, response) pair
-    played, with back-off.
+    """Newton steps on a model of the rig fitted from every (drive, response) pair played, with
+    back-off.
+
+    * the physical model (:meth:`use_specimen`, :mod:`rpc.iteration._specimen`), when the rig
+      measures its plates: the bus model class fitted to the pairs, run on the measured plates,
+      and the lab's model of its inner loop; it makes the step while the error is over
+      ``SPECIMEN_TRUST`` x its fit's residual and its Newton step removes at least half of the
+      error, until a drive made on it is rejected;
+    * otherwise the grey-box, as follows.
 
     * the model (:mod:`rpc.iteration._opmodel`): ``y = c (H0 u) + g B|∫y|`` per response channel
       and line, ``c`` and ``g`` fitted from all pairs played (from u0's on; rejected ones too),
@@ -147,9 +154,10 @@ class ImprovedLaw(_Law):
       it and ``1 / (1 + sigma^2)``, ``sigma^2`` how far the model missed the response change of
       the step just played (:func:`~rpc.iteration._opmodel.miss_line_gain`);
     * ``step`` starts at ``IMPROVED_STEP_MAX`` (a full step; ``gain`` is the classic law's);
-      when the mean rms error grows over the best so far the iteration is rejected and the
-      step halved (back-off); after an accepted iteration it grows x1.5 up to
-      ``IMPROVED_STEP_MAX``;
+      when the mean rms error grows over ``1 + IMPROVED_DRIFT_MARGIN`` x the least so far the
+      iteration is rejected and the step halved (back-off); after an accepted iteration it
+      grows x1.5 up to ``IMPROVED_STEP_MAX``; a drive over a limit has its step halved before
+      it is played (:meth:`retreat`);
     * the model's prediction of each drive's response (from the pair the step started from;
       ``H0 u0`` for the first drive) goes with the step (:attr:`LawStep.Y_pred`), so the record
       says how much of the error the model predicted.
@@ -324,9 +332,9 @@ class ImprovedLaw(_Law):
         """The Newton step on the physical model from the best pair, or None when the model
         cannot make one (the error is below ``SPECIMEN_TRUST`` x the fit's residual, what the
         model cannot resolve; or its step leaves over ``SPECIMEN_FALLBACK`` of the error: the
-        grey-box's step is used).  The first step's line gain is the larger of the identification's and
-        what the model's own miss on u0's pair says (``1 / (1 + sigma^2)``, the miss's power
-        over the error's, as :func:`miss_line_gain`)."""
+        grey-box's step is used).  The first step's line gain is the larger of the
+        identification's and what the model's own miss on u0's pair says (``1 / (1 + sigma^2)``,
+        the miss's power over the error's, as :func:`miss_line_gain`)."""
         try:
             ref = self._specimen_model(refit=True)
         except ToolkitError as exc:            # the model bus or rig cannot run on these pairs
@@ -399,9 +407,8 @@ class ImprovedLaw(_Law):
             self.step = IMPROVED_BACKOFF * self.step
             note = f" (error grew: back to iteration {self.best_iter}, step {self.step:.3g})"
             if self._specimen_used:
-                # the physical model's step made it worse: near the floor it chases what it
-                # cannot resolve (realistic rig, PID + dp at 35 mph: 0.66 % best, then 0.68,
-                # 1.57, ... 4.35 % with the step halved every drive); the grey-box goes on
+                # the physical model's step made the error grow past the drift margin: it is
+                # not trusted again in this run; the grey-box goes on
                 self._specimen_retired = True
                 note += "; the grey-box makes the steps from here"
         # the model from every pair, the rejected ones too
