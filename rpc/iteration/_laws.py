@@ -201,6 +201,7 @@ class ImprovedLaw(_Law):
         self._specimen_retired = bool(specimen_retired)
         self._ref: SpecimenRef | None = None
         self._fit_res = math.inf                 # the last fit's residual, % of the responses
+        self._predicted = None                   # (drive spectrum, the model's response): the last
         self.model_note = ""
 
     def _pairs(self, P: "np.ndarray | LineMatrix | None") -> np.ndarray | None:
@@ -267,10 +268,17 @@ class ImprovedLaw(_Law):
         pair (the identified FRF alone then predicts it, ``H0 U``)."""
         if self.U_best is None:
             return None
+        # the pre-play check and the update ask for the same drive: one model run, not two
+        # (the physical model's is a run of the model rig and bus, ~0.3 s for 23 s)
+        if self._predicted is not None and np.array_equal(self._predicted[0], U):
+            return self._predicted[1]
         if self._ref is not None:             # the step was made on the physical model
-            return self._ref.Y + self.specimen.change(self._ref, U - self._ref.U)
-        Y_ref = self._best_response()
-        return Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
+            Y = self._ref.Y + self.specimen.change(self._ref, U - self._ref.U)
+        else:
+            Y_ref = self._best_response()
+            Y = Y_ref + response_change(self.H, self.g, U - self.U_best, Y_ref, self.grid)
+        self._predicted = (U, Y)
+        return Y
 
     def _best_response(self) -> np.ndarray:
         """The best pair's response on every line of the record (o, n_freq)."""
@@ -292,34 +300,40 @@ class ImprovedLaw(_Law):
         self.specimen = SpecimenModel(nominal, channels, self.grid, theta=self._theta,
                                       servo=servo if self._servo_used else None, phi=self._phi)
         if self._specimen_used and self.plate_pairs is not None and self.U_best is not None:
-            self._specimen_model(refit=False)
+            self._specimen_start(self._plate_inputs(), fit_servo=False)
 
-    def _specimen_model(self, refit: bool) -> SpecimenRef:
-        """Fit the physical model to the pairs (``refit``; the first fit from the nominal bus
-        on every pair, later ones from the last fit on the latest ``FIT_PAIRS``), then its output
-        factor and plate response on every pair; returns the best pair as the step's start."""
+    def _plate_inputs(self) -> list:
+        """Every pair's measured plates sampled for the model bus (the spline once per step)."""
+        return [self.specimen.inputs(x) for x in self.plate_pairs]
+
+    def _fit_specimen(self, inputs: list) -> None:
+        """Fit the physical model's bus to the pairs: the first fit from the nominal bus on every
+        pair, later ones from the last fit on the latest ``FIT_PAIRS``; keeps the residual."""
+        sp = self.specimen
+        first = self._theta is None
+        sel = slice(None) if first else slice(-FIT_PAIRS, None)
+        runs = sp.runs
+        res = sp.fit(inputs[sel], [self.grid.full(Y) for Y in self.Y_pairs[sel]],
+                     FIT_FIRST_NFEV if first else FIT_NFEV)
+        self._theta, self._fit_res = sp.theta, res
+        self.model_note = f"; specimen fit {res:.2f} % in {sp.runs - runs} runs"
+
+    def _specimen_start(self, inputs: list, fit_servo: bool) -> SpecimenRef:
+        """The fitted model's output factor and plate response on every pair (the servo model
+        fitted first, once, when ``fit_servo``); returns the best pair as the step's start."""
         sp, grid = self.specimen, self.grid
-        inputs = [sp.inputs(x) for x in self.plate_pairs]
         Ys = [grid.full(Y) for Y in self.Y_pairs]
-        if refit:
-            first = self._theta is None
-            sel = slice(None) if first else slice(-FIT_PAIRS, None)
-            runs = sp.runs
-            res = sp.fit(inputs[sel], Ys[sel], FIT_FIRST_NFEV if first else FIT_NFEV)
-            self._theta, self._fit_res = sp.theta, res
-            self.model_note = f"; specimen fit {res:.2f} % in {sp.runs - runs} runs"
         Bs = [sp.spectra(x) for x in inputs]
         sp.c = sp.output_factor(Bs, Ys)
         Us = [grid.full(U) for U in self.U_pairs]
         Xs = [grid.band(x) for x in self.plate_pairs]
         b = self.best_iter - 1
         Xm = None
-        if sp.servo is not None:
-            if refit and sp.phi is None:          # once, to the plates of the first pairs
-                served, linear = sp.fit_servo(Us, Xs)
-                self._phi, self._servo_used = sp.phi, sp.servo is not None
-                self.model_note += (f", plates {served:.2f} % off with the servo model, {linear:.2f} % "
-                                    f"linear in the drives: {'servo' if sp.servo else 'linear'}")
+        if sp.servo is not None and fit_servo and sp.phi is None:   # once, to the first pairs' plates
+            served, linear = sp.fit_servo(Us, Xs)
+            self._phi, self._servo_used = sp.phi, sp.servo is not None
+            self.model_note += (f", plates {served:.2f} % off with the servo model, {linear:.2f} % "
+                                f"linear in the drives: {'servo' if sp.servo else 'linear'}")
         if sp.servo is not None:
             Xm = [sp.servo_plates(U) for U in Us]
             sp.fit_plates(Xm, Xs)
@@ -331,22 +345,24 @@ class ImprovedLaw(_Law):
     def _specimen_step(self) -> np.ndarray | None:
         """The Newton step on the physical model from the best pair, or None when the model
         cannot make one (the error is below ``SPECIMEN_TRUST`` x the fit's residual, what the
-        model cannot resolve; or its step leaves over ``SPECIMEN_FALLBACK`` of the error: the
-        grey-box's step is used).  The first step's line gain is the larger of the
-        identification's and what the model's own miss on u0's pair says (``1 / (1 + sigma^2)``,
-        the miss's power over the error's, as :func:`miss_line_gain`)."""
+        model cannot resolve: then nothing but the fit is made; or its step leaves over
+        ``SPECIMEN_FALLBACK`` of the error: the grey-box's step is used).  The first step's line
+        gain is the larger of the identification's and what the model's own miss on u0's pair
+        says (``1 / (1 + sigma^2)``, the miss's power over the error's, as
+        :func:`miss_line_gain`)."""
         try:
-            ref = self._specimen_model(refit=True)
+            inputs = self._plate_inputs()
+            self._fit_specimen(inputs)
+            if self.best_err < SPECIMEN_TRUST * self._fit_res:
+                # near the model's own miss its steps chase what it cannot resolve (the measured
+                # profile at 20-35 mph: 2.6 % after its first step, 3.3-3.9 % after the next)
+                self.model_note += (f"; the error is within {SPECIMEN_TRUST:g} x the fit's "
+                                    "residual: grey-box step")
+                return None
+            ref = self._specimen_start(inputs, fit_servo=True)
         except ToolkitError as exc:            # the model bus or rig cannot run on these pairs
             self._ref = None
             self.model_note += f"; physical model failed ({exc}): grey-box step"
-            return None
-        if self.best_err < SPECIMEN_TRUST * self._fit_res:
-            # near the model's own miss its steps chase what it cannot resolve (the measured
-            # profile at 20-35 mph: 2.6 % after its first step, 3.3-3.9 % after the next)
-            self._ref = None
-            self.model_note += (f"; the error is within {SPECIMEN_TRUST:g} x the fit's residual: "
-                                "grey-box step")
             return None
         dU, r = self.specimen.newton_step(ref, self.E_best, self.Hinv, apply_lines)
         self.model_note += f", its step leaves {100 * r:.3g} % of the error"
@@ -379,12 +395,13 @@ class ImprovedLaw(_Law):
         ``Y`` (band-limited), error ``E`` and mean rms error ``err`` %; ``plates`` (4, n) the
         plate positions measured, which the physical model needs (:attr:`wants_plates`)."""
         Y_pred = self.predict(U)              # with the model the drive was made with
+        self._predicted = None                 # the model changes below
         if Y_pred is None:
             Y_pred = apply_lines(self.H, U)
         else:
             # the next step's line gain from how far the model missed this one
-            base = self._best_response() if self._ref is None else self._ref.Y
-            self.beta_line = np.maximum(self.beta_ident, miss_line_gain(Y, Y_pred, base, self.grid))
+            self.beta_line = np.maximum(self.beta_ident,
+                                        miss_line_gain(Y, Y_pred, self._best_response(), self.grid))
         self._add_plates(plates)
         Ub, Yb = self.grid.cut(U)[None], self.grid.cut(Y)[None]
         Fb = pair_features(Yb, self.grid)

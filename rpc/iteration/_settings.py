@@ -216,15 +216,16 @@ class IterationSettings:
             raise IterationError(f"taper {taper:g} s must be >= 0 and <= {MAX_TAPER_S:g} s (0 = off)")
         put("taper_s", taper)
         spec = None if self.specimen is None else str(self.specimen).strip()
-        spec = None if spec is None or spec.lower() == "none" else spec
-        if spec is not None and spec.lower() != "default":
-            from plant.parameters import load_bus
+        if spec is not None and spec.lower() in ("none", "default"):
+            spec = None if spec.lower() == "none" else "default"
+        if spec not in (None, "default"):
+            from plant.parameters import load_bus   # the settings check the file, not the model
 
             try:
                 load_bus(spec)
             except (ParameterError, OSError) as exc:
                 raise IterationError(f"specimen model {spec}: {exc}") from None
-        put("specimen", "default" if spec is not None and spec.lower() == "default" else spec)
+        put("specimen", spec)
         if self.safety is None:
             put("safety", PlaySafety())
         elif not isinstance(self.safety, PlaySafety):

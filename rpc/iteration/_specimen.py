@@ -237,17 +237,24 @@ class SpecimenModel:
         return self.grid.band(y)
 
     # -- the fit ---------------------------------------------------------------------------------
+    def _pooled_ratio(self, Xs, Ys, shrink: float) -> np.ndarray:
+        """Per channel and line the least-squares factor of ``Y ~ r X`` over the pairs, each line
+        pooled with its neighbours, drawn towards 1 by ``shrink`` x the band's mean pooled energy
+        of ``X`` (o, n_freq; out of band as computed, the callers set it)."""
+        inb = self.grid.band_lines
+        num = sum(pool_lines(np.conj(X) * Y) for X, Y in zip(Xs, Ys))
+        den = sum(pool_lines(np.abs(X) ** 2) for X in Xs).real
+        m = shrink * np.mean(den[:, inb], axis=1, keepdims=True)
+        m = np.where(m > 0, m, 1.0)
+        return (num + m) / (den + m)
+
     def output_factor(self, Bs, Ys) -> np.ndarray:
         """``c`` (o, n_freq): per channel and line the least-squares factor of ``Y ~ c B`` over
         the pairs, pooled, drawn towards 1 by ``OUTPUT_SHRINK`` x the band's mean energy (a
         guard for lines without energy: the drives' and responses' spectra span decades, and a
-        prior that counts where they are weak moves the factor off the DAQ chain's phase)."""
-        inb = self.grid.band_lines
-        num = sum(pool_lines(np.conj(B) * Y) for B, Y in zip(Bs, Ys))
-        den = sum(pool_lines(np.abs(B) ** 2) for B in Bs).real
-        m = OUTPUT_SHRINK * np.mean(den[:, inb], axis=1, keepdims=True)
-        m = np.where(m > 0, m, 1.0)
-        return np.where(inb, (num + m) / (den + m), 1.0)
+        prior that counts where they are weak moves the factor off the DAQ chain's phase); 1
+        out of band."""
+        return np.where(self.grid.band_lines, self._pooled_ratio(Bs, Ys, OUTPUT_SHRINK), 1.0)
 
     def fit(self, inputs: list[WheelInputs], Ys: list[np.ndarray], nfev: int) -> float:
         """Fit ``theta`` (from its value now, at most ``nfev`` trust-region iterations) and then
@@ -256,25 +263,20 @@ class SpecimenModel:
         counts as a large residual."""
         from scipy.optimize import least_squares
 
-        inb = self.grid.band_lines
-        scale = [np.sqrt(np.sum(np.abs(Y[:, inb]) ** 2, axis=-1, keepdims=True)) for Y in Ys]
-        size = sum(2 * Y[:, inb].size for Y in Ys)
-        worst = np.full(size, 10.0)
+        relative = _RelativeMisfit(Ys, self.grid.band_lines)
 
         def residual(theta: np.ndarray) -> np.ndarray:
             try:
                 bus = self.bus(theta)
                 Bs = [self.spectra(x, bus) for x in inputs]
             except ToolkitError:               # the bus cannot run (NaN, no equilibrium)
-                return worst
-            c = self.output_factor(Bs, Ys)
-            r = np.concatenate([((Y - c * B)[:, inb] / s).ravel() for B, Y, s in zip(Bs, Ys, scale)])
-            return np.concatenate([r.real, r.imag])
+                return relative.worst
+            return relative(Bs, self.output_factor(Bs, Ys))
 
         sol = least_squares(residual, self.theta, method="trf", x_scale=0.1, diff_step=FIT_DIFF_STEP,
                             max_nfev=int(nfev), bounds=(-LOG_BOUND, LOG_BOUND))
         self.theta = np.array(sol.x, float)
-        return 100.0 * float(np.linalg.norm(sol.fun)) / math.sqrt(2 * len(Ys) * len(self.channels))
+        return relative.pct(sol.fun)
 
     def servo_plates(self, U: np.ndarray, phi: np.ndarray | None = None) -> np.ndarray:
         """The servo model's band-limited plate spectra (4, n_freq) for the drive spectrum ``U``
@@ -294,29 +296,25 @@ class SpecimenModel:
         PID + dp's rear ones do not)."""
         from scipy.optimize import least_squares
 
-        inb = self.grid.band_lines
-        scale = [np.sqrt(np.sum(np.abs(X[:, inb]) ** 2, axis=-1, keepdims=True)) for X in Xs]
-        size = sum(2 * X[:, inb].size for X in Xs)
-        norm = math.sqrt(2 * len(Xs) * 4)
+        relative = _RelativeMisfit(Xs, self.grid.band_lines)
 
         def misfit(Ms) -> np.ndarray:
             self.fit_plates(Ms, Xs)
-            r = np.concatenate([((X - self.Hp * M)[:, inb] / s).ravel() for X, M, s in zip(Xs, Ms, scale)])
-            return np.concatenate([r.real, r.imag])
+            return relative(Ms, self.Hp)
 
-        linear = 100.0 * float(np.linalg.norm(misfit(Us))) / norm
+        linear = relative.pct(misfit(Us))
 
         def residual(phi: np.ndarray) -> np.ndarray:
             try:
                 return misfit([self.servo_plates(U, phi) for U in Us])
             except ToolkitError:
-                return np.full(size, 10.0)
+                return relative.worst
 
         sol = least_squares(residual, np.zeros(len(SERVO_SCALES)), method="trf", x_scale=0.1,
                             diff_step=FIT_DIFF_STEP, max_nfev=SERVO_FIT_NFEV,
                             bounds=(-LOG_BOUND, LOG_BOUND))
         self.phi = np.array(sol.x, float)
-        served = 100.0 * float(np.linalg.norm(sol.fun)) / norm
+        served = relative.pct(sol.fun)
         if served >= linear:
             self.servo = None
         return served, linear
@@ -324,15 +322,11 @@ class SpecimenModel:
     def fit_plates(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> None:
         """``H_p`` (4, n_freq): each plate's band-limited spectrum ``X`` from its own drive's
         ``U`` (or the servo model's plate spectrum) over the pairs, pooled, drawn towards 1 by
-        ``PLATE_SHRINK`` x the band's mean drive energy (a line the drives did not excite: the plate follows its command; a prior that
-        counted where the drive is weak, 1 % of the mean, left 3.4 % after the first step
-        instead of 0.9 %: the plate's lag and the DAQ's phase are not 1)."""
-        inb = self.grid.band_lines
-        num = sum(pool_lines(np.conj(U) * X) for U, X in zip(Us, Xs))
-        den = sum(pool_lines(np.abs(U) ** 2) for U in Us).real
-        m = PLATE_SHRINK * np.mean(den[:, inb], axis=1, keepdims=True)
-        m = np.where(m > 0, m, 1.0)
-        self.Hp = np.where(inb, (num + m) / (den + m), 0.0)
+        ``PLATE_SHRINK`` x the band's mean drive energy (a line the drives did not excite: the
+        plate follows its command; a prior that counted where the drive is weak, 1 % of the
+        mean, left 3.4 % after the first step instead of 0.9 %: the plate's lag and the DAQ's
+        phase are not 1); 0 out of band."""
+        self.Hp = np.where(self.grid.band_lines, self._pooled_ratio(Us, Xs, PLATE_SHRINK), 0.0)
 
     # -- the model's response to a drive change ---------------------------------------------------
     def change(self, ref: SpecimenRef, dU: np.ndarray) -> np.ndarray:
@@ -350,8 +344,8 @@ class SpecimenModel:
         is kept.  Returns it and that residual's rms over the error's (1: no better than no
         step; a bus that cannot run on a sweep ends the sweeps)."""
         e2 = float(np.sum(np.abs(E) ** 2))
-        best, best_r = np.zeros_like(apply(Hinv, E)), 1.0
         dU = apply(Hinv, E)
+        best, best_r = np.zeros_like(dU), 1.0
         for _ in range(SPECIMEN_SWEEPS):
             try:
                 R = E - self.change(ref, dU)
@@ -370,4 +364,25 @@ def plate_records(out: TimeHistory, n: int) -> np.ndarray | None:
     if not all(c in out.names for c in PLATE_CHANNELS):
         return None
     x = out.select(list(PLATE_CHANNELS)).data
-    return fit_length(x, n) if x.shape[1] != n else np.array(x, float)
+    return fit_length(x, n) if x.shape[1] != n else x
+
+
+class _RelativeMisfit:
+    """The least-squares residual of measured spectra ``Ys`` (each (o, n_freq)) against models
+    ``factor x M``, each channel relative to its measured rms in band, real and imaginary parts
+    stacked: what both fits of :class:`SpecimenModel` minimise."""
+
+    def __init__(self, Ys: list[np.ndarray], band_lines: np.ndarray) -> None:
+        self.Ys, self.inb = Ys, band_lines
+        self.scale = [np.sqrt(np.sum(np.abs(Y[:, band_lines]) ** 2, axis=-1, keepdims=True)) for Y in Ys]
+        #: the residual of a model that cannot run (10 x each measured value's rms)
+        self.worst = np.full(sum(2 * Y[:, band_lines].size for Y in Ys), 10.0)
+
+    def __call__(self, Ms: list[np.ndarray], factor: np.ndarray) -> np.ndarray:
+        r = np.concatenate([((Y - factor * M)[:, self.inb] / s).ravel()
+                            for M, Y, s in zip(Ms, self.Ys, self.scale)])
+        return np.concatenate([r.real, r.imag])
+
+    def pct(self, r: np.ndarray) -> float:
+        """The residual ``r`` as rms % of the measured spectra (over channels and pairs)."""
+        return 100.0 * float(np.linalg.norm(r)) / math.sqrt(2 * len(self.Ys) * self.Ys[0].shape[0])

@@ -9,6 +9,7 @@ means the same thing whichever rig played the drives.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -180,8 +181,7 @@ def check_retreating(run: RunSetup, U: np.ndarray, k: int, law, base, say) -> tu
         U_short = law.retreat() if over and hasattr(law, "retreat") else None
         if U_short is None:
             break
-        say(f"iteration {k}: {over.split('over the limit: ', 1)[-1]}: the step halved to "
-            f"{law.step:.3g}, checked again")
+        say(f"{over}; the step halved to {law.step:.3g}, checked again")
         U = U_short
         u, chk, over = check_next(run, U, k, law, base)
     return U, u, chk, over
@@ -273,22 +273,19 @@ def _at(out: TimeHistory, key: str, j: int) -> str:
     return "" if t is None else f" at t = {float(t[j]):.4f} s"
 
 
-def keeps_result(records, method: str) -> bool:
-    """Whether the drive of the last of ``records`` becomes the run's result: classic, every
-    drive (the last one played); improved, an accepted drive whose mean error is the least of
-    the accepted ones (the law may accept a drive a little worse than its best, the rig's drift,
-    as the base of its next step; the result stays the best)."""
-    last = records[-1]
-    if method != "improved":
-        return True
-    return last.accepted and all(last.mean_error_pct <= r.mean_error_pct
-                                 for r in records[:-1] if r.accepted)
-
-
 def result_iteration(records, method: str) -> int | None:
-    """The iteration whose drive is the run's result (:func:`keeps_result`), None if none."""
-    it = None
-    for k in range(1, len(records) + 1):
-        if records[k - 1].accepted and keeps_result(records[:k], method):
-            it = records[k - 1].iteration
+    """The iteration whose drive is the run's result, None if none: classic, the last drive
+    accepted (every one is); improved, the accepted drive of least mean error, the later of
+    equals (the law may accept a drive a little worse than its best, the rig's drift, as the
+    base of its next step; the result stays the best)."""
+    it, least = None, math.inf
+    for r in records:
+        if r.accepted and (method != "improved" or r.mean_error_pct <= least):
+            it, least = r.iteration, min(least, r.mean_error_pct)
     return it
+
+
+def keeps_result(records, method: str) -> bool:
+    """Whether the drive of the last of ``records`` becomes the run's result
+    (:func:`result_iteration`; classic: every drive played)."""
+    return method != "improved" or result_iteration(records, method) == records[-1].iteration
