@@ -194,7 +194,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                        f"{'at rest' if c['at_rest'] else 'NOT at rest'} at both ends)")
         if summary["output"] and not res.message.startswith("nothing left to do"):
             click.echo(f"wrote {output}")
-    if res.meta.get("aborted"):
+    if res.abort:
         sys.exit(EXIT_ABORTED)
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 

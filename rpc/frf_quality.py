@@ -215,13 +215,13 @@ def predict_from_frf(pairs: PlayedPairs, frf: Any, channels: Sequence[str], gain
                      band: tuple[float, float]) -> dict[str, Any]:
     """:func:`contraction_prediction` with the classic law's inverse of ``frf`` (the identified
     FRF put on the played record's grid and inverted as :class:`rpc.iteration.ClassicLaw` does:
-    Tikhonov ``CLASSIC_TIKHONOV``, unit channel weights)."""
-    from .iteration import CLASSIC_TIKHONOV
+    Tikhonov :class:`~rpc.iteration.LawSettings` ``classic_tikhonov``, unit channel weights)."""
+    from .iteration import LawSettings
     from .iteration._lines import record_frf, tikhonov_inverse
 
     n = pairs.drives[0].shape[-1]
     f = np.fft.rfftfreq(n, 1.0 / pairs.fs)
     inb = _band_mask(f, band)
     model = record_frf(frf, tuple(channels), f, inb, band, lambda m: None)
-    Hinv = tikhonov_inverse(model.H0, CLASSIC_TIKHONOV, np.ones(len(channels)))
+    Hinv = tikhonov_inverse(model.H0, LawSettings().classic_tikhonov, np.ones(len(channels)))
     return contraction_prediction(pairs, Hinv, model.H0, gain, band)

@@ -205,7 +205,7 @@ def test_recorded_response_over_a_level_stops_and_keeps_what_was_written(tmp_pat
     path = tmp_path / "run.h5"
     tg = _target(rig)
     res = iterate(tg, frf=rig.frf(), simulate=rig, state_path=path, max_iter=4, tol_pct=1e-6, **STAND_IN)
-    ab = res.meta["aborted"]
+    ab = res.abort
     assert res.iterations == 1 and not res.limits_ok and ab["iteration"] == 2
     assert ab["channel"] in SPINDLE_CHANNELS and abs(ab["value"]) > ab["level"]
     level = 2.0 * float(np.max(np.abs(tg[ab["channel"]])))             # the default: 2 x target peak
@@ -218,7 +218,7 @@ def test_recorded_response_over_a_level_stops_and_keeps_what_was_written(tmp_pat
     rig.at = 0
     again = iterate(tg, frf=rig.frf(), simulate=rig, state_path=path, resume=True, max_iter=4,
                     tol_pct=1e-6, **STAND_IN)
-    assert again.iterations == 4 and not again.meta.get("aborted")
+    assert again.iterations == 4 and not again.abort
     assert again.history[0] == res.history[0]
 
 
@@ -254,7 +254,7 @@ def test_the_rig_in_the_loop_aborts_on_servo_error_and_ramps_down(short_target, 
     path = tmp_path / "run.h5"
     res = iterate(short_target[0].responses, controller=Rig(NLC.paper_road()), frf=linear_frf[0],
                   max_iter=3, state_path=path, safety=PlaySafety(servo_error_m=2e-6))
-    ab = res.meta["aborted"]
+    ab = res.abort
     assert res.iterations == 0 and ab["iteration"] == 1 and ab["channel"].startswith("servo_error_")
     assert max(abs(v) for v in ab["final_plate_pos_m"]) < 1e-5           # ramped down to rest
     assert "\n" not in res.message and "servo error |x_d - x_p| of actuator" in res.message
@@ -284,7 +284,7 @@ def test_no_abort_with_the_default_levels(short_target, linear_frf):
     for ctrl in (NLC.paper_road(), PID.paper_road()):
         res = iterate(short_target[0].responses, controller=Rig(ctrl), frf=linear_frf[0] if
                       isinstance(ctrl, NLC) else None, identify_target=short_target[0], max_iter=3)
-        assert not res.meta.get("aborted") and res.limits_ok, res.message
+        assert not res.abort and res.limits_ok, res.message
 
 
 def test_cli_play_predicts_and_aborts(linear_frf, tmp_path):

@@ -1,4 +1,4 @@
-"""The improved law (rpc.iteration.ImprovedLaw, its model in rpc.iteration._opmodel): the model
+"""The improved law (rpc.iteration.ImprovedLaw, its model in rpc.iteration.models): the model
 fitted from the played pairs, the prediction it records, back-off when the error grows, resume,
 and that it beats classic RPC on the nonlinear rig."""
 
@@ -11,7 +11,7 @@ import pytest
 
 from plant.signals import TimeHistory
 from rpc.iteration import IterationError, iterate
-from rpc.iteration._opmodel import pool_lines
+from rpc.iteration.models import pool_lines
 
 from test_iterate import STAND_IN, LinearRig, _target
 
@@ -26,7 +26,7 @@ def test_pool_lines_sums_the_neighbours():
 
 def _grey_case(seed=0, n=2048, fs=1024.0):
     """A known grey-box rig: y = c (H0 u) + g B|v(y)| (solved by fixed point; g small)."""
-    from rpc.iteration._opmodel import GreyBox, even_feature
+    from rpc.iteration.models import RecordGrid as GreyBox, even_feature
 
     rng = np.random.default_rng(seed)
     f = np.fft.rfftfreq(n, 1 / fs)
@@ -52,7 +52,7 @@ def _grey_case(seed=0, n=2048, fs=1024.0):
 
 
 def test_grey_box_fit_recovers_a_known_rig():
-    from rpc.iteration._opmodel import fit_grey_box
+    from rpc.iteration.models import fit_grey_box
 
     grid, H0, c_true, g_true, rig, U = _grey_case()
     c, g = fit_grey_box(H0, grid.cut(U)[None], grid.cut(rig(U))[None], grid)
@@ -68,7 +68,7 @@ def test_grey_box_fit_recovers_a_known_rig():
 def test_kept_pair_features_give_the_same_fit():
     """The law keeps each pair's even feature (made once); the fit with them is the fit that
     makes them again."""
-    from rpc.iteration._opmodel import fit_grey_box, pair_features
+    from rpc.iteration.models import fit_grey_box, pair_features
 
     grid, H0, c_true, g_true, rig, U = _grey_case(2)
     Us = np.array([grid.cut(U), grid.cut(1.2 * U)])
@@ -80,7 +80,7 @@ def test_kept_pair_features_give_the_same_fit():
 
 def test_newton_step_on_the_model_reaches_a_target_the_linear_step_misses():
     from rpc.iteration._lines import tikhonov_inverse
-    from rpc.iteration._opmodel import fit_grey_box, newton_step
+    from rpc.iteration.models import fit_grey_box, newton_step
 
     grid, H0, c_true, g_true, rig, U = _grey_case(1)
     U0 = U
@@ -235,7 +235,8 @@ def test_improved_beats_classic_on_the_nonlinear_rig(short_case):
 def test_miss_line_gain_is_one_over_one_plus_the_relative_miss():
     """Where the model predicted the played step's change exactly the next step is a full one;
     where it missed by as much as the change (sigma^2 = 1) it is halved; no gain off the band."""
-    from rpc.iteration._opmodel import GreyBox, miss_line_gain
+    from rpc.iteration.laws import miss_line_gain
+    from rpc.iteration.models import RecordGrid as GreyBox
 
     rng = np.random.default_rng(3)
     n, fs = 65536, 1024.0
@@ -246,7 +247,7 @@ def test_miss_line_gain_is_one_over_one_plus_the_relative_miss():
     sigma = np.where(f < 20.0, 0.0, 1.0)                  # exact below 20 Hz, sigma^2 = 1 above
     Y_pred = Y_ref + change
     Y = Y_pred + sigma * miss
-    beta = miss_line_gain(Y, Y_pred, Y_ref, grid)
+    beta = miss_line_gain(Y, Y_pred, Y_ref, grid, 0.05)   # LawSettings().miss_rel_width
     assert beta.shape == f.shape
     np.testing.assert_allclose(beta[(f >= 5.0) & (f < 18.0)], 1.0)
     # pooled over +-5 % of the frequency (at least 147 lines x 4 channels): within 15 % of 1/2
@@ -301,12 +302,12 @@ def test_smooth_frf_draws_a_scattered_estimate_to_the_truth_and_keeps_a_clean_on
     var = (rel_std * np.abs(true)) ** 2 / 2                  # per element; the row sums 2 of them
     noise = (rng.standard_normal(true.shape) + 1j * rng.standard_normal(true.shape)) / np.sqrt(2)
     est = true + noise * np.sqrt(var)
-    sm = smooth_frf(f, est, var)
+    sm = smooth_frf(f, est, var, 0.03, 0.1)   # the improved law's LawSettings values
     top, low = f > 38.0, f < 30.0
     err = lambda h, m: np.sqrt(np.mean(np.abs(h - true)[..., m] ** 2 / np.abs(true[..., m]) ** 2))
     assert err(sm, top) < 0.4 * err(est, top)
     assert np.max(np.abs(sm - est)[..., low] / np.abs(true[..., low])) < 0.01
-    assert smooth_frf(f, est, None) is est
+    assert smooth_frf(f, est, None, 0.03, 0.1) is est
 
 
 def test_the_target_shaped_excitation_is_emphasised_above_20_hz(tmp_path):

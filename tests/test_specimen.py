@@ -1,4 +1,4 @@
-"""The improved law's physical model of the specimen (rpc.iteration._specimen)."""
+"""The improved law's physical model of the specimen (rpc.iteration.models.physical)."""
 
 import numpy as np
 import pytest
@@ -7,9 +7,8 @@ from plant.channels import PLATE_CHANNELS, SPINDLE_CHANNELS
 from plant.parameters import load_bus
 from plant.signals import TimeHistory
 from rpc.iteration import IterationError, IterationSettings, iterate
-from rpc.iteration._opmodel import GreyBox
-from rpc.iteration._specimen import SpecimenModel, fitted_names, load_specimen, scaled_bus, \
-    specimen_applies
+from rpc.iteration.models import RecordGrid as GreyBox
+from rpc.iteration.models.physical import SpecimenModel, fitted_names, load_specimen, bus_with_scales
 
 FS = 1024.0
 
@@ -38,13 +37,13 @@ def test_the_scales_move_the_named_values_only():
     assert "lf" not in names and "b_front" not in names          # the geometry is measured
     assert "k_pitch" not in names                                # zero in the file: nothing to scale
     assert {"damper_f_front:rebound", "damper_f_front:bump", "spring_f_rear"} <= set(names)
-    same = scaled_bus(bus, names, np.zeros(len(names)))
+    same = bus_with_scales(bus, names, np.zeros(len(names)))
     assert same.sprung_mass == bus.sprung_mass
     np.testing.assert_array_equal(same.damper_f_rear, bus.damper_f_rear)
     theta = np.zeros(len(names))
     theta[names.index("damper_f_front:rebound")] = np.log(2.0)
     theta[names.index("sprung_mass")] = np.log(0.5)
-    b = scaled_bus(bus, names, theta)
+    b = bus_with_scales(bus, names, theta)
     reb = bus.damper_v_front > 0
     np.testing.assert_allclose(b.damper_f_front[reb], 2 * bus.damper_f_front[reb])
     np.testing.assert_array_equal(b.damper_f_front[~reb], bus.damper_f_front[~reb])
@@ -61,7 +60,7 @@ def test_the_fit_finds_the_bus_from_a_wrong_nominal_and_predicts_a_change():
     names = fitted_names(true_bus)
     rng = np.random.default_rng(3)
     off = np.log(rng.uniform(1.1, 1.25, len(names)) ** rng.choice([-1, 1], len(names)))
-    nominal = scaled_bus(true_bus, names, off)
+    nominal = bus_with_scales(true_bus, names, off)
     f = np.fft.rfftfreq(grid.n, 1 / FS)
     lag = np.exp(-2j * np.pi * f * 1.5e-3)                       # 1.5 ms: 27 deg at 50 Hz
     truth = SpecimenModel(true_bus, SPINDLE_CHANNELS, grid)
@@ -96,9 +95,20 @@ def test_settings_check_the_specimen_file(tmp_path):
 
 
 def test_the_model_serves_bus_channels_and_records_up_to_128_s():
-    assert specimen_applies(SPINDLE_CHANNELS, 2 ** 17)
-    assert not specimen_applies(SPINDLE_CHANNELS, 2 ** 17 + 1)
-    assert not specimen_applies(("plate_FL_pos",), 1000)
+    from rpc.iteration import LawSettings
+    from rpc.iteration.laws import RUN_GUARDS, physical_model_for
+
+    law = LawSettings()
+    improved = IterationSettings(method="improved")
+    assert physical_model_for(improved, SPINDLE_CHANNELS, 2 ** 17, law) is not None
+    assert physical_model_for(improved, SPINDLE_CHANNELS, 2 ** 17 + 1, law) is None
+    assert physical_model_for(improved, ("plate_FL_pos",), 1000, law) is None
+    assert physical_model_for(IterationSettings(), SPINDLE_CHANNELS, 1000, law) is None       # classic
+    assert physical_model_for(IterationSettings(method="improved", specimen="none"), SPINDLE_CHANNELS,
+                              1000, law) is None
+    # each guard is named and says why it is there
+    assert [g.name for g in RUN_GUARDS] == ["improved law", "specimen given", "bus channels", "record length"]
+    assert all(len(g.reason) > 20 for g in RUN_GUARDS)
 
 
 def test_cli_names_a_bad_specimen_file_in_one_line(tmp_path):

@@ -9,14 +9,11 @@ import numpy as np
 
 from identification import FrequencyResponse
 
+from ._lawsettings import DIVISION_FLOOR
 from ._settings import MIN_BAND_LINES, IterationError, check_band_lines
 
 __all__ = ["RecordFRF", "record_frf", "check_frf", "check_band_lines", "MIN_BAND_LINES", "tikhonov_inverse",
-           "apply_lines", "interp_lines", "smooth_frf", "SMOOTH_REL_WIDTH", "SMOOTH_REL_STD", "LineMatrix",
-           "as_line_matrix"]
-
-SMOOTH_REL_WIDTH = 0.03   # half width of the smoothing window, x the line's frequency (+-3 %)
-SMOOTH_REL_STD = 0.1      # relative standard deviation of the estimate at which it is half smoothed
+           "apply_lines", "interp_lines", "local_mean", "smooth_frf", "LineMatrix", "as_line_matrix"]
 
 
 def interp_lines(freq: np.ndarray, values: np.ndarray, f: np.ndarray, inb: np.ndarray) -> np.ndarray:
@@ -32,7 +29,7 @@ def interp_lines(freq: np.ndarray, values: np.ndarray, f: np.ndarray, inb: np.nd
     return out.reshape(shape + (f.size,))
 
 
-def local_mean(freq: np.ndarray, values: np.ndarray, rel_width: float = SMOOTH_REL_WIDTH) -> np.ndarray:
+def local_mean(freq: np.ndarray, values: np.ndarray, rel_width: float) -> np.ndarray:
     """Mean of ``values`` (..., n_freq) over the lines within ``+-rel_width x f`` of each line
     ``f`` of the grid ``freq`` (Hz, increasing; the window narrows towards 0 Hz and is clipped at
     the grid's ends; a line alone in its window keeps its value)."""
@@ -44,8 +41,8 @@ def local_mean(freq: np.ndarray, values: np.ndarray, rel_width: float = SMOOTH_R
     return (csum[..., hi] - csum[..., lo]) / (hi - lo)
 
 
-def smooth_frf(freq: np.ndarray, H: np.ndarray, variance: np.ndarray | None,
-               rel_width: float = SMOOTH_REL_WIDTH, rel_std: float = SMOOTH_REL_STD) -> np.ndarray:
+def smooth_frf(freq: np.ndarray, H: np.ndarray, variance: np.ndarray | None, rel_width: float,
+               rel_std: float) -> np.ndarray:
     """The FRF ``H`` (o, i, n_freq) drawn towards its local mean (:func:`local_mean`, a window of
     ``+-rel_width x f``) where its estimate scatters.
 
@@ -61,7 +58,7 @@ def smooth_frf(freq: np.ndarray, H: np.ndarray, variance: np.ndarray | None,
     if variance is None:
         return H
     power = np.sum(np.abs(H) ** 2, axis=1, keepdims=True)
-    rel_var = np.sum(variance, axis=1, keepdims=True) / np.maximum(power, 1e-300)
+    rel_var = np.sum(variance, axis=1, keepdims=True) / np.maximum(power, DIVISION_FLOOR)
     r = rel_var / rel_std ** 2
     return H + (r / (1.0 + r)) * (local_mean(freq, H, rel_width) - H)
 
@@ -148,7 +145,7 @@ def tikhonov_inverse(H: "np.ndarray | LineMatrix", rel: float, w: np.ndarray) ->
     A = np.moveaxis(H[:, :, live] * w[:, None, None], -1, 0)           # (f, o, i)
     U, s, Vh = np.linalg.svd(A, full_matrices=False)
     lam = rel * s[:, :1]
-    sinv = np.where(s > 0, s / (s ** 2 + lam ** 2 + 1e-300), 0.0)
+    sinv = np.where(s > 0, s / (s ** 2 + lam ** 2 + DIVISION_FLOOR), 0.0)
     inv = np.einsum("fji,fj,fkj->fik", Vh.conj(), sinv, U.conj())   # V diag U^H: (f, i, o)
     out[:, :, live] = np.moveaxis(inv * w[None, None, :], 0, -1)      # (i, o, f)
     return out

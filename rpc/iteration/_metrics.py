@@ -8,6 +8,8 @@ import numpy as np
 
 from plant.channels import CORNERS
 
+from ._lawsettings import DIVISION_FLOOR
+
 
 __all__ = ["check_drive", "metrics", "trac", "rms_error_pct", "DAMAGE_EXPONENTS"]
 
@@ -92,7 +94,7 @@ def trac(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def rms_error_pct(e: np.ndarray, target_rms: np.ndarray) -> np.ndarray:
     """Per-channel rms of the error ``e`` (o, n) as % of the target's rms (o,)."""
-    return 100 * np.sqrt(np.mean(e ** 2, axis=1)) / np.maximum(target_rms, 1e-300)
+    return 100 * np.sqrt(np.mean(e ** 2, axis=1)) / np.maximum(target_rms, DIVISION_FLOOR)
 
 
 def _damage(x: np.ndarray) -> np.ndarray:
@@ -130,9 +132,9 @@ def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: f
     rms = rms_error_pct(e, tc["rms"])
     _, p = _welch(y_band, fs)
     p = p[:, tc["fmask"]]
-    psd = 100 * np.linalg.norm(p - tc["psd"], axis=1) / np.maximum(np.linalg.norm(tc["psd"], axis=1), 1e-300)
-    peak = 100 * (np.max(np.abs(y_band), axis=1) - tc["peak"]) / np.maximum(tc["peak"], 1e-300)
-    dmg = np.array([_damage(row) for row in y_band]) / np.maximum(tc["damage"], 1e-300)
+    psd = 100 * np.linalg.norm(p - tc["psd"], axis=1) / np.maximum(np.linalg.norm(tc["psd"], axis=1), DIVISION_FLOOR)
+    peak = 100 * (np.max(np.abs(y_band), axis=1) - tc["peak"]) / np.maximum(tc["peak"], DIVISION_FLOOR)
+    dmg = np.array([_damage(row) for row in y_band]) / np.maximum(tc["damage"], DIVISION_FLOOR)
     tr = trac(yt_band, y_band)
     return {"error_pct": {n: float(v) for n, v in zip(names, rms)},
             "psd_error_pct": {n: float(v) for n, v in zip(names, psd)},

@@ -1,14 +1,36 @@
-"""What an iteration run returns: one record per drive played and the result."""
+"""What an iteration run returns: one record per drive played, the run's status and the result."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from enum import StrEnum
 from typing import Any, Mapping
 
 from plant.signals import TimeHistory
 
-__all__ = ["IterationRecord", "IterationResult"]
+__all__ = ["IterationRecord", "IterationResult", "IterationStatus"]
+
+
+class IterationStatus(StrEnum):
+    """How a run (or one call of the external loop) ended; one set for the simulated and the
+    external rig.  A member is its string (``IterationStatus.CONVERGED == "converged"``).
+
+    Attributes
+    ----------
+    CONVERGED : every channel's rms error is within the tolerance.
+    NOT_CONVERGED : ``max_iter`` drives played without converging.
+    STOPPED : a drive over a limit (not played, not written), the rig out of its envelope, or a
+        valve current or actuator force over its limit after a drive.
+    ABORTED : a drive left an abort level while it played (the rig ramped down to rest; the
+        record of the abort is :attr:`IterationResult.abort`).
+    WAITING : the external loop waits for the lab to play a drive and record its response.
+    """
+
+    CONVERGED = "converged"
+    NOT_CONVERGED = "not_converged"
+    STOPPED = "stopped"
+    ABORTED = "aborted"
+    WAITING = "waiting"
 
 
 @dataclass(frozen=True)
@@ -91,23 +113,64 @@ class IterationRecord:
 
 @dataclass(frozen=True)
 class IterationResult:
-    """Outcome of :func:`rpc.iteration.iterate`.
+    """Outcome of :func:`rpc.iteration.iterate` (and of a call of the external loop).
 
-    ``records`` has one :class:`IterationRecord` per drive played; ``history`` is the same as
-    dicts (:meth:`IterationRecord.to_dict`), the form the JSON summary and the run file use.
+    Attributes
+    ----------
+    status : IterationStatus
+        How the run ended; :attr:`converged` and :attr:`limits_ok` are read from it.
+    iterations : int
+        Drives played (u0 is the first).
+    method, controller : str
+        The law ("classic" or "improved") and the inner loop ("nlc", "pid" or "external").
+    records : tuple of IterationRecord
+        One per drive played; :attr:`history` is the same as dicts (the JSON and run-file form).
+    drive, responses : TimeHistory or None
+        The result: the drive of :func:`rpc.iteration._step.result_iteration` (the last drive
+        accepted; the improved law's of least error) as played, the whole record (lead-in and
+        lead-out included: :meth:`test_part` cuts them), and its measured responses.
+    message : str
+        One line saying how the run ended.
+    channels : tuple of str
+        The response channels iterated.
+    meta : dict
+        The settings the run used (gain, tol_pct, band_hz, max_iter, limits, taper_s), its time
+        (run_time_s) and the record's layout (error_window_s, pad_samples, test_samples,
+        half_stroke_m).
+    abort : dict or None
+        Where a drive left an abort level (channel, value, level, unit, time_s, iteration), when
+        the status is ABORTED.
+
+    Examples
+    --------
+    >>> from rpc import iterate, read_target
+    >>> res = iterate(read_target("road_response.h5").responses, controller="nlc",
+    ...               method="improved")                                   # doctest: +SKIP
+    >>> res.status, res.iterations, res.records[-1].max_error_pct          # doctest: +SKIP
+    (<IterationStatus.CONVERGED: 'converged'>, 2, 1.21)
     """
 
-    converged: bool
+    status: IterationStatus
     iterations: int
     method: str
     controller: str
     records: tuple[IterationRecord, ...]
     drive: TimeHistory | None
     responses: TimeHistory | None
-    limits_ok: bool
     message: str
     channels: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
+    abort: dict[str, Any] | None = None
+
+    @property
+    def converged(self) -> bool:
+        """Whether the run converged (:attr:`status`)."""
+        return self.status == IterationStatus.CONVERGED
+
+    @property
+    def limits_ok(self) -> bool:
+        """False when the run stopped at a limit or aborted (:attr:`status`)."""
+        return self.status not in (IterationStatus.STOPPED, IterationStatus.ABORTED)
 
     def test_part(self, th: TimeHistory | None) -> TimeHistory | None:
         """``th`` (the drive or the responses, the whole record played) cut to the test part,
@@ -128,18 +191,22 @@ class IterationResult:
         n_test = self.meta.get("test_samples")
         return slice(pad, pad + int(n_test) if n_test is not None else n_samples - pad)
 
-    @cached_property
+    @property
     def history(self) -> list[dict[str, Any]]:
-        """One dict per drive played (see :class:`IterationRecord`)."""
+        """One dict per drive played (:meth:`IterationRecord.to_dict` of :attr:`records`)."""
         return [r.to_dict() for r in self.records]
 
     def summary(self) -> dict[str, Any]:
         """JSON summary (names scripts rely on: converged, iterations, method, controller,
-        history[].error_pct, limits_ok)."""
-        return {"converged": self.converged, "iterations": self.iterations, "method": self.method,
-                "controller": self.controller, "limits_ok": self.limits_ok, "message": self.message,
-                "channels": list(self.channels), "history": self.history,
-                **{k: v for k, v in self.meta.items() if k in ("gain", "tol_pct", "band_hz",
-                                                                "max_iter", "limits", "run_time_s",
-                                                                "taper_s", "error_window_s",
-                                                                "aborted")}}
+        history[].error_pct, limits_ok; ``status`` the :class:`IterationStatus`; ``aborted``
+        when a drive aborted)."""
+        out = {"converged": self.converged, "iterations": self.iterations, "method": self.method,
+               "controller": self.controller, "limits_ok": self.limits_ok, "message": self.message,
+               "channels": list(self.channels), "history": self.history,
+               **{k: v for k, v in self.meta.items() if k in ("gain", "tol_pct", "band_hz",
+                                                               "max_iter", "limits", "run_time_s",
+                                                               "taper_s", "error_window_s")}}
+        if self.abort is not None:
+            out["aborted"] = self.abort
+        out["status"] = str(self.status)
+        return out

@@ -14,21 +14,28 @@ from ._settings import IterationError
 
 __all__ = ["save_state", "load_state"]
 
-_STATE_ARRAYS = ("U", "U_best", "E_best", "U_prev", "Y_prev", "H", "H0", "Hinv", "beta_line", "DU", "DY",
-                 "H_op", "grey_g", "U_pairs", "Y_pairs", "beta_ident", "plate_pairs", "specimen_theta",
-                 "servo_phi", "step_dir")
+#: the run's own entries of the saved state (the law's are its state's fields)
+_RUN_META = ("done", "message", "limits_ok", "converged", "aborted")
+#: arrays a run file keeps beside the state that are not part of it
+_DERIVED_ARRAYS = ("rms_error_pct", "predicted_error_pct")
+
+
+def _is_array(v: Any) -> bool:
+    return isinstance(v, (np.ndarray, LineMatrix))
 
 
 def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: list,
                target: TimeHistory, drive: TimeHistory | None, resp: TimeHistory | None,
                extra_meta: dict[str, Any] | None = None,
                extra_signals: dict[str, TimeHistory] | None = None) -> None:
-    """Write the run file; ``extra_meta`` (e.g. the external rig's record of files) goes to its
-    metadata beside the state, ``extra_signals`` (e.g. ``drive_aborted``, ``response_aborted``)
-    beside its signals."""
+    """Write the run file: ``state`` the run's entries (``U``, ``k`` and :data:`_RUN_META`) and
+    the law's state's fields (arrays and per-line matrices as datasets, the rest as scalars; None
+    is not written); ``extra_meta`` (e.g. the external rig's record of files) goes to its metadata
+    beside the state, ``extra_signals`` (e.g. ``drive_aborted``, ``response_aborted``) beside its
+    signals."""
     from ..io import write_run
 
-    arrays = {k: state[k] for k in _STATE_ARRAYS if state.get(k) is not None}
+    arrays = {k: v for k, v in state.items() if _is_array(v)}
     # per-line matrices on the band's lines only: their data, and where they sit on the grid
     line_matrices = {k: [v.k0, v.n_freq] for k, v in arrays.items() if isinstance(v, LineMatrix)}
     arrays.update({k: arrays[k].data for k in line_matrices})
@@ -46,10 +53,9 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
     if resp is not None:
         signals["response_final"] = resp
     signals.update(extra_signals or {})
-    meta = {"settings": settings, "history": history,
-            "scalars": {k: (None if isinstance(state[k], float) and not math.isfinite(state[k]) else state[k])
-                        for k in ("step", "best_err", "best_iter", "k", "n_record", "specimen_used",
-                                  "specimen_retired", "min_err", "servo_used") if k in state},
+    scalars = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in state.items()
+               if k not in _RUN_META and v is not None and not _is_array(v)}
+    meta = {"settings": settings, "history": history, "scalars": scalars,
             "done": state.get("done", False), "message": state.get("message", ""),
             "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False),
             "aborted": state.get("aborted"), "line_matrices": line_matrices}
@@ -59,19 +65,20 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
 
 
 def load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory | None, TimeHistory | None]:
+    """The saved state (arrays, per-line matrices, scalars and :data:`_RUN_META` by name), the
+    settings, the history, the result's drive and responses of the run file ``path``."""
     from ..io import read_run
 
     try:
         run = read_run(path)
     except (ValueError, OSError) as exc:
         raise IterationError(f"cannot resume from {path}: {exc}") from None
-    st: dict[str, Any] = {k: None for k in _STATE_ARRAYS}
-    st.update({k: np.asarray(v) for k, v in run.arrays.items() if k in _STATE_ARRAYS})
+    st: dict[str, Any] = {k: np.asarray(v) for k, v in run.arrays.items() if k not in _DERIVED_ARRAYS}
     for k, (k0, n_freq) in (run.meta.get("line_matrices") or {}).items():
         if st.get(k) is not None:
             st[k] = LineMatrix(st[k], int(k0), int(n_freq))
     st.update(run.meta.get("scalars", {}))
-    for k in ("done", "message", "limits_ok", "converged", "aborted"):
+    for k in _RUN_META:
         st[k] = run.meta.get(k)
     return (st, run.meta.get("settings", {}), list(run.meta.get("history", [])),
             run.signals.get("drive_final"), run.signals.get("response_final"))

@@ -1,10 +1,8 @@
-"""One iteration step, shared by the simulated loop (:func:`rpc.iteration.iterate`) and the
-external rig (:mod:`rpc.external`): the problem fixed for a run (:class:`RunSetup`), the limits
-check of a drive before it is played (:func:`check_next`) and, given the drive played and its
-measured response, the metrics, the record and the law's next drive (:func:`measure_step`).
-
-Both paths call these functions with the same law objects, so a drive count or an error figure
-means the same thing whichever rig played the drives.
+"""One iteration step, the pieces of the engine (:mod:`rpc.iteration._engine`) that the
+simulated and the external loop both drive: the problem fixed for a run (:class:`RunSetup`), the
+limits and pre-play check of a drive before it is played (:func:`check_next`, with the law's
+limit retreat: :func:`check_retreating`) and, given the drive played and its measured response,
+the metrics, the record and the law's next drive (:func:`measure_step`).
 """
 
 from __future__ import annotations
@@ -18,18 +16,18 @@ import numpy as np
 from plant.channels import CORNERS, drive_channels
 from plant.signals import TimeHistory, resample_history
 
-from ._laws import LAWS
+from ._lawsettings import DEFAULT, LawSettings
 from ._metrics import check_drive, metrics, rms_error_pct
 from ._preplay import abort_levels_for, played_peaks, predict
+from ._progress import law_note
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
-from ._specimen import plate_records
 from ._taper import pad_target, record_length, taper_window
+from .laws import LAWS, Played
+from .models import plate_records
 
 __all__ = ["RunSetup", "StepOutcome", "setup_run", "check_next", "check_retreating", "measure_step",
-           "drive_history", "played_drive", "keeps_result", "result_iteration", "LIMIT_RETREATS"]
-
-LIMIT_RETREATS = 4      # an improved step over a limit is halved at most this often before it is refused
+           "drive_history", "played_drive", "keeps_result", "result_iteration"]
 
 
 @dataclass
@@ -54,6 +52,7 @@ class RunSetup:
     window: np.ndarray | None = None    # the taper of every drive and of the target (None: off)
     abort: Any = None                   # innerloop.AbortLevels the rig watches (rpc.iteration._preplay)
     tcache: dict[str, Any] = field(default_factory=dict)
+    law_cfg: LawSettings = DEFAULT      # the laws' numbers (rpc.iteration.LawSettings)
 
     @property
     def test(self) -> slice:
@@ -152,16 +151,17 @@ def check_next(run: RunSetup, U: np.ndarray, k: int, law=None,
     and at-rest check; the message is empty when the drive may be played, else it names the limit
     (the drive is then neither played nor written).  With the taper off (``taper_s = 0``) the
     at-rest check is reported in ``chk['at_rest']`` but does not stop the run.  With ``law``,
-    the response predicted by its model (``law.predict`` when the law has one, the improved
-    law's grey-box model; else ``law.H``) beside the target's (``chk['preplay']``,
-    :func:`rpc.iteration._preplay.predict`; ``base`` the best drive played and its response, when
-    there is one), which may refuse the drive too."""
+    the response predicted by its model (``law.predict`` when the law has one of its own, kept as
+    ``chk['law_prediction']`` for the law's update; else ``law.H``) beside the target's
+    (``chk['preplay']``, :func:`rpc.iteration._preplay.predict`; ``base`` the best drive played
+    and its response, when there is one), which may refuse the drive too."""
     u, Up = played_drive(run, U)
     chk = check_drive(u, run.fs, run.half_stroke, run.cfg.limits, require_rest=run.window is not None,
                       deliverable_velocity=run.deliverable_velocity, plate_transfer=run.plate_transfer)
     msg = "" if chk["ok"] else f"iteration {k}: drive not played, over the limit: " + "; ".join(chk["over"])
     if law is not None:
-        own = law.predict(Up) if hasattr(law, "predict") else None     # the law's own model, if any
+        own = law.predict(Up)               # the law's own model, if it has one
+        chk["law_prediction"] = own
         chk["preplay"], refused = predict(run, law.H, Up, k, base, own)
         msg = msg or refused
     return u, chk, msg
@@ -170,15 +170,15 @@ def check_next(run: RunSetup, U: np.ndarray, k: int, law=None,
 def check_retreating(run: RunSetup, U: np.ndarray, k: int, law, base, say) -> tuple[np.ndarray, np.ndarray, dict[str, Any], str]:
     """:func:`check_next`, and while the drive is over a limit and the law can shorten its step
     (the improved law's ``retreat``: the step halved from the same base), at most
-    ``LIMIT_RETREATS`` times, the shorter drive checked again; ``say`` gets a line for each.
+    ``run.law_cfg.limit_retreats`` times, the shorter drive checked again; ``say`` gets a line for each.
     Returns the law's spectrum of the drive to play (or to refuse), the drive, its check and
     the refusal message (empty when it may be played).  A target that needs a drive at a
     limit lets the iteration stop short of it rather than at its first step (the measured
     profile at 55 mph, ideal rig, PID + dp: the second drive was 0.07 % over the rear plates'
     deliverable velocity)."""
     u, chk, over = check_next(run, U, k, law, base)
-    for _ in range(LIMIT_RETREATS):
-        U_short = law.retreat() if over and hasattr(law, "retreat") else None
+    for _ in range(run.law_cfg.limit_retreats):
+        U_short = law.retreat() if over else None
         if U_short is None:
             break
         say(f"{over}; the step halved to {law.step:.3g}, checked again")
@@ -210,16 +210,15 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     m = metrics(y_band[:, run.test], run.yt_band, chans, fs, run.cfg.band, run.tcache)
     peaks = played_peaks(chk.get("preplay"), y_band[:, run.test], chans)
     del y_band                  # a long record's copy, not kept while the law makes its step
-    saturated = bool(imax is not None and max(imax) >= 0.999 * rated_current)
-    cur_ok = imax is None or max(imax) <= lims["current_fraction"] * rated_current * (1 + 1e-9)
+    lc = run.law_cfg
+    saturated = bool(imax is not None and max(imax) >= lc.saturation_fraction * rated_current)
+    cur_ok = imax is None or max(imax) <= lims["current_fraction"] * rated_current * (1 + lc.limit_slack)
     fmax = out.meta.get("max_force_n")
     f_lim = lims["force_fraction"] * run.rated_force if run.rated_force else None
-    force_ok = fmax is None or f_lim is None or max(fmax) <= f_lim * (1 + 1e-9)
+    force_ok = fmax is None or f_lim is None or max(fmax) <= f_lim * (1 + lc.limit_slack)
     step = float(law.step)
-    if getattr(law, "wants_plates", False):        # the improved law's physical model
-        nxt = law.update(k, U, Y, E, m["mean_error_pct"], plates=plate_records(out, n))
-    else:
-        nxt = law.update(k, U, Y, E, m["mean_error_pct"])
+    plates = plate_records(out, n) if law.wants_plates else None     # the physical model's input
+    nxt = law.update(Played(k, U, Y, E, m["mean_error_pct"], plates, chk.get("law_prediction")))
     record = IterationRecord(
         iteration=k, **m, step=step, accepted=nxt.accepted,
         limits={kk: chk[kk] for kk in ("peak_position_m", "peak_velocity_mps", "peak_acceleration_mps2",
@@ -236,7 +235,7 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     if record.predicted_error_pct:
         line += f" (model predicted max {max(record.predicted_error_pct.values()):.2f}%"
         line += ")" if nxt.line_gain_next is None else f"; next line gain {nxt.line_gain_next:.2f})"
-    line = f"iteration {k}: {line}{nxt.note}"
+    line = f"iteration {k}: {line}{law_note(nxt.report)}"
     msgs = []
     if not cur_ok:
         j = int(np.argmax(imax))

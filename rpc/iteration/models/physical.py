@@ -1,6 +1,6 @@
 """The improved law's physical model of the specimen, fitted from the pairs the rig played.
 
-The grey-box of :mod:`rpc.iteration._opmodel` maps drives to responses per line of the spectrum;
+The grey-box of :mod:`rpc.iteration.models.greybox` maps drives to responses per line of the spectrum;
 it cannot follow what one drive change does to a bus whose dampers switch between rebound and
 bump (its miss of the first step is 5-6 % of the target, docs/iteration.md).  This model is the
 specimen's own physics instead: the bus model class of :mod:`plant` (seven degrees of freedom,
@@ -15,7 +15,7 @@ its parameters fitted to the responses measured, never taken from the simulated 
   tables (rebound and bump apart), fitted by least squares to the played pairs' responses
   (:meth:`SpecimenModel.fit`, scipy's trust-region ``least_squares``).  The geometry (wheelbase,
   track, spring spacing) is the nominal file's: a lab measures it.
-* ``c``: a complex factor per response channel and line (pooled over ``POOL_HALF_WIDTH`` lines
+* ``c``: a complex factor per response channel and line (pooled over ``pool_half_width`` lines
   each side, all pairs) that carries what is linear and not the bus: the transducers and the
   data-acquisition chain (filters, delays), drawn towards 1 where there is little energy.
 * ``R_phi`` (:class:`ServoModel`, when the rig is one of the toolkit's): the lab's model of its
@@ -34,7 +34,11 @@ A drive change ``du`` from the played pair ``b`` then changes the responses by
 of that pair, moved by the change, so the switching of its dampers is the one of the test, not
 of a linearisation.
 
-Shapes as in :mod:`rpc.iteration._opmodel`: spectra ``(n_channels, n_freq)`` on the record's
+Its numbers are :class:`rpc.iteration.LawSettings`'s ``specimen_*``, ``fit_*``, ``servo_*``,
+``log_bound``, ``plate_shrink`` and ``output_shrink``.  :class:`PhysicalModel` is this model as the
+improved law's model interface (fit, predict, step).
+
+Shapes as in :mod:`rpc.iteration.models._grid`: spectra ``(n_channels, n_freq)`` on the record's
 grid (``numpy.fft.rfft`` of the whole record at ``grid.fs``), time records ``(4, n)``.
 """
 
@@ -47,35 +51,21 @@ from typing import Any
 
 import numpy as np
 
-from plant.channels import BUS_CHANNELS, PLATE_CHANNELS, ROAD_CHANNELS, drive_channels
+from plant.channels import PLATE_CHANNELS, ROAD_CHANNELS, drive_channels
 from plant.errors import ToolkitError
 from plant.on_road import WheelInputs, run_bus, sample_wheel_inputs
 from plant.parameters import ActuatorParameters, BusParameters, data_dir, load_bus
 from plant.signals import TimeHistory, fit_length, resample_history
 
-from ._opmodel import GreyBox, pool_lines
+from .._lawsettings import DEFAULT, DIVISION_FLOOR, LawSettings
+from ._grid import RecordGrid, shrunk_ratio
 
-__all__ = ["SpecimenModel", "SpecimenRef", "ServoModel", "plate_records", "fitted_names", "scaled_bus",
-           "specimen_applies", "specimen_for", "default_specimen_file", "load_specimen",
-           "SPECIMEN_RATE", "FIT_FIRST_NFEV", "FIT_NFEV", "FIT_PAIRS", "LOG_BOUND", "PLATE_SHRINK",
-           "OUTPUT_SHRINK", "SPECIMEN_SWEEPS", "SPECIMEN_FALLBACK", "SPECIMEN_TRUST",
-           "MAX_SPECIMEN_SAMPLES", "SERVO_SCALES", "SERVO_FIT_NFEV"]
+__all__ = ["SpecimenModel", "SpecimenRef", "ServoModel", "PhysicalModel", "plate_records",
+           "fitted_names", "bus_with_scales", "default_specimen_file", "load_specimen", "SERVO_SCALES"]
 
-SPECIMEN_RATE = 2048.0          # Hz: the model bus's integration rate (2 x the iteration's; its
-#                                 responses differ from a 5 kHz run's by 0.003 % in band)
-FIT_FIRST_NFEV = 15             # least-squares iterations of the first fit (from the nominal bus)
-FIT_NFEV = 3                    # ... of each later fit (from the last one)
-FIT_PAIRS = 3                   # the latest pairs a later fit uses (the first uses u0's)
-FIT_DIFF_STEP = 1e-3            # relative step of the fit's finite-difference Jacobian
-LOG_BOUND = 1.0                 # each scale within exp(-1) .. exp(1) of the nominal value
-PLATE_SHRINK = 1e-6             # drive -> plate prior (1) energy, x the band's mean pooled energy
-OUTPUT_SHRINK = 1e-6            # output factor prior (1) energy, x the band's mean pooled energy
-SPECIMEN_SWEEPS = 5             # model runs of the Newton step on this model
-SPECIMEN_FALLBACK = 0.5         # a Newton step leaving more than this of the error: the grey-box's
-SPECIMEN_TRUST = 3.0            # an error below this x the fit's residual: the grey-box's step
-MAX_SPECIMEN_SAMPLES = 2 ** 17  # records longer than this (128 s): the grey-box alone
-SERVO_SCALES = ("rated_flow", "bulk_modulus", "viscous_friction")   # the servo model's fitted scales
-SERVO_FIT_NFEV = 6              # least-squares iterations of the servo model's one fit
+#: the servo model's fitted scales: what a lab's nameplate gets most wrong in the loop's gain and
+#: damping (the valve's rated flow, the oil's bulk modulus, the piston's viscous friction)
+SERVO_SCALES = ("rated_flow", "bulk_modulus", "viscous_friction")
 DEFAULT_SPECIMEN_FILE = "bus_12m_nominal.toml"
 _GEOMETRY = ("lf", "lr", "d_front", "d_rear", "b_front", "b_rear")
 
@@ -95,24 +85,6 @@ def load_specimen(spec: "str | Path | BusParameters | None") -> BusParameters | 
     return load_bus(default_specimen_file() if str(spec).strip().lower() == "default" else spec)
 
 
-def specimen_for(settings, channels, n_samples: int) -> BusParameters | None:
-    """The nominal bus of a run's physical model (:func:`load_specimen` of
-    ``settings.specimen``), or None when the run has none: the classic law, ``specimen`` None,
-    or a run the model cannot serve (:func:`specimen_applies`; ``n_samples`` the record's
-    length with its lead-in and lead-out)."""
-    if settings.method != "improved":
-        return None
-    nominal = load_specimen(settings.specimen)
-    return nominal if nominal is not None and specimen_applies(channels, n_samples) else None
-
-
-def specimen_applies(channels, n_samples: int) -> bool:
-    """Whether the physical model can serve a run: every response channel is one the bus model
-    gives (:data:`plant.channels.BUS_CHANNELS`) and the record is at most
-    :data:`MAX_SPECIMEN_SAMPLES` long (each model run is a whole-record simulation)."""
-    return all(c in BUS_CHANNELS for c in channels) and n_samples <= MAX_SPECIMEN_SAMPLES
-
-
 def fitted_names(bus: BusParameters) -> tuple[str, ...]:
     """The scales the fit moves: every non-zero mass, inertia, stiffness and damping of ``bus``,
     its spring tables' forces, and its damper tables' forces in rebound and in bump apart
@@ -130,7 +102,7 @@ def fitted_names(bus: BusParameters) -> tuple[str, ...]:
     return tuple(names)
 
 
-def scaled_bus(base: BusParameters, names, theta: np.ndarray) -> BusParameters:
+def bus_with_scales(base: BusParameters, names, theta: np.ndarray) -> BusParameters:
     """``base`` with each named value times ``exp(theta)`` (:func:`fitted_names`)."""
     changes: dict[str, object] = {}
     for name, t in zip(names, np.exp(np.asarray(theta, float))):
@@ -201,10 +173,10 @@ class SpecimenModel:
     nominal : the bus the fit starts from; channels : the response channels (bus outputs);
     grid : the record's grid and band; theta : the fitted log-scales (zeros: the nominal)."""
 
-    def __init__(self, nominal: BusParameters, channels, grid: GreyBox,
+    def __init__(self, nominal: BusParameters, channels, grid: RecordGrid,
                  theta: np.ndarray | None = None, servo: ServoModel | None = None,
-                 phi: np.ndarray | None = None) -> None:
-        self.nominal, self.channels, self.grid = nominal, tuple(channels), grid
+                 phi: np.ndarray | None = None, cfg: LawSettings = DEFAULT) -> None:
+        self.nominal, self.channels, self.grid, self.cfg = nominal, tuple(channels), grid, cfg
         self.servo = servo
         #: the servo model's fitted log-scales (None: not fitted yet)
         self.phi = None if phi is None else np.array(phi, float)
@@ -219,11 +191,11 @@ class SpecimenModel:
 
     # -- the bus ---------------------------------------------------------------------------------
     def bus(self, theta: np.ndarray | None = None) -> BusParameters:
-        return scaled_bus(self.nominal, self.names, self.theta if theta is None else theta)
+        return bus_with_scales(self.nominal, self.names, self.theta if theta is None else theta)
 
     def inputs(self, xp: np.ndarray) -> WheelInputs:
         """Measured plates (4, n) m at ``grid.fs`` sampled for the model's runs (once per pair)."""
-        return sample_wheel_inputs(np.asarray(xp, float), self.grid.fs, SPECIMEN_RATE)
+        return sample_wheel_inputs(np.asarray(xp, float), self.grid.fs, self.cfg.specimen_rate)
 
     def spectra(self, inputs: WheelInputs, bus: BusParameters | None = None) -> np.ndarray:
         """The model bus on ``inputs``: its response channels' band-limited spectra (o, n_freq)
@@ -231,30 +203,20 @@ class SpecimenModel:
         became NaN) or :class:`plant.equilibrium.EquilibriumError`."""
         out, _ = run_bus(inputs, bus or self.bus())
         self.runs += 1
-        th = TimeHistory(np.ascontiguousarray(out[:, self._idx].T), SPECIMEN_RATE, self.channels,
+        th = TimeHistory(np.ascontiguousarray(out[:, self._idx].T), self.cfg.specimen_rate, self.channels,
                          ("",) * len(self.channels))
         y = fit_length(resample_history(th, self.grid.fs).data, self.grid.n)
         return self.grid.band(y)
 
     # -- the fit ---------------------------------------------------------------------------------
     def _pooled_ratio(self, Xs, Ys, shrink: float) -> np.ndarray:
-        """Per channel and line the least-squares factor of ``Y ~ r X`` over the pairs, each line
-        pooled with its neighbours, drawn towards 1 by ``shrink`` x the band's mean pooled energy
-        of ``X`` (o, n_freq; out of band as computed, the callers set it)."""
-        inb = self.grid.band_lines
-        num = sum(pool_lines(np.conj(X) * Y) for X, Y in zip(Xs, Ys))
-        den = sum(pool_lines(np.abs(X) ** 2) for X in Xs).real
-        m = shrink * np.mean(den[:, inb], axis=1, keepdims=True)
-        m = np.where(m > 0, m, 1.0)
-        return (num + m) / (den + m)
+        """:func:`~rpc.iteration.models._grid.shrunk_ratio` on this model's grid and pooling."""
+        return shrunk_ratio(Xs, Ys, self.grid.band_lines, self.cfg.pool_half_width, shrink)
 
     def output_factor(self, Bs, Ys) -> np.ndarray:
         """``c`` (o, n_freq): per channel and line the least-squares factor of ``Y ~ c B`` over
-        the pairs, pooled, drawn towards 1 by ``OUTPUT_SHRINK`` x the band's mean energy (a
-        guard for lines without energy: the drives' and responses' spectra span decades, and a
-        prior that counts where they are weak moves the factor off the DAQ chain's phase); 1
-        out of band."""
-        return np.where(self.grid.band_lines, self._pooled_ratio(Bs, Ys, OUTPUT_SHRINK), 1.0)
+        the pairs, pooled, drawn towards 1 by ``cfg.output_shrink``; 1 out of band."""
+        return np.where(self.grid.band_lines, self._pooled_ratio(Bs, Ys, self.cfg.output_shrink), 1.0)
 
     def fit(self, inputs: list[WheelInputs], Ys: list[np.ndarray], nfev: int) -> float:
         """Fit ``theta`` (from its value now, at most ``nfev`` trust-region iterations) and then
@@ -273,8 +235,10 @@ class SpecimenModel:
                 return relative.worst
             return relative(Bs, self.output_factor(Bs, Ys))
 
-        sol = least_squares(residual, self.theta, method="trf", x_scale=0.1, diff_step=FIT_DIFF_STEP,
-                            max_nfev=int(nfev), bounds=(-LOG_BOUND, LOG_BOUND))
+        cfg = self.cfg
+        sol = least_squares(residual, self.theta, method="trf", x_scale=cfg.fit_x_scale,
+                            diff_step=cfg.fit_diff_step, max_nfev=int(nfev),
+                            bounds=(-cfg.log_bound, cfg.log_bound))
         self.theta = np.array(sol.x, float)
         return relative.pct(sol.fun)
 
@@ -287,8 +251,8 @@ class SpecimenModel:
         return self.grid.band(x)
 
     def fit_servo(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> tuple[float, float]:
-        """Fit ``phi`` (from 0, ``SERVO_FIT_NFEV`` iterations, each scale within
-        ``exp(+-LOG_BOUND)``) so that the servo model's plates, through ``H_p``
+        """Fit ``phi`` (from 0, ``cfg.servo_fit_nfev`` iterations, each scale within
+        ``exp(+-cfg.log_bound)``) so that the servo model's plates, through ``H_p``
         (:meth:`fit_plates`), give the measured ``Xs`` for the drives ``Us``.  Returns the
         residual rms as % of the plates' with the servo model and with plates linear in the
         drives (``H_p`` from ``Us``); the model keeps the servo only when it explains the plates
@@ -310,9 +274,10 @@ class SpecimenModel:
             except ToolkitError:
                 return relative.worst
 
-        sol = least_squares(residual, np.zeros(len(SERVO_SCALES)), method="trf", x_scale=0.1,
-                            diff_step=FIT_DIFF_STEP, max_nfev=SERVO_FIT_NFEV,
-                            bounds=(-LOG_BOUND, LOG_BOUND))
+        cfg = self.cfg
+        sol = least_squares(residual, np.zeros(len(SERVO_SCALES)), method="trf", x_scale=cfg.fit_x_scale,
+                            diff_step=cfg.fit_diff_step, max_nfev=cfg.servo_fit_nfev,
+                            bounds=(-cfg.log_bound, cfg.log_bound))
         self.phi = np.array(sol.x, float)
         served = relative.pct(sol.fun)
         if served >= linear:
@@ -322,11 +287,9 @@ class SpecimenModel:
     def fit_plates(self, Us: list[np.ndarray], Xs: list[np.ndarray]) -> None:
         """``H_p`` (4, n_freq): each plate's band-limited spectrum ``X`` from its own drive's
         ``U`` (or the servo model's plate spectrum) over the pairs, pooled, drawn towards 1 by
-        ``PLATE_SHRINK`` x the band's mean drive energy (a line the drives did not excite: the
-        plate follows its command; a prior that counted where the drive is weak, 1 % of the
-        mean, left 3.4 % after the first step instead of 0.9 %: the plate's lag and the DAQ's
-        phase are not 1); 0 out of band."""
-        self.Hp = np.where(self.grid.band_lines, self._pooled_ratio(Us, Xs, PLATE_SHRINK), 0.0)
+        ``cfg.plate_shrink`` (a line the drives did not excite: the plate follows its command);
+        0 out of band."""
+        self.Hp = np.where(self.grid.band_lines, self._pooled_ratio(Us, Xs, self.cfg.plate_shrink), 0.0)
 
     # -- the model's response to a drive change ---------------------------------------------------
     def change(self, ref: SpecimenRef, dU: np.ndarray) -> np.ndarray:
@@ -339,19 +302,19 @@ class SpecimenModel:
 
     def newton_step(self, ref: SpecimenRef, E: np.ndarray, Hinv, apply) -> tuple[np.ndarray, float]:
         """The drive change whose model response change is the error ``E`` of ``ref``:
-        ``du = H+ e``, then ``du += H+ (e - dy(du))``, ``SPECIMEN_SWEEPS`` model runs (``Hinv`` the
+        ``du = H+ e``, then ``du += H+ (e - dy(du))``, ``cfg.specimen_sweeps`` model runs (``Hinv`` the
         law's inverse, ``apply(Hinv, X)`` its product); the sweep that leaves the least residual
         is kept.  Returns it and that residual's rms over the error's (1: no better than no
         step; a bus that cannot run on a sweep ends the sweeps)."""
         e2 = float(np.sum(np.abs(E) ** 2))
         dU = apply(Hinv, E)
         best, best_r = np.zeros_like(dU), 1.0
-        for _ in range(SPECIMEN_SWEEPS):
+        for _ in range(self.cfg.specimen_sweeps):
             try:
                 R = E - self.change(ref, dU)
             except ToolkitError:               # the model bus or rig left its envelope
                 break
-            r = math.sqrt(float(np.sum(np.abs(R) ** 2)) / max(e2, 1e-300))
+            r = math.sqrt(float(np.sum(np.abs(R) ** 2)) / max(e2, DIVISION_FLOOR))
             if r < best_r:
                 best, best_r = dU, r
             dU = dU + apply(Hinv, R)
@@ -386,3 +349,81 @@ class _RelativeMisfit:
     def pct(self, r: np.ndarray) -> float:
         """The residual ``r`` as rms % of the measured spectra (over channels and pairs)."""
         return 100.0 * float(np.linalg.norm(r)) / math.sqrt(2 * len(self.Ys) * self.Ys[0].shape[0])
+
+
+class PhysicalModel:
+    """The physical model as the improved law's model interface: :meth:`fit` the bus to the
+    played pairs, :meth:`start` the step from the best pair (output factor, servo model, plate
+    response), :meth:`predict` a drive's response from there, :meth:`step` the Newton step.
+
+    Parameters
+    ----------
+    specimen : SpecimenModel
+        The bus model with its fitted scales (``theta``) and servo model (``phi``).
+
+    Attributes
+    ----------
+    ref : SpecimenRef or None
+        The pair the last step started from (None: no step is made on this model now).
+    residual_pct : float
+        The last fit's residual, % of the responses (inf before a fit).
+    servo_choice : tuple (served %, linear %) or None
+        The servo model's misfit of the plates against plates linear in the drives, when it was
+        fitted in this step (once per run).
+    """
+
+    name = "specimen"
+
+    def __init__(self, specimen: SpecimenModel) -> None:
+        self.specimen = specimen
+        self.ref: SpecimenRef | None = None
+        self.residual_pct = math.inf
+        self.servo_choice: tuple[float, float] | None = None
+
+    def inputs(self, plate_pairs: np.ndarray) -> list:
+        """Every pair's measured plates sampled for the model bus (the spline once per step)."""
+        return [self.specimen.inputs(x) for x in plate_pairs]
+
+    def fit(self, inputs: list, Y_pairs: list, first: bool) -> float:
+        """Fit the bus to the pairs (``inputs``: :meth:`inputs`, ``Y_pairs`` the responses on
+        every line): the first fit from the nominal bus on every pair, later ones from the last
+        fit on the latest ``cfg.fit_pairs``.  Returns the residual (%)."""
+        sp, cfg = self.specimen, self.specimen.cfg
+        sel = slice(None) if first else slice(-cfg.fit_pairs, None)
+        self.residual_pct = sp.fit(inputs[sel], Y_pairs[sel], cfg.fit_first_nfev if first else cfg.fit_nfev)
+        return self.residual_pct
+
+    def start(self, inputs: list, U_pairs: list, Y_pairs: list, X_pairs: list, plate_pairs: np.ndarray,
+              best: int, fit_servo: bool) -> SpecimenRef:
+        """The fitted model's output factor and plate response on every pair (the servo model
+        fitted first, once, when ``fit_servo`` and it has not been); keeps and returns the pair
+        ``best`` (index) as the step's start.  Lists of spectra on every line: ``U_pairs`` the
+        drives, ``Y_pairs`` the responses, ``X_pairs`` the band-limited plates."""
+        sp = self.specimen
+        Bs = [sp.spectra(x) for x in inputs]
+        sp.c = sp.output_factor(Bs, Y_pairs)
+        Xm = None
+        self.servo_choice = None
+        if sp.servo is not None and fit_servo and sp.phi is None:   # once, to the first pairs' plates
+            self.servo_choice = sp.fit_servo(U_pairs, X_pairs)
+        if sp.servo is not None:
+            Xm = [sp.servo_plates(U) for U in U_pairs]
+            sp.fit_plates(Xm, X_pairs)
+        else:
+            sp.fit_plates(U_pairs, X_pairs)
+        self.ref = SpecimenRef(U_pairs[best], plate_pairs[best], Bs[best], Y_pairs[best],
+                               None if Xm is None else Xm[best])
+        return self.ref
+
+    def predict(self, U: np.ndarray) -> np.ndarray:
+        """The response (o, n_freq) to the drive spectrum ``U`` from :attr:`ref`."""
+        return self.ref.Y + self.specimen.change(self.ref, U - self.ref.U)
+
+    def step(self, E: np.ndarray, Hinv, apply) -> tuple[np.ndarray, float]:
+        """The Newton step from :attr:`ref` on its error ``E`` and the residual it leaves
+        (:meth:`SpecimenModel.newton_step`)."""
+        return self.specimen.newton_step(self.ref, E, Hinv, apply)
+
+    def miss_of_ref(self) -> np.ndarray:
+        """How far the fitted model misses :attr:`ref`'s own response (o, n_freq): ``Y - c B``."""
+        return self.ref.Y - self.specimen.c * self.ref.B
