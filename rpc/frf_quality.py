@@ -223,5 +223,5 @@ def predict_from_frf(pairs: PlayedPairs, frf: Any, channels: Sequence[str], gain
     f = np.fft.rfftfreq(n, 1.0 / pairs.fs)
     inb = _band_mask(f, band)
     model = record_frf(frf, tuple(channels), f, inb, band, lambda m: None)
-    Hinv = tikhonov_inverse(model.H0, LawSettings().classic_tikhonov, np.ones(len(channels)))
+    Hinv = tikhonov_inverse(model.H0, LawSettings.shipped().classic_tikhonov, np.ones(len(channels)))
     return contraction_prediction(pairs, Hinv, model.H0, gain, band)

@@ -247,7 +247,7 @@ def test_miss_line_gain_is_one_over_one_plus_the_relative_miss():
     sigma = np.where(f < 20.0, 0.0, 1.0)                  # exact below 20 Hz, sigma^2 = 1 above
     Y_pred = Y_ref + change
     Y = Y_pred + sigma * miss
-    beta = miss_line_gain(Y, Y_pred, Y_ref, grid, 0.05)   # LawSettings().miss_rel_width
+    beta = miss_line_gain(Y, Y_pred, Y_ref, grid, 0.05)   # LawSettings.shipped().miss_rel_width
     assert beta.shape == f.shape
     np.testing.assert_allclose(beta[(f >= 5.0) & (f < 18.0)], 1.0)
     # pooled over +-5 % of the frequency (at least 147 lines x 4 channels): within 15 % of 1/2

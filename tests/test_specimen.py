@@ -98,7 +98,7 @@ def test_the_model_serves_bus_channels_and_records_up_to_128_s():
     from rpc.iteration import LawSettings
     from rpc.iteration.laws import RUN_GUARDS, physical_model_for
 
-    law = LawSettings()
+    law = LawSettings.shipped()
     improved = IterationSettings(method="improved")
     assert physical_model_for(improved, SPINDLE_CHANNELS, 2 ** 17, law) is not None
     assert physical_model_for(improved, SPINDLE_CHANNELS, 2 ** 17 + 1, law) is None

@@ -93,6 +93,7 @@ class IterationEngine:
     def __init__(self, run: RunSetup, settings_record: dict[str, Any], nominal: Any,
                  progress: Progress | None = None, servo: Any = None) -> None:
         self.run, self.settings_record, self.nominal, self.servo = run, settings_record, nominal, servo
+        self.rig: Any = None            # the simulated rig, when the run has one
         self.say: Progress = progress or (lambda m: None)
         self.t_start = time.perf_counter()
         self.law: Any = None

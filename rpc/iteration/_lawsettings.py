@@ -1,189 +1,169 @@
 """The numbers of the two iteration laws and their models, in one object, each with its reason.
 
-Every value the laws and their models use lives here, as a field of the frozen
-:class:`LawSettings`, with the reason it has this value and, where one was made, the measurement
-behind it (the commit that measured it, on which rig and target).  The laws and the models take
-one ``LawSettings`` (default :data:`DEFAULT`); nothing else defines one of these numbers.
+Every value the laws and their models use is a field of the frozen :class:`LawSettings`; the
+shipped values, each with the reason it has this value and, where one was made, the measurement
+behind it (the commit that measured it, on which rig and target), are the data file
+``data/law.toml`` (:func:`load_law_settings`).  The laws and the models take one
+``LawSettings`` (default :data:`DEFAULT`); nothing else defines one of these numbers.
 
 Two conventions hold for every model:
 
 * **Pooling.**  An *estimate* made from one record (a factor per line fitted to the played pairs)
-  pools a fixed number of lines each side of each line (``pool_half_width`` lines: one record
-  gives one sample per line, so the estimate's variance is set by how many lines it pools, not by
-  the frequency).  A *smoother* of something that varies with frequency (the FRF's scatter, the
+  pools a fixed number of lines each side of each line (``pool_half_width``: one record gives one
+  sample per line, so the estimate's variance is set by how many lines it pools, not by the
+  frequency).  A *smoother* of something that varies with frequency (the FRF's scatter, the
   model's miss) averages over a window relative to the line's frequency (``*_rel_width`` x f:
   the widths of the rig's resonances scale with their frequency).
 * **Shrinkage.**  A factor fitted per line is drawn towards its prior (1, or 0 for the grey-box's
   even term) by a prior energy of ``shrink`` x the band's mean pooled energy of its regressor
-  (:func:`rpc.iteration.models.shrunk_ratio` and the grey-box's 2x2 fit): where the drive or the
-  response holds no energy the prior wins, elsewhere the data.  The shrink values differ per model
-  because what they guard differs (see each field).
+  (:func:`rpc.iteration.models.prior_energy`): where the drive or the response holds no energy
+  the prior wins, elsewhere the data.  The shrink values differ per model because what they
+  guard differs (see their reasons).
 
 Examples
 --------
 >>> from rpc.iteration import LawSettings
->>> s = LawSettings()
+>>> s = LawSettings.shipped()
 >>> s.improved_step_max, s.backoff
 (1.0, 0.5)
->>> LawSettings.reason("drift_margin").startswith("An error up to")
+>>> s.reason("drift_margin").startswith("An error up to")
 True
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
-from typing import Any
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Mapping
 
-__all__ = ["LawSettings", "DEFAULT", "DIVISION_FLOOR"]
+from plant.parameters import ParameterError, data_dir
+
+__all__ = ["LawSettings", "DEFAULT", "DIVISION_FLOOR", "load_law_settings"]
 
 #: A denominator is never below this: a guard against 0/0 only (every ratio it guards has a
 #: numerator that is zero whenever the denominator is, so any positive number far below the data's
 #: scale gives the same results).
 DIVISION_FLOOR = 1e-300
 
-
-def _why(value: Any, reason: str) -> Any:
-    return field(default=value, metadata={"reason": reason})
+LAW_FILE = "law.toml"
 
 
 @dataclass(frozen=True)
 class LawSettings:
-    """The laws' and the models' numbers (see the module's doc); each field's reason is
-    ``LawSettings.reason(name)`` and is printed by :meth:`describe`.
+    """The laws' and the models' numbers (see the module's doc); the reason of each is
+    :meth:`reason` (from ``data/law.toml``).
 
     Attributes
     ----------
     classic_tikhonov, improved_tikhonov : float
-        lambda / sigma_max of each line's regularised inverse.
-    improved_step_max, step_growth, backoff, drift_margin, limit_retreats :
-        the improved law's step control and acceptance.
-    pool_half_width, greybox_shrink, greybox_sweeps, greybox_newton_sweeps, miss_rel_width :
-        the grey-box model.
-    specimen_rate ... servo_fit_nfev :
-        the physical model of the specimen and of the lab's inner loop.
-    smooth_rel_width, smooth_rel_std :
-        the improved law's smoothing of the identified FRF.
-    saturation_fraction, limit_slack :
-        how a played drive's valve current and force are read against their limits.
+        lambda / sigma_max of each law's regularised inverse per line.
+    improved_step_max, step_growth, backoff, drift_margin : float
+        The improved law's step control and acceptance; ``limit_retreats`` (int) the halvings of
+        a step over a limit.
+    pool_half_width, greybox_sweeps, greybox_newton_sweeps : int
+        The grey-box's pooling and sweeps; ``greybox_shrink``, ``miss_rel_width`` (float).
+    specimen_rate, fit_diff_step, fit_x_scale, log_bound, plate_shrink, output_shrink,
+    specimen_fallback, specimen_trust : float
+        The physical model; ``fit_first_nfev``, ``fit_nfev``, ``fit_pairs``, ``specimen_sweeps``,
+        ``max_specimen_samples``, ``servo_fit_nfev`` (int).
+    smooth_rel_width, smooth_rel_std : float
+        The improved law's smoothing of the identified FRF.
+    saturation_fraction, limit_slack : float
+        How a played drive's valve current and force are read against their limits.
+    reasons : mapping
+        Field name -> its reason (not compared).
     """
 
-    # -- the inverse ---------------------------------------------------------------------------
-    classic_tikhonov: float = _why(
-        1e-3, "lambda / sigma_max per line of the classic law's inverse: barely regularised, the "
-              "classic law's gain < 1 does the damping (chosen, not tuned)")
-    improved_tikhonov: float = _why(
-        1e-2, "lambda / sigma_max per line of the improved law's inverse: it takes full steps, so its "
-              "weak singular directions are damped ten times harder than classic's (chosen, not tuned)")
-    # -- the improved law's step control and acceptance -------------------------------------------
-    improved_step_max: float = _why(
-        1.0, "the first step and the cap: a Newton step on a model of the rig is a full step "
-             "(the classic law's gain is not used)")
-    step_growth: float = _why(
-        1.5, "the step grows x this after an accepted drive (not the first): from a halved step back "
-             "to a full one in two accepted drives (chosen, not tuned)")
-    backoff: float = _why(
-        0.5, "the step is halved when the error grew past the drift margin, and before a drive over "
-             "a limit is checked again (the classic line search's halving)")
-    drift_margin: float = _why(
-        0.10, "An error up to (1 + this) x the least so far is the rig's drift, not divergence: the "
-              "drive is the next step's base (the oil warms between drives; at 25 % the physical "
-              "model's deteriorating steps crept 1.77 -> 2.97 %, strict back-off ran 0.66 -> 4.35 %: "
-              "PID + dp, 35 mph, realistic rig, commits 0399403 and e097aaa)")
-    limit_retreats: int = _why(
-        4, "a step over a limit is halved at most this often before the drive is refused (the "
-           "measured profile at 55 mph, ideal rig, PID + dp: the second drive's full step was 0.07 % "
-           "over the rear plates' deliverable velocity; 1/16 of a step is within any model's miss; "
-           "commit d76339c)")
-    # -- the grey-box model -------------------------------------------------------------------------
-    pool_half_width: int = _why(
-        8, "lines pooled each side into one estimate of a factor per line (0.39 Hz each side at "
-           "22.6 s): 17 lines make the 2x2 fit of c and g estimable from u0's pair alone; the "
-           "physical model's output factor and plate response pool the same way")
-    greybox_shrink: float = _why(
-        1e-2, "prior energy (c = 1, g = 0) of the grey-box's fit, x the band's mean pooled energy: "
-              "the grey-box is fitted on the FRF's own prediction, where a 1 % prior only matters "
-              "on lines without energy")
-    greybox_sweeps: int = _why(
-        3, "fixed-point sweeps of the grey-box's implicit velocity term |v_ref + integral dy| (the "
-           "even term is a small part of dy; chosen, not tuned)")
-    greybox_newton_sweeps: int = _why(
-        8, "sweeps of du += H+ (e - dy(du)) on the grey-box: cheap (FFTs only), so more than the "
-           "physical model's (chosen, not tuned)")
-    miss_rel_width: float = _why(
-        0.05, "half width, x the line's frequency, of the window pooling the model's miss for the "
-              "next step's line gain (a smoother: the rig's resonances are a few % wide)")
-    # -- the physical model of the specimen ------------------------------------------------------
-    specimen_rate: float = _why(
-        2048.0, "Hz, the model bus's integration rate (2 x the iteration's): its responses differ "
-                "from a 5 kHz run's by 0.003 % in band")
-    fit_first_nfev: int = _why(
-        15, "least-squares iterations of the first fit, from the nominal (datasheet) bus (chosen for "
-           "cost: each is a model-bus run per fitted scale)")
-    fit_nfev: int = _why(
-        3, "least-squares iterations of each later fit, from the last one (a warm start)")
-    fit_pairs: int = _why(
-        3, "the latest played pairs a later fit uses (the first uses u0's): bounds the fit's cost "
-           "while the newest drives carry the operating point")
-    fit_diff_step: float = _why(
-        1e-3, "relative step of the fit's finite-difference Jacobian (the model bus is integrated "
-              "at a fixed step: smaller steps see its round-off)")
-    fit_x_scale: float = _why(
-        0.1, "the typical move of a fitted log-scale (10 %): the trust region's variable scale in "
-             "scipy's least_squares (chosen, not tuned)")
-    log_bound: float = _why(
-        1.0, "each fitted scale within exp(-1) .. exp(1) of the datasheet's value (a datasheet "
-             "off by a factor e is no datasheet)")
-    plate_shrink: float = _why(
-        1e-6, "drive -> plate prior (1) energy, x the band's mean pooled drive energy: a guard for "
-              "lines the drives did not excite; a prior of 1e-2 left 3.4 % after the first step "
-              "instead of 0.9 % (the plate's lag and the DAQ's phase are not 1; commit f0d72d8)")
-    output_shrink: float = _why(
-        1e-6, "output factor prior (1) energy, x the band's mean pooled energy: the same guard; a "
-              "prior that counts where the spectra are weak moves the factor off the DAQ chain's "
-              "phase")
-    specimen_sweeps: int = _why(
-        5, "model runs of the Newton step on the physical model: each is a run of the model bus "
-           "(~0.3 s for 23 s), so fewer than the grey-box's; the sweep of least residual is kept "
-           "(chosen for cost, not tuned)")
-    specimen_fallback: float = _why(
-        0.5, "a Newton step on the physical model that leaves more than this of the error: the "
-             "model does not explain the rig, the grey-box's step is used")
-    specimen_trust: float = _why(
-        3.0, "an error below this x the fit's residual: the physical model's steps chase what it "
-             "cannot resolve (the measured profile at 20-35 mph: 2.6 % after its first step, "
-             "3.3-3.9 % after the next ones; commit e097aaa); the grey-box steps")
-    max_specimen_samples: int = _why(
-        2 ** 17, "records longer than this (128 s at 1024 Hz) use the grey-box alone: each model "
-                 "evaluation is a whole-record bus run")
-    servo_fit_nfev: int = _why(
-        6, "least-squares iterations of the servo model's one fit (three scales) to u0's plates")
-    # -- the improved law's smoothed FRF --------------------------------------------------------------
-    smooth_rel_width: float = _why(
-        0.03, "half width, x the line's frequency, of the window the FRF is drawn towards where its "
-              "estimate scatters (the rig's FRF has no resonance within a few % of a frequency)")
-    smooth_rel_std: float = _why(
-        0.1, "relative standard deviation of the FRF estimate at which it goes half way to its local "
-             "mean (the measured profile at 35 mph scattered by 30-50 % line to line at the band's top)")
-    # -- reading a played drive against its limits ---------------------------------------------------
-    saturation_fraction: float = _why(
-        0.999, "a valve current at or above this x the rated current is reported as saturated (the "
-               "controller's clip gives exactly the rated value; 0.1 % below it is round-off)")
-    limit_slack: float = _why(
-        1e-9, "relative slack of a measured maximum against its limit (a value at the limit is "
-              "within it, not over it by round-off)")
+    classic_tikhonov: float
+    improved_tikhonov: float
+    improved_step_max: float
+    step_growth: float
+    backoff: float
+    drift_margin: float
+    limit_retreats: int
+    pool_half_width: int
+    greybox_shrink: float
+    greybox_sweeps: int
+    greybox_newton_sweeps: int
+    miss_rel_width: float
+    specimen_rate: float
+    fit_first_nfev: int
+    fit_nfev: int
+    fit_pairs: int
+    fit_diff_step: float
+    fit_x_scale: float
+    log_bound: float
+    plate_shrink: float
+    output_shrink: float
+    specimen_sweeps: int
+    specimen_fallback: float
+    specimen_trust: float
+    max_specimen_samples: int
+    servo_fit_nfev: int
+    smooth_rel_width: float
+    smooth_rel_std: float
+    saturation_fraction: float
+    limit_slack: float
+    reasons: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name == "reasons":
+                continue
+            v = getattr(self, f.name)
+            kind = int if f.type == "int" else float
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
+                    or (kind is int and v != int(v)):
+                raise ParameterError(f"law setting {f.name}={v!r} must be a finite, non-negative "
+                                     f"{'whole number' if kind is int else 'number'}")
+            object.__setattr__(self, f.name, kind(v))
 
     @classmethod
-    def reason(cls, name: str) -> str:
-        """The reason of the field ``name`` (why it has its default value)."""
-        for f in fields(cls):
-            if f.name == name:
-                return str(f.metadata["reason"])
-        raise KeyError(name)
+    def shipped(cls) -> "LawSettings":
+        """The shipped settings (``data/law.toml``)."""
+        return DEFAULT
+
+    def reason(self, name: str) -> str:
+        """Why the field ``name`` has its shipped value."""
+        if name not in self.reasons:
+            raise KeyError(name)
+        return self.reasons[name]
+
+    def with_values(self, **values: Any) -> "LawSettings":
+        """These settings with some values changed (a study of the law; the reasons stay the
+        shipped values' reasons)."""
+        return replace(self, **values)
 
     def describe(self) -> list[str]:
         """One line per field: ``name = value: reason``."""
-        return [f"{f.name} = {getattr(self, f.name)!r}: {f.metadata['reason']}" for f in fields(self)]
+        return [f"{f.name} = {getattr(self, f.name)!r}: {self.reasons.get(f.name, '')}"
+                for f in fields(self) if f.name != "reasons"]
 
 
-#: The settings every law uses unless given others.
-DEFAULT = LawSettings()
+def load_law_settings(path: str | Path | None = None) -> LawSettings:
+    """The settings in ``path`` (default ``data/law.toml``): one table per field with ``value``
+    and ``reason``; a missing or unknown field, or a table without its reason, is refused."""
+    path = Path(path) if path is not None else data_dir() / LAW_FILE
+    try:
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ParameterError(f"{path}: cannot read the law settings ({exc})") from None
+    names = [f.name for f in fields(LawSettings) if f.name != "reasons"]
+    unknown, missing = sorted(set(raw) - set(names)), [n for n in names if n not in raw]
+    if unknown or missing:
+        raise ParameterError(f"{path}: " + "; ".join(
+            ([f"unknown setting(s) {', '.join(unknown)}"] if unknown else [])
+            + ([f"missing setting(s) {', '.join(missing)}"] if missing else [])))
+    bad = [n for n in names if not isinstance(raw[n], dict) or set(raw[n]) != {"value", "reason"}
+           or not str(raw[n]["reason"]).strip()]
+    if bad:
+        raise ParameterError(f"{path}: each setting needs exactly a value and a reason: {', '.join(bad)}")
+    return LawSettings(**{n: raw[n]["value"] for n in names},
+                       reasons={n: str(raw[n]["reason"]) for n in names})
+
+
+#: The settings every law uses unless given others (``data/law.toml``).
+DEFAULT = load_law_settings()

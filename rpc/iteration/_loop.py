@@ -41,53 +41,39 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     target : TimeHistory
         Target responses (any fs >= 256 Hz: resampled to 1024 Hz), at least 2 s.
     settings : IterationSettings, optional
-        Method, gain, tolerance, max_iter, band, channels, weights and limits, checked.  Instead
-        of it, give those as keywords (defaults: classic, gain 0.5, tol 2 %, 10 iterations,
-        0.5-50 Hz, the spindle accelerations, unit weights, :data:`LIMITS`); not both.
-    controller : "nlc", "pid" or an :class:`innerloop.Rig`
-        Inner loop of the rig (ignored for the physics when ``simulate`` is given).  A name builds
-        the rig ``rig`` with that inner loop as the rig tunes it (:func:`innerloop.make_rig`); a
-        ``Rig`` is played as built (its gains, bus, actuator, NLC model); the run records its
-        controller's name ("nlc"/"pid").
+        Method, gain, tolerance, max_iter, band, channels, weights, limits, taper and safety,
+        checked; or give those as the keywords of the same names (not both).
+    controller : "nlc", "pid" or innerloop.Rig
+        A name builds rig ``rig`` with that inner loop as the rig tunes it
+        (:func:`innerloop.make_rig`); a ``Rig`` is played as built.
     rig : "realistic" or "ideal", optional
-        The simulated rig a controller name builds (default ``plant.imperfections.DEFAULT_RIG``,
-        the realistic rig, as every command); not with a ``Rig``.
+        The rig a controller name builds: default ``plant.imperfections.DEFAULT_RIG``, the
+        realistic rig, as every command.
     frf : identification.FrequencyResponse, optional
-        Drives -> responses FRF (a file: :func:`rpc.io.read_frf`).  None: identify the rig first
-        (``identify_target``, a target file or :class:`~rpc.targets.Target`, shapes the excitation
-        with its ``wheel_inputs``).
-    method : "classic" or "improved"
-    gain : float in (0, 2)
-        Classic: ``u_{k+1} = u_k + gain * beta_line * H+ e_k`` with ``beta_line = 1`` in band.
-        Improved: not used (recorded with the settings); the law's step starts at a full step on
-        its model (:class:`LawSettings` ``improved_step_max``), halves on back-off and is
-        multiplied per line by ``beta_line`` <= 1.
-    tol_pct : float
-        Converged when every channel's rms error (% of target rms, in band) is <= this.
-    max_iter : int
-        Drives played at most (u0 is iteration 1).
-    channels : response channels (default the four spindle accelerations); more than four is a
-        least-squares problem (weighted pseudo-inverse).
-    weights : per-channel weights of the least-squares inverse (sequence or name -> weight).
-    state_path : HDF5 run file written atomically after every iteration; ``resume=True`` continues
-        from it (identical results to an uninterrupted run on the ideal rig).
-    simulate : callable drive TimeHistory (4, n) -> responses TimeHistory (names include
-        ``channels``); default the rig.  ``meta['max_current_a']`` is checked if present.  A
-        callable with ``checks_abort = True`` takes ``abort=`` and has the rig check the abort
-        levels as the default does (a wrapper of :func:`rig_simulator`'s callable).
-    half_stroke, rated_current : the actuator's half stroke (m) and rated valve current (A) for
-        the limits: the rig's by default; required with a custom ``simulate`` unless
-        ``controller`` is a ``Rig``.
-    limits : overrides of :data:`LIMITS`.
-    taper_s : lead-in/lead-out taper in s (default 1.0, 0 = off): every drive played starts and
-        ends at rest, the metrics are on the target's span (see :class:`IterationSettings`).
-    safety : :class:`rpc.iteration.PlaySafety`: the pre-play refusal and the abort levels.  A
-        drive that aborts stops the run (status ABORTED, :attr:`IterationResult.abort`; the run
-        file keeps the earlier iterations and the aborted record; ``resume`` plays it again).
+        Drives -> responses (:func:`rpc.io.read_frf`).  None: the rig is identified first, the
+        excitation shaped by ``identify_target`` (a target file or :class:`~rpc.targets.Target`).
+    method, gain, tol_pct, max_iter, band, channels, weights, limits, taper_s, safety :
+        See :class:`IterationSettings` (defaults: classic, gain 0.5, 2 %, 10 drives, 0.5-50 Hz,
+        the spindle accelerations, unit weights, :data:`LIMITS`, a 1 s taper, the default
+        :class:`PlaySafety`).  The improved law does not use ``gain``: its steps are full steps
+        on its model (:class:`LawSettings`).
+    state_path : str or Path, optional
+        HDF5 run file written atomically after every drive; ``resume=True`` continues from it.
+    progress : callable, optional
+        Gets one line of text per event (stderr in the CLI).
+    simulate : callable, optional
+        Drive TimeHistory (4, n) -> responses TimeHistory (names include the channels), instead
+        of the rig; ``meta['max_current_a']`` is checked if present; ``checks_abort = True`` on it
+        says it takes ``abort=`` and has the rig watch the levels.
+    half_stroke, rated_current : float, optional
+        m and A for the limits: the rig's; required with a custom ``simulate`` and no ``Rig``.
 
     Returns
     -------
     IterationResult
+        Its :class:`IterationStatus`, one :class:`IterationRecord` per drive, the result's drive
+        and responses.  A drive that aborts stops the run (ABORTED, :attr:`IterationResult.abort`;
+        ``resume`` plays it again).
 
     Examples
     --------
@@ -101,9 +87,26 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
                                          max_iter=max_iter, band=band, channels=channels,
                                          weights=weights, limits=limits, taper_s=taper_s,
                                          safety=safety)
+    engine, simulate, own_rig = _engine_for(target, cfg, controller, rig, simulate, frf, half_stroke,
+                                            rated_current, progress)
+    if resume:
+        why = _resume(engine, state_path)
+        if why:
+            return engine.result(engine.run.controller)
+    else:
+        _start(engine, frf, identify_target)
+    _play(engine, simulate, own_rig, state_path)
+    engine.finish()
+    engine.save(state_path, done=True)
+    return engine.result(engine.run.controller)
+
+
+def _engine_for(target, cfg, controller, rig, simulate, frf, half_stroke, rated_current,
+                progress) -> tuple[IterationEngine, Simulate, bool]:
+    """The engine of a simulated run, the rig as a ``simulate`` callable and whether the rig
+    checks the abort levels itself (the default simulate, or a wrapper of it that says it
+    forwards ``abort=`` to the rig: ``simulate.checks_abort = True``)."""
     rig_obj, controller = _rig_of(controller, rig, simulate)
-    # the rig checks the abort levels itself, sample by sample: the default simulate, or a wrapper
-    # of it that says it forwards ``abort=`` to the rig (``simulate.checks_abort = True``)
     own_rig = simulate is None or bool(getattr(simulate, "checks_abort", False))
     if rig_obj is not None:
         half_stroke = rig_obj.actuator.half_stroke if half_stroke is None else half_stroke
@@ -113,6 +116,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
                              "rated_current (A): the limits depend on them")
     engine = IterationEngine.prepare(target, cfg, controller, half_stroke, rated_current, rig_obj,
                                      progress)
+    engine.rig = rig_obj
     run = engine.run
     if simulate is None:     # the physical model needs the plates measured: the rig records them
         simulate, _ = rig_simulator(rig_obj, run.chans, plates=engine.nominal is not None)
@@ -121,31 +125,37 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     # the lab's model of its inner loop, for the toolkit's rigs (a custom simulate: none)
     if engine.nominal is not None and rig_obj is not None and own_rig:
         engine.servo = ServoModel.of_rig(rig_obj)
-    if resume:
-        if state_path is None or not Path(state_path).exists():
-            raise IterationError(f"nothing to resume: {state_path} does not exist")
-        st = engine.resume(state_path, check_resume)
-        if st.get("aborted"):                 # replay the drive that aborted (levels may differ now)
-            engine.replay_abort()
-        engine.say(f"resuming after iteration {engine.k_done} from {state_path}")
-        why = nothing_to_resume(st, engine.k_done, cfg.max_iter)
-        if why:
-            engine.message = why
-            engine.say(why)
-            return engine.result(controller)
-    else:
-        if frf is None:
-            from ..identify import identify_rig
+    return engine, simulate, own_rig
 
-            engine.say(f"identifying the rig ({controller}) ...")
-            frf = identify_rig(rig_obj, target=identify_target, excitation="multisine",
-                               band=cfg.band, responses=run.chans, seed=0, progress=engine.say).frf
-            engine.settings_record["inputs"]["frf_sha256"] = frf_sha256(frf)
-        engine.start(frf)
-    _play(engine, simulate, own_rig, state_path)
-    engine.finish()
-    engine.save(state_path, done=True)
-    return engine.result(controller)
+
+def _resume(engine: IterationEngine, state_path) -> str | None:
+    """Resume the run saved in ``state_path``; returns why there is nothing left to do (None:
+    the run goes on)."""
+    if state_path is None or not Path(state_path).exists():
+        raise IterationError(f"nothing to resume: {state_path} does not exist")
+    st = engine.resume(state_path, check_resume)
+    if st.get("aborted"):                 # replay the drive that aborted (levels may differ now)
+        engine.replay_abort()
+    engine.say(f"resuming after iteration {engine.k_done} from {state_path}")
+    why = nothing_to_resume(st, engine.k_done, engine.cfg.max_iter)
+    if why:
+        engine.message = why
+        engine.say(why)
+    return why
+
+
+def _start(engine: IterationEngine, frf, identify_target) -> None:
+    """A fresh run on ``frf``, or on the rig identified first (shaped by ``identify_target``)."""
+    if frf is None:
+        from ..identify import identify_rig
+
+        controller = engine.run.controller
+        engine.say(f"identifying the rig ({controller}) ...")
+        frf = identify_rig(engine.rig if engine.rig is not None else controller, target=identify_target,
+                           excitation="multisine", band=engine.cfg.band, responses=engine.run.chans,
+                           seed=0, progress=engine.say).frf
+        engine.settings_record["inputs"]["frf_sha256"] = frf_sha256(frf)
+    engine.start(frf)
 
 
 def _rig_of(controller: Any, rig: str | None, simulate: Any) -> tuple[Any, str]:

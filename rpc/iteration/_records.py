@@ -79,6 +79,9 @@ class IterationRecord:
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
              "current_saturated")
+    #: written only when set, in this order (after the keys above)
+    _OPTIONAL = ("step_next", "max_force_n", "preplay", "predicted_error_pct", "line_gain_next",
+                 "model_next")
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON/run-file form (these keys in this order, ``trac`` after ``peak_error_pct``
@@ -87,28 +90,17 @@ class IterationRecord:
         if self.trac is not None:
             out = {**{k: out[k] for k in self._KEYS[:4]}, "trac": self.trac,
                    **{k: out[k] for k in self._KEYS[4:]}}
-        if self.step_next is not None:
-            out["step_next"] = self.step_next
-        if self.max_force_n is not None:
-            out["max_force_n"] = self.max_force_n
-        if self.preplay is not None:
-            out["preplay"] = self.preplay
-        if self.predicted_error_pct is not None:
-            out["predicted_error_pct"] = self.predicted_error_pct
-        if self.line_gain_next is not None:
-            out["line_gain_next"] = self.line_gain_next
-        if self.model_next is not None:
-            out["model_next"] = self.model_next
+        for k in self._OPTIONAL:
+            if getattr(self, k) is not None:
+                out[k] = getattr(self, k)
         return out
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "IterationRecord":
         """Inverse of :meth:`to_dict` (a run file's history entry; one without ``trac``, written
         before it, gives ``trac=None``)."""
-        return cls(**{k: d[k] for k in cls._KEYS}, step_next=d.get("step_next"), trac=d.get("trac"),
-                   max_force_n=d.get("max_force_n"), preplay=d.get("preplay"),
-                   predicted_error_pct=d.get("predicted_error_pct"), line_gain_next=d.get("line_gain_next"),
-                   model_next=d.get("model_next"))
+        return cls(**{k: d[k] for k in cls._KEYS}, trac=d.get("trac"),
+                   **{k: d.get(k) for k in cls._OPTIONAL})
 
 
 @dataclass(frozen=True)
