@@ -36,10 +36,10 @@ _FACE = {
     "iterate": "rpc.iteration",
     "IterationResult": "rpc.iteration",
     "IterationError": "rpc.iteration",
-    "run_point": "rpc.pipeline",
-    "PointResult": "rpc.pipeline",
-    "outer_loop_figures": "rpc.pipeline",
-    "run_compare": "rpc.compare",
+    "run_point": "rpc.campaigns.pipeline",
+    "PointResult": "rpc.campaigns.pipeline",
+    "outer_loop_figures": "rpc.campaigns.pipeline",
+    "run_compare": "rpc.campaigns.compare",
 }
 
 __all__ = ["__version__", *_FACE]

@@ -78,7 +78,7 @@ def test_every_drive_played_starts_and_ends_at_rest(taper_s):
 # -- every drive played is at rest (external loop) -------------------------------------------------
 @pytest.mark.parametrize("taper_s", [1.0, 0.0])
 def test_external_drives_and_identification_drive_at_rest(tmp_path, taper_s):
-    from rpc.external import iterate_external, write_identification_drive
+    from rpc.lab.external import iterate_external, write_identification_drive
     from rpc.io import read_timehistory_any, write_timehistory_any
 
     rig = LinearRig()
@@ -104,7 +104,7 @@ def test_external_drives_and_identification_drive_at_rest(tmp_path, taper_s):
 # -- the drive file --------------------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", [".drv", ".rsp", ".h5", ".csv"])
 def test_drive_file_round_trip_with_its_check(tmp_path, suffix):
-    from rpc.drivefile import drive_check_record, read_drive_check, write_drive_file
+    from rpc.lab.drivefile import drive_check_record, read_drive_check, write_drive_file
     from rpc.io import read_timehistory_any
 
     t = np.arange(4096) / FS
@@ -128,7 +128,7 @@ def test_iterate_cli_drive_option(tmp_path):
     from click.testing import CliRunner
 
     from rpc.cli import main
-    from rpc.drivefile import read_drive_check
+    from rpc.lab.drivefile import read_drive_check
     from rpc.identify import identify_rig, write_identification
     from rpc.io import read_timehistory_any
     from rpc.targets import make_road_target, write_road_target

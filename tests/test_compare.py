@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from rpc.cli import main
-from rpc.compare import band_limit, drive_vs_road, iterations_to, run_metrics
+from rpc.campaigns.compare import band_limit, drive_vs_road, iterations_to, run_metrics
 
 # Measured on this target (100 m at 20 m/s, 5 s, 4 iterations): NLC drive vs road 11.6-19.4 %
 # (classic) and 14.1-24.1 % (improved) of the road's band rms per corner; PID + dp rear corners
@@ -130,7 +130,7 @@ def test_drive_vs_road_known_offset():
 
 def test_report_reading_is_computed_from_the_runs():
     """The 'why not half' paragraph states the runs' own numbers, not a fixed text."""
-    from rpc._compare_report import _why_not_half
+    from rpc.campaigns._compare_report import _why_not_half
 
     def run(method, worst, n5, n2):
         return {"controller": "nlc", "speed": "35mph", "method": method, "worst_error_pct": worst,
@@ -148,7 +148,7 @@ def test_report_reading_is_computed_from_the_runs():
 
 
 def test_report_shows_the_models_prediction_beside_the_measurement():
-    from rpc._compare_report import _prediction_section
+    from rpc.campaigns._compare_report import _prediction_section
 
     r = {"controller": "nlc", "speed": "55mph", "method": "improved", "accepted": [True, True],
          "error_pct": [{"a": 20.0, "b": 10.0}, {"a": 6.0, "b": 3.0}],

@@ -1,10 +1,10 @@
-"""rpc.frf_quality (issue 16): FRF quality numbers and the ILC contraction predicted from the
+"""rpc.campaigns.frf_quality (issue 16): FRF quality numbers and the ILC contraction predicted from the
 played pairs, on a known linear MIMO system (truth-model tests)."""
 
 import numpy as np
 import pytest
 
-from rpc.frf_quality import PlayedPairs, contraction_prediction, frf_quality, pair_frf
+from rpc.campaigns.frf_quality import PlayedPairs, contraction_prediction, frf_quality, pair_frf
 
 FS = 256.0
 N = 2048                      # 8 s records: 0.125 Hz lines

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from rpc._cli_data import EXIT_EXISTS, EXIT_INVALID, convert_cmd, validate_cmd
+from rpc.cli._data import EXIT_EXISTS, EXIT_INVALID, convert_cmd, validate_cmd
 from rpc.io import hdf5, read_csv, read_rpc3, read_rpc3_header, write_csv, write_frf, write_run, write_signals
 from plant.signals import TimeHistory
 

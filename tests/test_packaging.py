@@ -69,7 +69,7 @@ def test_installed_package_finds_its_data_from_elsewhere(wheel: Path, tmp_path: 
                     str(wheel)], check=True, capture_output=True, text=True)
     work = tmp_path / "work"
     work.mkdir()
-    code = ("import plant.parameters as p, rpc.paper as pp\n"
+    code = ("import plant.parameters as p, rpc.campaigns.paper as pp\n"
             "d = p.data_dir(); print(d)\n"
             "b = p.default_bus(); print(b.source_file)\n"
             "print(len(pp.paper_values()))\n")

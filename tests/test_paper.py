@@ -18,7 +18,7 @@ from plant.equilibrium import bus_equilibrium
 from plant.parameters import default_bus, pack_bus
 from plant._quarter import quarter_masses
 from rpc.cli import main
-from rpc.paper import (improvement_pct, interaction_study, paper_values, psd_error,
+from rpc.campaigns.paper import (improvement_pct, interaction_study, paper_values, psd_error,
                        road_study, tuning_study)
 
 
@@ -73,7 +73,7 @@ def test_nlc_tracks_the_step_better_and_neither_saturates(tuning):
 
 
 def test_a_gain_far_beyond_the_limit_is_reported_unstable():
-    from rpc.paper import _stable, _step_run
+    from rpc.campaigns.paper import _stable, _step_run
 
     c = PID.from_lab_units((400.0,) * 4, (0.001,) * 4)
     run, msg = _step_run("quarter", c, 3, 0.3)
@@ -186,8 +186,8 @@ def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, args, text):
 
 
 def test_report_reading_follows_the_numbers_not_a_fixed_text():
-    from rpc._paper_report import _interaction_text, _tuning_text
-    from rpc.paper import PaperResult
+    from rpc.campaigns._paper_report import _interaction_text, _tuning_text
+    from rpc.campaigns.paper import PaperResult
 
     def lim(q, f):
         return {"pid_max_stable_kp_ma_per_cm": q if f is None else f, "nlc_limit_reason": "saturation"}

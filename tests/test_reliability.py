@@ -283,13 +283,13 @@ def _old_folder(tmp_path: Path) -> tuple[Path, dict[str, str]]:
     (MemoryError(), 1, "out of memory"),
 ])
 def test_compare_fault_leaves_old_folder(files, tmp_path, monkeypatch, fault, code, text):
-    import rpc.compare
+    import rpc.campaigns.compare
 
     old, before = _old_folder(tmp_path)
 
     def boom(*a, **k):
         raise fault
-    monkeypatch.setattr(rpc.compare, "run_compare", boom)
+    monkeypatch.setattr(rpc.campaigns.compare, "run_compare", boom)
     res = _run(["compare", "--target", files["target"], "-o", old, "--force"], tmp_path)
     _assert_one_line(res, code, text)
     assert _snapshot(old) == before
@@ -300,14 +300,14 @@ def test_compare_fault_leaves_old_folder(files, tmp_path, monkeypatch, fault, co
 
 def test_compare_report_fault_leaves_old_folder(files, tmp_path, monkeypatch):
     """The work done, the report half written when the disk fills: the old folder stays."""
-    import rpc._compare_report
+    import rpc.campaigns._compare_report
 
     old, before = _old_folder(tmp_path)
 
     def full(res, out_dir, **k):
         (Path(out_dir) / "report.md").write_text("half")
         raise OSError(errno.ENOSPC, "No space left on device")
-    monkeypatch.setattr(rpc._compare_report, "write_report", full)
+    monkeypatch.setattr(rpc.campaigns._compare_report, "write_report", full)
     res = _run(["compare", "--target", files["target"], "--controllers", "nlc", "--methods", "classic",
                 "--max-iter", "1", "--jobs", "1", "-o", old, "--force"], tmp_path)
     _assert_one_line(res, 1, "no space left")
@@ -334,7 +334,7 @@ def test_iterate_ctrl_c_says_resume(files, tmp_path, monkeypatch):
 
 
 def test_paper_unwritable_folder_fails_before_work(tmp_path, monkeypatch):
-    import rpc.paper
+    import rpc.campaigns.paper
 
     ro = tmp_path / "ro"
     ro.mkdir()
@@ -343,7 +343,7 @@ def test_paper_unwritable_folder_fails_before_work(tmp_path, monkeypatch):
         if os.access(ro, os.W_OK):
             pytest.skip("running as root: permissions are not enforced")
         called = []
-        monkeypatch.setattr(rpc.paper, "run_paper", lambda **k: called.append(1))
+        monkeypatch.setattr(rpc.campaigns.paper, "run_paper", lambda **k: called.append(1))
         res = _run(["paper", "--length", "100m", "-o", ro / "p"], tmp_path)
         _assert_one_line(res, 1, "permission denied")
         assert not called
@@ -353,12 +353,12 @@ def test_paper_unwritable_folder_fails_before_work(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("cmd", ["paper", "compare"])
 def test_folder_under_a_file_fails_before_work(files, tmp_path, monkeypatch, cmd):
-    import rpc.compare
-    import rpc.paper
+    import rpc.campaigns.compare
+    import rpc.campaigns.paper
 
     called = []
-    monkeypatch.setattr(rpc.paper, "run_paper", lambda **k: called.append(1))
-    monkeypatch.setattr(rpc.compare, "run_compare", lambda **k: called.append(1))
+    monkeypatch.setattr(rpc.campaigns.paper, "run_paper", lambda **k: called.append(1))
+    monkeypatch.setattr(rpc.campaigns.compare, "run_compare", lambda **k: called.append(1))
     (tmp_path / "afile").write_text("x")
     extra = ["--target", files["target"]] if cmd == "compare" else ["--length", "100m"]
     res = _run([cmd, *extra, "-o", tmp_path / "afile" / "out"], tmp_path)
@@ -396,8 +396,8 @@ def test_every_toolkit_error_pickles():
     import inspect
 
     for mod in ("plant.units", "plant.parameters", "plant.equilibrium", "plant.signals", "plant.road",
-                "plant.on_road", "innerloop", "identification", "rpc.compare", "rpc.study", "rpc.io",
-                "rpc.io.profile", "rpc.io._lock", "rpc.iteration", "rpc.pipeline"):
+                "plant.on_road", "innerloop", "identification", "rpc.campaigns.compare", "rpc.campaigns.study", "rpc.io",
+                "rpc.io.profile", "rpc.io._lock", "rpc.iteration", "rpc.campaigns.pipeline"):
         importlib.import_module(mod)
     from plant.errors import ToolkitError
 
@@ -417,7 +417,7 @@ def test_every_toolkit_error_pickles():
 
 
 def test_point_error_with_unpicklable_cause():
-    from rpc.pipeline import PointError
+    from rpc.campaigns.pipeline import PointError
 
     class Local(Exception):
         pass

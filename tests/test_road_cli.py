@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from plant.road import generate_profile
-from rpc._cli_road import iri_cmd
+from rpc.cli._road import iri_cmd
 from rpc.io import write_profile
 
 

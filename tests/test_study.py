@@ -18,7 +18,7 @@ from plant.parameters import ParameterError, default_actuator, default_bus, scal
 from rpc.cli import main
 from rpc.io import validate
 from plant.signals import TimeHistory
-from rpc.study import StudyError, parse_study, read_results, run_point, run_study, warm_kernels
+from rpc.campaigns.study import StudyError, parse_study, read_results, run_point, run_study, warm_kernels
 
 # tiny points: 100 m road (4 s at 55 mph), 2 multisine realisations of 2 s, 3 iterations
 TINY = {"study": {"rig": "ideal", "max_iter": 3, "road_length": "100m", "ident_realisations": 2,
@@ -123,7 +123,7 @@ def test_realistic_study_points_run_the_realistic_rig():
     for it, PID its K_dp reading, and both points run."""
     from innerloop import rig_controller
     from plant.imperfections import DEFAULT_RIG
-    from rpc.study import build_rig
+    from rpc.campaigns.study import build_rig
 
     raw = {"study": {k: v for k, v in TINY["study"].items() if k != "rig"},
            "controller": [{"type": "pid"}, {"type": "nlc"}]}
@@ -160,7 +160,7 @@ def test_two_worker_study_matches_points_one_by_one(spec, one_by_one, client, tm
     by = {r["label"].split(",")[0] + (" model" if "model" in r["label"] else ""): r for r in res.rows}
     assert by["NLC -1000"]["tracking_error_max_mm"] < by["NLC -400"]["tracking_error_max_mm"] \
         < by["PID Kp x1"]["tracking_error_max_mm"]
-    from rpc._study_report import write_report
+    from rpc.campaigns._study_report import write_report
 
     rep = write_report(res, tmp_path)
     assert (tmp_path / "study.png").stat().st_size > 1000

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from plant.imperfections import default_imperfections
-from rpc._study_findings import drives, findings, pairs
-from rpc._study_levels import HIGH, apply_levels
-from rpc.study import StudyError, build_rig, load_study, parse_study, run_point
+from rpc.campaigns._study_findings import drives, findings, pairs
+from rpc.campaigns._study_levels import HIGH, apply_levels
+from rpc.campaigns.study import StudyError, build_rig, load_study, parse_study, run_point
 
 BASE = {"study": {"max_iter": 3, "road_length": "100m", "ident_realisations": 2, "ident_period_s": 2.0}}
 
@@ -137,7 +137,7 @@ def test_findings_follow_the_numbers():
 
 def test_workers_of_another_version_are_refused():
     from rpc import __version__
-    from rpc.study import check_worker_versions
+    from rpc.campaigns.study import check_worker_versions
 
     class FakeClient:                      # the one method used: Client.run(f) -> {worker: f()}
         def __init__(self, versions):
@@ -158,8 +158,8 @@ def test_workers_of_another_version_are_refused():
 def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
     """write_report on rows spanning severity x speed and specimen x tuning: the findings (with
     their numbers) open the report, and the map's figures are written."""
-    from rpc._study_report import write_report
-    from rpc.study import StudyResult, StudySpec
+    from rpc.campaigns._study_report import write_report
+    from rpc.campaigns.study import StudyResult, StudySpec
 
     rows = []
     for ctrl in ("pid", "nlc"):
@@ -194,10 +194,10 @@ def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
 
 
 def test_keeping_the_played_pairs_changes_no_number():
-    """rpc.pipeline.run_point(keep_pairs=True) plays through a recording wrapper of the rig: the
+    """rpc.campaigns.pipeline.run_point(keep_pairs=True) plays through a recording wrapper of the rig: the
     iteration's history is the same, bit for bit, as without it (abort levels checked alike)."""
     from rpc.iteration import IterationSettings
-    from rpc.pipeline import run_point as run_pipeline
+    from rpc.campaigns.pipeline import run_point as run_pipeline
     from rpc.targets import make_road_target
 
     p = parse_study(dict(BASE, controller=[{"type": "pid"}])).points[0]

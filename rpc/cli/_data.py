@@ -18,9 +18,9 @@ from typing import Any, Callable, NoReturn
 
 import click
 
-from .io import errors as _errors
-from .io import formats, hdf5, rpc3
-from .io import read_csv
+from ..io import errors as _errors
+from ..io import formats, hdf5, rpc3
+from ..io import read_csv
 from plant.signals import SignalError, TimeHistory
 
 __all__ = ["validate_cmd", "convert_cmd", "EXIT_INVALID", "EXIT_EXISTS"]
@@ -179,7 +179,7 @@ def convert_cmd(src: str, dst: str, force: bool, int16: bool | None, big_endian:
             raise ValueError("--int16/--float32 and --big-endian/--little-endian apply to RPC III output only")
         if out_fmt != "hdf5" and out_group is not None:
             raise ValueError("--out-group applies to HDF5 output only")
-        from ._guard import refuse_same_file
+        from .._guard import refuse_same_file
 
         refuse_same_file(dst, {"input": src})     # even with --force: the input would be lost
         if os.path.exists(dst) and not force:

@@ -38,7 +38,7 @@ def safety_options(f: Callable) -> Callable:
 
 
 def _factor(text: str, option: str) -> float | None:
-    from .iteration import IterationError
+    from ..iteration import IterationError
 
     t = str(text).strip().lower()
     if t in ("off", "none", "0"):
@@ -54,7 +54,7 @@ def safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_fa
     from innerloop.abort import parse_abort_level
     from plant.units import parse_level
 
-    from .iteration import SERVO_ERROR_M, IterationError, PlaySafety
+    from ..iteration import SERVO_ERROR_M, IterationError, PlaySafety
 
     levels = dict(parse_abort_level(a) for a in abort_level)
     if abort_servo_error is None:

@@ -33,9 +33,9 @@ from plant.errors import ToolkitError, one_line
 if TYPE_CHECKING:
     from innerloop import Rig
 
-    from .identify import RigIdentification
-    from .iteration import IterationResult, IterationSettings
-    from .targets import Target
+    from ..identify import RigIdentification
+    from ..iteration import IterationResult, IterationSettings
+    from ..targets import Target
 
 __all__ = ["PointError", "PointRun", "PointResult", "run_point", "outer_loop_figures",
            "returned_entry", "run_metrics", "iterations_to", "band_limit", "drive_vs_road",
@@ -137,7 +137,7 @@ def drive_vs_road(drive: np.ndarray, road: np.ndarray, fs: float,
 def returned_entry(result: "IterationResult") -> Mapping[str, Any] | None:
     """The history entry of the drive a run returned (None if none;
     :func:`rpc.iteration._step.result_iteration`)."""
-    from .iteration._step import result_iteration
+    from ..iteration._step import result_iteration
 
     it = result_iteration(result.records, result.method) if result.records else None
     return None if it is None else result.history[it - 1]
@@ -172,7 +172,7 @@ class PointRun:
     drive_vs_road_inner: dict[str, Any] | None
     run_file: Path | None
     run_time_s: float
-    pairs: Any = None          # rpc.frf_quality.PlayedPairs when run_point(keep_pairs=True)
+    pairs: Any = None          # rpc.campaigns.frf_quality.PlayedPairs when run_point(keep_pairs=True)
 
 
 @dataclass(frozen=True)
@@ -212,7 +212,7 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
     frf_file : where to write the FRF (HDF5, no plots), or None.
     run_file : method -> run file path (the iteration's state, written after each iteration), or
         None for no files.
-    keep_pairs : keep every drive played and its responses (:class:`rpc.frf_quality.PlayedPairs`,
+    keep_pairs : keep every drive played and its responses (:class:`rpc.campaigns.frf_quality.PlayedPairs`,
         ``PointRun.pairs``) for an FRF estimated along the iteration; needs a ``Rig`` or a name.
 
     Raises
@@ -222,8 +222,8 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
     """
     from dataclasses import replace
 
-    from .identify import identify_rig, write_identification
-    from .iteration import FS, iterate
+    from ..identify import identify_rig, write_identification
+    from ..iteration import FS, iterate
 
     say = progress or (lambda m: None)
     band = settings.band
@@ -273,11 +273,11 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
 
 def _recording_simulator(rig: Any, settings: "IterationSettings"):
     """The rig's ``simulate`` (:func:`rpc.iteration.rig_simulator`) that also keeps each drive
-    played and its responses (the iteration's channels) in a :class:`~rpc.frf_quality.PlayedPairs`;
+    played and its responses (the iteration's channels) in a :class:`~rpc.campaigns.frf_quality.PlayedPairs`;
     returns it, the pairs and the Rig it plays."""
     from .frf_quality import PlayedPairs
-    from .iteration import rig_simulator
-    from .iteration._settings import response_channels
+    from ..iteration import rig_simulator
+    from ..iteration._settings import response_channels
 
     chans = response_channels(settings.channels)
     # the plates too when the improved law may use its physical model (iterate decides)

@@ -6,7 +6,7 @@ with both laws on that FRF, and computes the figures of merit (:func:`run_metric
 floor, the BLA distortion level and how close the converged drive comes to the road under the
 wheels.  Tasks run in worker processes (one per (controller, speed)); the numba kernels are loaded
 (or compiled) in the parent first so the forked workers never compile concurrently.
-:mod:`rpc._compare_report` draws the figures and writes ``report.md``.  See docs/compare.md.
+:mod:`rpc.campaigns._compare_report` draws the figures and writes ``report.md``.  See docs/compare.md.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 
-from ._json import jsonable
+from .._json import jsonable
 from .pipeline import TOLERANCES, band_limit, drive_vs_road, iterations_to, run_metrics
 from plant.signals import TimeHistory
 from plant.errors import ToolkitError
@@ -32,7 +32,7 @@ from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 
 __all__ = ["CompareError", "CompareResult", "run_compare", "speed_label", "speed_target",
            "DEFAULT_MAX_ITER", "DEFAULT_FLOOR_TOL",
-           # the figures of merit live in rpc.pipeline; re-exported here
+           # the figures of merit live in rpc.campaigns.pipeline; re-exported here
            "run_metrics", "iterations_to", "band_limit", "drive_vs_road", "TOLERANCES"]
 
 DEFAULT_MAX_ITER = 10
@@ -57,7 +57,7 @@ def speed_label(text: str) -> str:
 def speed_target(speed_mps: float, label: str, cache_dir: str | os.PathLike | None = None) -> Path:
     """The default road's target at ``speed_mps``: the built-in one at 55 mph, otherwise generated
     with :func:`rpc.targets.make_road_target` and cached beside it (or in ``cache_dir``)."""
-    from .targets import DEFAULT_SPEED_MPS, default_target, default_target_path, make_road_target, \
+    from ..targets import DEFAULT_SPEED_MPS, default_target, default_target_path, make_road_target, \
         write_road_target
 
     if abs(speed_mps - DEFAULT_SPEED_MPS) < 1e-6:
@@ -85,9 +85,9 @@ def _target_label(path: str) -> str:
 # -- one task: identify once, every method -----------------------------------------------------
 def _task(job: dict[str, Any]) -> dict[str, Any]:
     """Identify the rig (controller, target) and run every method on that FRF (worker process)."""
-    from .iteration import prepare_target
+    from ..iteration import prepare_target
     from .pipeline import run_point
-    from .targets import read_target
+    from ..targets import read_target
 
     ctrl, lab, tpath, out = job["controller"], job["speed"], job["target"], Path(job["out"])
     tag = f"[{ctrl} {lab}]"
@@ -147,9 +147,9 @@ def _worker_init() -> None:
 def check_target(path: str | os.PathLike, band: tuple[float, float] = (0.5, 50.0)) -> None:
     """Read and check a target file in this (the parent) process, before any worker starts:
     its format, the iteration's checks (channels, units, rate, length, memory) and the band."""
-    from .iteration import prepare_target
-    from .iteration._settings import check_band_lines
-    from .targets import read_target
+    from ..iteration import prepare_target
+    from ..iteration._settings import check_band_lines
+    from ..targets import read_target
 
     yt = prepare_target(read_target(path).responses)
     check_band_lines(band, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
@@ -239,7 +239,7 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
             raise CompareError(f"unknown controller {c!r}; choose nlc or pid")
     if rig not in RIG_NAMES:
         raise CompareError(f"unknown rig {rig!r}; choose {' or '.join(RIG_NAMES)}")
-    from .iteration import IterationError, IterationSettings
+    from ..iteration import IterationError, IterationSettings
 
     try:        # the iteration's own checks of method, gain, tolerance, drives and band
         settings = IterationSettings(gain=gain, tol_pct=floor_tol, max_iter=max_iter, band=band)

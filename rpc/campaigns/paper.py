@@ -15,7 +15,7 @@ Three parts, each a function returning JSON-ready figures plus the traces the re
    error of the sprung-mass acceleration PSD.
 
 :func:`sensitivity_study` asks why our NLC tracks far better than the paper's.  The paper's own
-numbers are read from ``data/paper_results.toml``; :mod:`rpc._paper_report` writes the report.
+numbers are read from ``data/paper_results.toml``; :mod:`rpc.campaigns._paper_report` writes the report.
 See docs/paper.md.
 """
 
@@ -33,7 +33,7 @@ import numpy as np
 from plant.channels import CORNERS
 from plant.units import IN_PER_MILE_PER_M_PER_KM
 
-from ._json import jsonable
+from .._json import jsonable
 from plant.errors import InputError
 from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 

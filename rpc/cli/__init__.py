@@ -11,18 +11,18 @@ import sys
 
 import click
 
-from . import __version__
-from ._cli_common import ToolkitGroup, fail as _fail, rig_option
-from ._cli_data import convert_cmd, validate_cmd
+from .. import __version__
+from ._common import ToolkitGroup, fail as _fail, rig_option
+from ._data import convert_cmd, validate_cmd
 from plant.units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
 
-from ._cli_road import iri_cmd
-from ._cli_identify import identify_cmd
-from ._cli_iterate import iterate_cmd
-from ._cli_play import play_cmd
-from ._cli_compare import compare_cmd
-from ._cli_paper import paper_cmd
-from ._cli_study import study_cmd
+from ._road import iri_cmd
+from ._identify import identify_cmd
+from ._iterate import iterate_cmd
+from ._play import play_cmd
+from ._compare import compare_cmd
+from ._paper import paper_cmd
+from ._study import study_cmd
 
 __all__ = ["main"]
 
@@ -44,8 +44,8 @@ def main() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
 def bench_cmd(duration: float, reference_seconds: float, repeats: int, rig_name: str, as_json: bool) -> None:
     """Real-time factor of the rig (NLC, PID + dp, on the road), speed-up, peak memory."""
-    from ._guard import check_sim_seconds
-    from .bench import run_bench
+    from .._guard import check_sim_seconds
+    from ..bench import run_bench
 
     check_sim_seconds(duration, f"--duration {duration:g}", "shorten --duration", factor=2.0)
     res = run_bench(duration, reference_seconds=reference_seconds, repeats=repeats, rig=rig_name,
@@ -103,11 +103,11 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
     """Run the bus on a road (no rig) and write the road-response target file."""
     import os
 
-    from .targets import make_road_target, write_road_target
+    from ..targets import make_road_target, write_road_target
 
     if iri is not None and profile is not None:
         _fail("give --iri or --profile, not both")
-    from ._guard import refuse_same_file
+    from .._guard import refuse_same_file
 
     refuse_same_file(output, {"profile": profile})
     if os.path.exists(output) and not force:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from ._cli_common import fail as _fail, rig_option
+from ._common import fail as _fail, rig_option
 
 __all__ = ["compare_cmd"]
 
@@ -61,10 +61,10 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
 
     from plant.units import parse_tolerance
 
-    from ._compare_report import write_report
-    from ._guard import refuse_inside
-    from .compare import run_compare, write_results
-    from .io._lock import StagedFolder, acquire_output_lock
+    from ..campaigns._compare_report import write_report
+    from .._guard import refuse_inside
+    from ..campaigns.compare import run_compare, write_results
+    from ..io._lock import StagedFolder, acquire_output_lock
 
     sp = _list(speeds) if speeds is not None else None
     if target is not None and sp is not None and len(sp) > 1:
@@ -84,7 +84,7 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
     say = lambda m: click.echo(f"rpc compare: {m}", err=True)  # noqa: E731
     # the report is built in a sibling folder and put in place at the end: an interrupted or
     # failed run leaves DIR as it was.  A toolkit error (bad target, options, a rig that leaves
-    # its envelope) becomes one line in the rpc group (rpc._cli_common.ToolkitGroup)
+    # its envelope) becomes one line in the rpc group (rpc.cli._common.ToolkitGroup)
     with StagedFolder(out_dir) as stage:
         res = run_compare(controllers=_list(controllers), methods=_list(methods),
                           speeds=sp if sp is not None else ([] if target else ["55mph"]),

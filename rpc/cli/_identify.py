@@ -12,7 +12,7 @@ import os
 
 import click
 
-from ._cli_common import fail as _fail, rig_option
+from ._common import fail as _fail, rig_option
 
 __all__ = ["identify_cmd"]
 
@@ -61,7 +61,7 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
     from plant.channels import SPINDLE_CHANNELS
     from plant.units import parse_band
 
-    from .identify import identify_rig, write_identification
+    from ..identify import identify_rig, write_identification
 
     if not output.lower().endswith((".h5", ".hdf5")):
         _fail(f"{output}: the FRF file must be HDF5 (.h5 or .hdf5)")
@@ -86,7 +86,7 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
         _fail(f"--level {level!r}: expected 'auto' or an rms in m" if "band" not in str(exc) else str(exc))
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
-    from ._guard import refuse_same_file
+    from .._guard import refuse_same_file
     for out in outputs:
         refuse_same_file(out, {"target": target})
     resp = SPINDLE_CHANNELS if responses is None else tuple(r.strip() for r in responses.split(",") if r.strip())
@@ -155,9 +155,9 @@ def _identify_external(directory, target, excitation, band, level, duration, rea
     from plant.channels import SPINDLE_CHANNELS
     from plant.units import parse_band
 
-    from ._cli_common import EXIT_WAITING
-    from .external import identify_external
-    from .identify import write_identification
+    from ._common import EXIT_WAITING
+    from ..lab.external import identify_external
+    from ..identify import write_identification
 
     if not output.lower().endswith((".h5", ".hdf5")):
         _fail(f"{output}: the FRF file must be HDF5 (.h5 or .hdf5)")

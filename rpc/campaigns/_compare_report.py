@@ -1,5 +1,5 @@
 """Figures and ``report.md`` of ``rpc compare`` (plotting only; the numbers come from
-:mod:`rpc.compare`)."""
+:mod:`rpc.campaigns.compare`)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Figures and ``report.md`` of ``rpc study`` (plotting only; the numbers come from
-:mod:`rpc.study`)."""
+:mod:`rpc.campaigns.study`)."""
 
 from __future__ import annotations
 

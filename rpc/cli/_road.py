@@ -15,7 +15,7 @@ import click
 from plant.road import IN_PER_MILE_PER_M_PER_KM, RoadError
 from plant.units import check_road_iri, parse_length
 
-from .io.profile import read_profile
+from ..io.profile import read_profile
 
 __all__ = ["iri_cmd"]
 

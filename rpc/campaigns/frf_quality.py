@@ -216,8 +216,8 @@ def predict_from_frf(pairs: PlayedPairs, frf: Any, channels: Sequence[str], gain
     """:func:`contraction_prediction` with the classic law's inverse of ``frf`` (the identified
     FRF put on the played record's grid and inverted as :class:`rpc.iteration.ClassicLaw` does:
     Tikhonov ``CLASSIC_TIKHONOV``, unit channel weights)."""
-    from .iteration import CLASSIC_TIKHONOV
-    from .iteration._lines import record_frf, tikhonov_inverse
+    from ..iteration import CLASSIC_TIKHONOV
+    from ..iteration._lines import record_frf, tikhonov_inverse
 
     n = pairs.drives[0].shape[-1]
     f = np.fft.rfftfreq(n, 1.0 / pairs.fs)

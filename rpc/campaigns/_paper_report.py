@@ -1,5 +1,5 @@
 """Figures and ``report.md`` of ``rpc paper`` (plotting and formatting only; every number comes
-from :mod:`rpc.paper`)."""
+from :mod:`rpc.campaigns.paper`)."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ import sys
 
 import click
 
-from ._cli_common import fail as _fail, rig_option
+from ._common import fail as _fail, rig_option
 
 __all__ = ["paper_cmd"]
 
@@ -37,7 +37,7 @@ def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
 
     from plant.units import parse_length
 
-    from .paper import run_paper
+    from ..campaigns.paper import run_paper
 
     sp = [s.strip() for text in speeds for s in text.split(",") if s.strip()] or ["35mph", "55mph"]
     if len(set(sp)) != len(sp):
@@ -53,8 +53,8 @@ def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
         _fail(f"{report}: report exists; refusing to overwrite (use --force)", 3)
     if os.path.isdir(out_dir) and os.listdir(out_dir) and not force:
         _fail(f"{out_dir}: folder exists and is not empty; refusing to replace it (use --force)", 3)
-    from ._guard import check_sim_seconds
-    from .io._lock import StagedFolder, acquire_output_lock
+    from .._guard import check_sim_seconds
+    from ..io._lock import StagedFolder, acquire_output_lock
     from plant.units import parse_speed
 
     for s_text in sp:
@@ -71,7 +71,7 @@ def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
     with StagedFolder(out_dir) as stage:
         res = run_paper(speeds=sp, length_m=length_m, rig=rig_name, parts=[p.strip() for p in parts.split(",") if p.strip()],
                         progress=say)
-        from ._paper_report import write_report
+        from ..campaigns._paper_report import write_report
 
         command = "rpc paper" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
             if len(sys.argv) > 1 and sys.argv[1] == "paper" else "rpc paper"

@@ -16,7 +16,7 @@ import click
 
 from plant.channels import drive_channels
 
-from ._cli_common import EXIT_ABORTED, fail as _fail, rig_option
+from ._common import EXIT_ABORTED, fail as _fail, rig_option
 
 __all__ = ["play_cmd"]
 
@@ -49,8 +49,8 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
     rig = rig_name
     from plant.parameters import file_hash
 
-    from .external import play_drive
-    from .io import format_of, read_timehistory_any, write_timehistory_any
+    from ..lab.external import play_drive
+    from ..io import format_of, read_timehistory_any, write_timehistory_any
 
     fmt = format_of(output)                    # an unknown suffix: one line, before playing
     if os.path.exists(output) and not force:
@@ -68,12 +68,12 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
     if frf_path is not None:
         if not os.path.exists(frf_path):
             _fail(f"{frf_path}: no such file")
-        from .io import read_frf
+        from ..io import read_frf
         frf = read_frf(frf_path)
     d = read_timehistory_any(drive)
     pre = None
     if frf is not None:
-        from .iteration._preplay import predict_drive
+        from ..iteration._preplay import predict_drive
         pre = predict_drive(frf, d.select(drive_channels()) if set(drive_channels()) <= set(d.names) else d)
         click.echo("predicted peak (FRF x drive, " f"{pre['band_hz'][0]:g}-{pre['band_hz'][1]:g} Hz): "
                    + " ".join(f"{c}={v:.4g}" for c, v in pre["predicted_peak"].items()), err=True)
@@ -81,11 +81,11 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
                f"{controller.lower()} ...", err=True)
     out, info = play_drive(d, controller=controller.lower(), rig=rig, seed=seed, abort=levels)
     if pre is not None:
-        from .iteration._preplay import band_peaks
+        from ..iteration._preplay import band_peaks
         names = [c for c in pre["predicted_peak"] if c in out.names]
         info["preplay"] = {**pre, **band_peaks(out, names, tuple(pre["band_hz"]))}
     if fmt == "hdf5":
-        from .io import write_signals
+        from ..io import write_signals
         meta = {"kind": "rig response", "drive_file": os.path.basename(drive),
                 "drive_sha256": file_hash(drive), "rig": rig, "controller": info["controller"],
                 "controller_description": info["controller_description"], "seed": seed}

@@ -97,8 +97,8 @@ def play_drive(drive: TimeHistory, *, controller: str = "nlc", rig: str = DEFAUL
     and time."""
     from innerloop import Rig, make_rig, rig_controller
 
-    from .iteration import LIMITS, check_drive
-    from .targets import TARGET_CHANNELS
+    from ..iteration import LIMITS, check_drive
+    from ..targets import TARGET_CHANNELS
 
     recorded = tuple(TARGET_CHANNELS) + tuple(PLATE_CHANNELS)    # a lab records its plates' LVDTs too
 
@@ -158,8 +158,8 @@ def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_sam
     same length in time; another rate (>= 256 Hz, as for targets) is resampled to ``fs`` with the
     toolkit's anti-alias FIR.  Returns the chosen channels, and those of ``optional`` the file
     holds, at ``fs``, ``n_samples`` long."""
-    from .io import read_timehistory_any
-    from .iteration import MIN_FS
+    from ..io import read_timehistory_any
+    from ..iteration import MIN_FS
 
     path = Path(path)
     th = read_timehistory_any(path)           # a malformed file: FileFormatError naming it
@@ -201,9 +201,9 @@ def write_identification_drive(directory: str | Path, *, excitation: str = "mult
     in and out so that it starts and ends at rest), scaled within the drive limits (peak
     position, the identification's velocity limit, the iteration's command acceleration limit),
     its design in the RPC III header (``RPCTK_*`` keys).  Returns the path and the design."""
-    from .identify import (DEFAULT_FS, _make_excitation, check_drive_limits, plan_excitation)
-    from .io import write_timehistory_any
-    from .iteration import LIMITS, check_drive
+    from ..identify import (DEFAULT_FS, _make_excitation, check_drive_limits, plan_excitation)
+    from ..io import write_timehistory_any
+    from ..iteration import LIMITS, check_drive
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -299,8 +299,8 @@ def identify_external(directory: str | Path, *, responses: Sequence[str] = SPIND
     ``DIR/excitation_response.{rsp,h5,csv}`` exists, else read it and estimate the FRF from the
     pair (:func:`rpc.identify.identify_from_records`).  ``band`` given and different from the one
     the drive was made for is refused."""
-    from .identify import ExcitationPlan, check_drive_limits, identify_from_records
-    from .io import read_rpc3
+    from ..identify import ExcitationPlan, check_drive_limits, identify_from_records
+    from ..io import read_rpc3
 
     say = progress or (lambda m: None)
     directory = Path(directory)
@@ -398,16 +398,16 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
     ``drive_{NNN+1}.drv`` and the run file; or stop (converged: ``drive_final.drv``; max_iter;
     a drive over the limit, not written).  ``restart``: start afresh even if ``state_path``
     exists (the folder must still hold no drive or response files).  A refusal writes nothing."""
-    from .io import read_run, write_timehistory_any
-    from .iteration import IterationRecord, IterationSettings, prepare_target
-    from .iteration._lines import record_frf
-    from .iteration._fingerprint import check_resume_settings
-    from .iteration._loop import _result, converged_message, not_converged_message
-    from .iteration._preplay import check_recorded, preplay_line
+    from ..io import read_run, write_timehistory_any
+    from ..iteration import IterationRecord, IterationSettings, prepare_target
+    from ..iteration._lines import record_frf
+    from ..iteration._fingerprint import check_resume_settings
+    from ..iteration._loop import _result, converged_message, not_converged_message
+    from ..iteration._preplay import check_recorded, preplay_line
     from innerloop import RigAbortError
-    from .iteration._state import load_state, save_state
-    from .iteration._specimen import specimen_for
-    from .iteration._step import check_next, check_retreating, drive_history, keeps_result, \
+    from ..iteration._state import load_state, save_state
+    from ..iteration._specimen import specimen_for
+    from ..iteration._step import check_next, check_retreating, drive_history, keeps_result, \
         measure_step, result_iteration, setup_run
 
     say = progress or (lambda m: None)

@@ -17,8 +17,8 @@ from dataclasses import replace
 import click
 import numpy as np
 
-from ._cli_common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, rig_option
-from ._cli_safety import safety_from_options, safety_options
+from ._common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, rig_option
+from ._safety import safety_from_options, safety_options
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 
@@ -78,12 +78,12 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     """Iterate the four drives until the rig's responses match the target; write the run file."""
     from plant.units import parse_band, parse_tolerance
 
-    from ._guard import refuse_same_file
-    from .io._lock import acquire_output_lock
-    from .iteration import IterationSettings, iterate, prepare_target
-    from .iteration._lines import check_frf
-    from .iteration._settings import check_band_lines
-    from .targets import default_target, read_target
+    from .._guard import refuse_same_file
+    from ..io._lock import acquire_output_lock
+    from ..iteration import IterationSettings, iterate, prepare_target
+    from ..iteration._lines import check_frf
+    from ..iteration._settings import check_band_lines
+    from ..targets import default_target, read_target
 
     # toolkit errors past the option checks (a malformed file, a target the iteration refuses,
     # an identification that cannot respect the limits) are one line in the rpc group
@@ -97,7 +97,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         _fail(f"{output}: nothing to resume (no such file)")
     refuse_same_file(output, {"target": target, "FRF": frf_path})
     if drive_path is not None:
-        from .io import format_of
+        from ..io import format_of
         try:
             format_of(drive_path)
         except ValueError as exc:
@@ -131,7 +131,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     check_band_lines(band_hz, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
     frf = None
     if frf_path is not None:
-        from .io import read_frf
+        from ..io import read_frf
         frf = read_frf(frf_path)
         check_frf(frf, yt.names, band_hz)
     acquire_output_lock(output)      # a second writer of OUTPUT is refused until this command ends
@@ -158,7 +158,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     if drive_path is not None:
         summary["drive_file"] = None
         if res.drive is not None:
-            from .drivefile import drive_check_record, write_drive_file
+            from ..lab.drivefile import drive_check_record, write_drive_file
 
             # checked against the stroke of the rig that played it (the iteration's own)
             check = drive_check_record(res.drive, res.meta["half_stroke_m"], settings.limits,
@@ -216,13 +216,13 @@ def _parse_seconds(text: str, option: str) -> float:
 
 def _best_iteration(res) -> int | None:
     """The iteration whose drive is the result (:func:`rpc.iteration._step.result_iteration`)."""
-    from .iteration._step import result_iteration
+    from ..iteration._step import result_iteration
 
     return result_iteration(res.records, res.method) if res.records else None
 
 
 def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> None:
-    from .external import iterate_external
+    from ..lab.external import iterate_external
 
     step = iterate_external(tg.responses, settings, directory=directory, state_path=output, frf=frf, restart=force,
                             progress=lambda m: click.echo(m, err=True))

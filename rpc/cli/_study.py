@@ -15,7 +15,7 @@ import sys
 
 import click
 
-from ._cli_common import fail as _fail
+from ._common import fail as _fail
 
 __all__ = ["study_cmd"]
 
@@ -50,15 +50,15 @@ def _report_aside(write_report, res, out_dir: str, command: str):
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
     """Run the grid of SPEC (TOML) on Dask; results in DIR/results.h5, report in DIR/report.md."""
-    from ._study_report import write_report
-    from .study import load_study, run_study
+    from ..campaigns._study_report import write_report
+    from ..campaigns.study import load_study, run_study
 
     if scheduler is not None and workers is not None:
         _fail("--workers sizes the local cluster; it cannot be used with --scheduler")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
-    from ._guard import check_writable_folder
-    from .io._lock import acquire_output_lock
+    from .._guard import check_writable_folder
+    from ..io._lock import acquire_output_lock
 
     say = lambda m: click.echo(f"rpc study: {m}", err=True)  # noqa: E731
     # toolkit errors (a malformed study file, an impossible value) are one line in the group

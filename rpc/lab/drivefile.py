@@ -34,7 +34,7 @@ _P = "RPCTK_DRIVE_CHECK_"
 def drive_check_record(drive: TimeHistory, half_stroke: float, limits: Mapping[str, float] | None = None,
                        **extra: Any) -> dict[str, Any]:
     """The metadata written with a drive: its check (peaks, limits, at rest) and ``extra``."""
-    from .iteration import check_drive
+    from ..iteration import check_drive
 
     chk = check_drive(drive.data, drive.fs, half_stroke, limits)
     rest = chk["at_rest"]
@@ -55,9 +55,9 @@ def _csv4(v) -> str:
 def write_drive_file(path, drive: TimeHistory, check: Mapping[str, Any], *, force: bool = False) -> Path:
     """Write ``drive`` to ``path`` (format by suffix) with ``check`` (:func:`drive_check_record`)
     in its metadata."""
-    from .io import write_timehistory_any
-    from .io.csv import write_csv
-    from .io.formats import format_of
+    from ..io import write_timehistory_any
+    from ..io.csv import write_csv
+    from ..io.formats import format_of
 
     fmt = format_of(path)
     if fmt == "rpc3":
@@ -83,9 +83,9 @@ def write_drive_file(path, drive: TimeHistory, check: Mapping[str, Any], *, forc
 def read_drive_check(path) -> dict[str, Any]:
     """The drive check stored by :func:`write_drive_file` (RPC III: the header keys as a dict of
     floats/bools/lists; {} when the file has none)."""
-    from .io import read_timehistory_any
-    from .io.csv import read_csv_comments
-    from .io.formats import format_of
+    from ..io import read_timehistory_any
+    from ..io.csv import read_csv_comments
+    from ..io.formats import format_of
 
     fmt = format_of(path)
     if fmt == "csv":
@@ -144,7 +144,7 @@ def safety_header(record: Mapping[str, Any], sidecar: str) -> dict[str, str]:
 
 def write_safety_sidecar(path, record: Mapping[str, Any], *, force: bool = False) -> Path:
     """Write :func:`safety_record` as JSON to ``path`` (atomically)."""
-    from .io._atomic import atomic_output
+    from ..io._atomic import atomic_output
 
     with atomic_output(path, force=force) as tmp:
         tmp.write_text(json.dumps(dict(record), indent=2))
