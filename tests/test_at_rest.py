@@ -78,7 +78,7 @@ def test_every_drive_played_starts_and_ends_at_rest(taper_s):
 # -- every drive played is at rest (external loop) -------------------------------------------------
 @pytest.mark.parametrize("taper_s", [1.0, 0.0])
 def test_external_drives_and_identification_drive_at_rest(tmp_path, taper_s):
-    from rpc.lab.external import iterate_external, write_identification_drive
+    from rpc.lab import iterate_external, write_identification_drive
     from rpc.io import read_timehistory_any, write_timehistory_any
 
     rig = LinearRig()

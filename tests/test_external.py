@@ -44,7 +44,7 @@ def small_drive(seconds=4.0, fs=1024.0) -> TimeHistory:
 # -- rpc play --------------------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", [".rsp", ".h5", ".csv"])
 def test_play_round_trip(tmp_path, suffix):
-    from rpc.lab.external import play_drive
+    from rpc.lab import play_drive
 
     drv = write_timehistory_any(tmp_path / "d.drv", small_drive(), data_type="float32")
     out = tmp_path / f"r{suffix}"

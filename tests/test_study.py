@@ -160,7 +160,7 @@ def test_two_worker_study_matches_points_one_by_one(spec, one_by_one, client, tm
     by = {r["label"].split(",")[0] + (" model" if "model" in r["label"] else ""): r for r in res.rows}
     assert by["NLC -1000"]["tracking_error_max_mm"] < by["NLC -400"]["tracking_error_max_mm"] \
         < by["PID Kp x1"]["tracking_error_max_mm"]
-    from rpc.campaigns._study_report import write_report
+    from rpc.campaigns.study._report import write_report
 
     rep = write_report(res, tmp_path)
     assert (tmp_path / "study.png").stat().st_size > 1000

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from plant.imperfections import default_imperfections
-from rpc.campaigns._study_findings import drives, findings, pairs
-from rpc.campaigns._study_levels import HIGH, apply_levels
+from rpc.campaigns.study._findings import drives, findings, pairs
+from rpc.campaigns.study._levels import HIGH, apply_levels
 from rpc.campaigns.study import StudyError, build_rig, load_study, parse_study, run_point
 
 BASE = {"study": {"max_iter": 3, "road_length": "100m", "ident_realisations": 2, "ident_period_s": 2.0}}
@@ -158,7 +158,7 @@ def test_workers_of_another_version_are_refused():
 def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
     """write_report on rows spanning severity x speed and specimen x tuning: the findings (with
     their numbers) open the report, and the map's figures are written."""
-    from rpc.campaigns._study_report import write_report
+    from rpc.campaigns.study._report import write_report
     from rpc.campaigns.study import StudyResult, StudySpec
 
     rows = []

@@ -222,7 +222,7 @@ def _best_iteration(res) -> int | None:
 
 
 def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> None:
-    from ..lab.external import iterate_external
+    from ..lab.iterate import iterate_external
 
     step = iterate_external(tg.responses, settings, directory=directory, state_path=output, frf=frf, restart=force,
                             progress=lambda m: click.echo(m, err=True))

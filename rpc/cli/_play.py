@@ -49,7 +49,7 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
     rig = rig_name
     from plant.parameters import file_hash
 
-    from ..lab.external import play_drive
+    from ..lab.iterate import play_drive
     from ..io import format_of, read_timehistory_any, write_timehistory_any
 
     fmt = format_of(output)                    # an unknown suffix: one line, before playing

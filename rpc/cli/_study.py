@@ -50,7 +50,7 @@ def _report_aside(write_report, res, out_dir: str, command: str):
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
     """Run the grid of SPEC (TOML) on Dask; results in DIR/results.h5, report in DIR/report.md."""
-    from ..campaigns._study_report import write_report
+    from ..campaigns.study._report import write_report
     from ..campaigns.study import load_study, run_study
 
     if scheduler is not None and workers is not None:

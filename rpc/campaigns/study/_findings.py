@@ -1,7 +1,7 @@
 """Findings of a study, computed from its rows (issue 16): each a statement, whether it holds and
 the numbers behind it.  No statement is fixed text: every number and every list in it comes from
 the rows given.  :func:`findings` is what ``rpc study --json`` prints under ``findings`` and what
-the report puts at its top (:mod:`rpc.campaigns._study_report`).
+the report puts at its top (:mod:`rpc.campaigns.study._report`).
 
 The drives to 2 % of a point that ran but did not reach 2 % within ``max_iter`` count as
 ``max_iter + 1`` (censored) in the rank correlations; points stopped at a limit or unstable are

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from ._study_findings import feasibility
-from .study import StudyResult
+from ._findings import feasibility
+from ._spec import StudyResult
 
 __all__ = ["write_report", "plot_iterations_vs_tracking", "plot_floor_vs_distortion", "plot_drives_heatmap",
            "plot_drives_vs_predictor", "plot_contraction", "plot_feasibility", "map_figures"]
@@ -114,7 +114,7 @@ def write_report(res: StudyResult, out_dir: str | Path, *, command: str = "rpc s
     out = Path(out_dir)
     rows = res.rows
     fig = figure(rows, out / "study.png", f"study {res.spec.name}: {len(rows)} point(s)")
-    from ._study_findings import findings as compute_findings
+    from ._findings import findings as compute_findings
 
     found = compute_findings(rows)
     maps = map_figures(rows, out, "study")
@@ -204,7 +204,7 @@ def plot_drives_heatmap(rows, x, y, ax=None, *, title: str = "", max_iter: int |
     import matplotlib.pyplot as plt
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
-    from ._study_findings import drives
+    from ._findings import drives
 
     if ax is None:
         _, ax = plt.subplots()
@@ -236,7 +236,7 @@ def plot_drives_vs_predictor(rows, key: str, ax=None, *, label: str = ""):
     small vertical jitter (integers overlap).  Returns the axes."""
     import matplotlib.pyplot as plt
 
-    from ._study_findings import drives
+    from ._findings import drives
 
     if ax is None:
         _, ax = plt.subplots()
@@ -259,7 +259,7 @@ def plot_contraction(rows, ax=None):
     played pairs, with the 1:1 line and the +-20 % band.  Returns the axes."""
     import matplotlib.pyplot as plt
 
-    from ._study_findings import AGREE_TOL
+    from ._findings import AGREE_TOL
 
     if ax is None:
         _, ax = plt.subplots()
@@ -317,7 +317,7 @@ def plot_feasibility(rows, x, y, ax=None, *, title: str = ""):
 def _ax_severity(r):
     from plant.units import IN_PER_MILE_PER_M_PER_KM
 
-    from ._study_findings import severity
+    from ._findings import severity
 
     rd = r["point"]["road"]
     return (1 if rd.get("profile") else 0, rd["iri_m_per_km"] * IN_PER_MILE_PER_M_PER_KM), severity(r)
@@ -328,14 +328,14 @@ def _ax_speed(r):
 
 
 def _ax_specimen(r):
-    from ._study_findings import specimen, specimen_label
+    from ._findings import specimen, specimen_label
 
     sp = specimen(r)
     return (sp[0], sp[1]), specimen_label(sp)
 
 
 def _ax_inner(r):
-    from ._study_findings import inner_variant
+    from ._findings import inner_variant
 
     c = r["point"]["controller"]
     k = (c.get("kdp_scale", 1.0), c.get("kp_scale", 1.0)) if c["type"] == "pid" else (abs(c["poles"][0]),)
@@ -343,7 +343,7 @@ def _ax_inner(r):
 
 
 def _ax_imperfection(r):
-    from ._study_findings import imperfection
+    from ._findings import imperfection
 
     lv = r["point"].get("imperfections") or {}
     return (len(lv), sorted(lv.items())), imperfection(r)
@@ -351,7 +351,7 @@ def _ax_imperfection(r):
 
 def _ax_case(r):
     """Specimen and road of a point, for the imperfection maps."""
-    from ._study_findings import severity, specimen
+    from ._findings import severity, specimen
 
     d, s = specimen(r)
     return (d, s, r["point"]["road"]["iri_m_per_km"]), f"{'linear' if d == 0 and s == 0 else 'shipped' if d == s == 1 else f'{d:g}/{s:g}'}, {severity(r)}"
@@ -368,7 +368,7 @@ def map_figures(rows, out: Path, stem: str) -> dict[str, Path]:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from ._study_findings import PREDICTORS, findings as compute, is_default_inner, specimen
+    from ._findings import PREDICTORS, findings as compute, is_default_inner, specimen
 
     made: dict[str, Path] = {}
     nominal = [r for r in rows if not (r["point"].get("imperfections") or {}) and not r["point"]["mismatch"]["nlc_model"]
@@ -385,7 +385,7 @@ def map_figures(rows, out: Path, stem: str) -> dict[str, Path]:
         for ax in axes.flat:
             ax.set_visible(False)
         sp_row = {sp: i for i, sp in enumerate(sorted({p[0] for p in panels}, key=lambda s: -s[0]))}
-        from ._study_findings import specimen_label
+        from ._findings import specimen_label
         for sp, c, rs in panels:
             ax = axes[sp_row[sp], ctrls.index(c)]
             ax.set_visible(True)

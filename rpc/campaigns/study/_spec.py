@@ -15,7 +15,7 @@ contraction, error floor, the returned drive's error).
 this machine's cores by default, or an existing scheduler) and streams each finished point into
 one results table (``DIR/results.h5``, rewritten atomically after every point), keyed by a hash
 of the point's parameters; a restarted study skips the points already in the table.
-:mod:`rpc.campaigns._study_report` draws the figures and writes ``report.md``.  See docs/study.md.
+:mod:`rpc.campaigns.study._report` draws the figures and writes ``report.md``.  See docs/study.md.
 """
 
 from __future__ import annotations
@@ -38,10 +38,10 @@ from plant.channels import CORNERS
 from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 from plant.units import IN_PER_MILE_PER_M_PER_KM
 
-from ..iteration import IterationError, IterationSettings
+from ...iteration import IterationError, IterationSettings
 
-from .._json import jsonable
-from ._study_findings import drive_limit_name, feasibility
+from ..._json import jsonable
+from ._findings import drive_limit_name, feasibility
 from plant.errors import ToolkitError, one_line
 
 __all__ = ["StudyError", "StudySpec", "StudyResult", "load_study", "parse_study", "run_point",
@@ -264,8 +264,8 @@ def _block_points(src: str, where: str, tables: Callable[[str], list[dict[str, A
         scaled_actuator, scaled_bus
     from plant.units import check_road_iri, parse_iri, parse_length
 
-    from .._guard import check_sim_seconds
-    from ._study_levels import IMPERFECTIONS, LEVELS
+    from ..._guard import check_sim_seconds
+    from ._levels import IMPERFECTIONS, LEVELS
 
     # controllers and their gain points
     ctrl_points: list[dict[str, Any]] = []
@@ -414,7 +414,7 @@ def _profile_road(src: str, rd: dict[str, Any], length: float) -> dict[str, Any]
     from plant.parameters import file_hash
     from plant.units import parse_length
 
-    from ..io.profile import read_profile
+    from ...io.profile import read_profile
 
     name = rd["profile"]
     if not isinstance(name, str) or not name.strip():
@@ -484,7 +484,7 @@ def build_rig(point: dict[str, Any]):
     from plant.parameters import default_actuator, default_bus, default_rig_settings, scaled_actuator, \
         scaled_bus
 
-    from ._study_levels import apply_levels
+    from ._levels import apply_levels
 
     rig = point["settings"].get("rig", "ideal")
     imp = default_imperfections() if rig == "realistic" else None
@@ -523,8 +523,8 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
     from plant.equilibrium import EquilibriumError
     from plant.on_road import RoadSimulationError
 
-    from .pipeline import PointError, run_point as run_pipeline
-    from ..targets import make_road_target
+    from ..pipeline import PointError, run_point as run_pipeline
+    from ...targets import make_road_target
 
     t0 = time.perf_counter()
     st = point["settings"]
@@ -605,7 +605,7 @@ def _read_profile_road(rd: dict[str, Any]):
     the SHA-256 the study recorded: a worker with another file refuses the point)."""
     from plant.parameters import file_hash
 
-    from ..io.profile import read_profile
+    from ...io.profile import read_profile
 
     path = _profile_path(rd["profile"])
     if file_hash(path) != rd["profile_sha256"]:
@@ -618,8 +618,8 @@ def _quality_columns(pt: Any, run: Any, settings: IterationSettings) -> dict[str
     """FRF quality of the identified FRF, the played FRF's contraction prediction, model error and
     drift (:mod:`rpc.campaigns.frf_quality`), the drive's distance from the road (worst corner, % of the
     road's band rms; whole record and 1 s in from the ends)."""
-    from .frf_quality import frf_quality, predict_from_frf
-    from ..iteration._settings import response_channels
+    from ..frf_quality import frf_quality, predict_from_frf
+    from ...iteration._settings import response_channels
 
     chans = response_channels(settings.channels)
     band = tuple(settings.band)
@@ -657,7 +657,7 @@ _COLUMNS = ("tracking_error_max_mm", "distortion_db_max", "iterations_to_5pct", 
 def read_results(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
     """Rows of a results table, by key (empty if the file does not exist).  A file that is not a
     study results table raises :class:`StudyError`."""
-    from ..io import read_run
+    from ...io import read_run
 
     p = Path(path)
     if not p.exists():
@@ -674,7 +674,7 @@ def read_results(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
 def write_results(path: str | os.PathLike, rows: dict[str, dict[str, Any]], spec: StudySpec) -> Path:
     """The whole table, written atomically (HDF5 schema v1 ``iteration_run`` content: the rows as
     JSON in the metadata, the main figures as numeric columns in grid order of the rows)."""
-    from ..io import write_run
+    from ...io import write_run
 
     ordered = list(rows.values())
     arrays = {c: np.array([np.nan if r.get(c) is None else float(r[c]) for r in ordered], float)
@@ -714,8 +714,8 @@ class StudyResult:
                         **self.meta})
 
     def findings(self) -> list[dict[str, Any]]:
-        """The findings the rows allow (:func:`rpc.campaigns._study_findings.findings`)."""
-        from ._study_findings import findings
+        """The findings the rows allow (:func:`rpc.campaigns.study._findings.findings`)."""
+        from ._findings import findings
 
         return findings(self.rows)
 
