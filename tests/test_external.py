@@ -44,7 +44,7 @@ def small_drive(seconds=4.0, fs=1024.0) -> TimeHistory:
 # -- rpc play --------------------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", [".rsp", ".h5", ".csv"])
 def test_play_round_trip(tmp_path, suffix):
-    from rpc.lab import play_drive
+    from rpc.lab import play_on_simulated_rig
 
     drv = write_timehistory_any(tmp_path / "d.drv", small_drive(), data_type="float32")
     out = tmp_path / f"r{suffix}"
@@ -53,7 +53,7 @@ def test_play_round_trip(tmp_path, suffix):
     info = json.loads(res.stdout)
     assert info["seed"] == 3 and info["rig"] == DEFAULT_RIG and info["limits_ok"]
     got = read_timehistory_any(out)
-    want, _ = play_drive(read_rpc3(drv), controller="pid", seed=3)     # the same seed: the same noise
+    want, _ = play_on_simulated_rig(read_rpc3(drv), controller="pid", seed=3)     # the same seed: the same noise
     # a lab's record: the responses and the plates' LVDTs (the improved law's physical model)
     assert got.names == TARGET_CHANNELS + PLATE_CHANNELS and got.units == want.units
     assert got.fs == 1024.0 and got.n_samples == 4096

@@ -307,7 +307,7 @@ def test_compare_report_fault_leaves_old_folder(files, tmp_path, monkeypatch):
     def full(res, out_dir, **k):
         (Path(out_dir) / "report.md").write_text("half")
         raise OSError(errno.ENOSPC, "No space left on device")
-    monkeypatch.setattr(rpc.campaigns._compare_report, "write_report", full)
+    monkeypatch.setattr(rpc.campaigns._compare_report, "write_compare_report", full)
     res = _run(["compare", "--target", files["target"], "--controllers", "nlc", "--methods", "classic",
                 "--max-iter", "1", "--jobs", "1", "-o", old, "--force"], tmp_path)
     _assert_one_line(res, 1, "no space left")

@@ -18,7 +18,7 @@ from plant.parameters import ParameterError, default_actuator, default_bus, scal
 from rpc.cli import main
 from rpc.io import validate
 from plant.signals import TimeHistory
-from rpc.campaigns.study import StudyError, parse_study, read_results, run_point, run_study, warm_kernels
+from rpc.campaigns.study import StudyError, parse_study, read_results, run_study_point, run_study, warm_kernels
 
 # tiny points: 100 m road (4 s at 55 mph), 2 multisine realisations of 2 s, 3 iterations
 TINY = {"study": {"rig": "ideal", "max_iter": 3, "road_length": "100m", "ident_realisations": 2,
@@ -38,7 +38,7 @@ def spec():
 @pytest.fixture(scope="module")
 def one_by_one(spec):
     """Every point run in this process, one after the other (the reference numbers)."""
-    return {p["key"]: run_point(p) for p in spec.points}
+    return {p["key"]: run_study_point(p) for p in spec.points}
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_realistic_study_points_run_the_realistic_rig():
         assert rig.rig_name == "realistic"
         if p["controller"]["type"] == "pid":
             assert rig.controller == rig_controller("pid", "realistic")
-        row = run_point(p)
+        row = run_study_point(p)
         assert row["status"] == "ok", row
     with pytest.raises(StudyError, match="rig"):
         parse_study({**raw, "study": {**raw["study"], "rig": "lab"}})
@@ -160,9 +160,9 @@ def test_two_worker_study_matches_points_one_by_one(spec, one_by_one, client, tm
     by = {r["label"].split(",")[0] + (" model" if "model" in r["label"] else ""): r for r in res.rows}
     assert by["NLC -1000"]["tracking_error_max_mm"] < by["NLC -400"]["tracking_error_max_mm"] \
         < by["PID Kp x1"]["tracking_error_max_mm"]
-    from rpc.campaigns.study._report import write_report
+    from rpc.campaigns.study._report import write_study_report
 
-    rep = write_report(res, tmp_path)
+    rep = write_study_report(res, tmp_path)
     assert (tmp_path / "study.png").stat().st_size > 1000
     assert rep.read_text().count("| NLC") == 4
 

@@ -9,7 +9,7 @@ import pytest
 from plant.imperfections import default_imperfections
 from rpc.campaigns.study._findings import drives, findings, pairs
 from rpc.campaigns.study._levels import HIGH, apply_levels
-from rpc.campaigns.study import StudyError, build_rig, load_study, parse_study, run_point
+from rpc.campaigns.study import StudyError, build_rig, load_study, parse_study, run_study_point
 
 BASE = {"study": {"max_iter": 3, "road_length": "100m", "ident_realisations": 2, "ident_period_s": 2.0}}
 
@@ -89,7 +89,7 @@ def test_profile_road_and_pole_scale_points():
 
     assert p["controller"]["poles"] == [0.5 * x for x in rig_controller("nlc", "realistic").poles]
     assert p["road"]["profile_sha256"] and 1.0 < p["road"]["iri_m_per_km"] < 10.0
-    row = run_point(p)
+    row = run_study_point(p)
     assert row["status"] == "ok", row["message"]
     for k in ("coherence_min", "condition_median", "coupling_median", "rho_weighted", "predicted_contraction",
               "model_error", "drive_vs_road_inner_pct", "first_error_pct"):
@@ -156,9 +156,9 @@ def test_workers_of_another_version_are_refused():
 
 
 def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
-    """write_report on rows spanning severity x speed and specimen x tuning: the findings (with
+    """write_study_report on rows spanning severity x speed and specimen x tuning: the findings (with
     their numbers) open the report, and the map's figures are written."""
-    from rpc.campaigns.study._report import write_report
+    from rpc.campaigns.study._report import write_study_report
     from rpc.campaigns.study import StudyResult, StudySpec
 
     rows = []
@@ -183,7 +183,7 @@ def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
                      points=[], source="synthetic")
     res = StudyResult(spec=spec, rows=rows, executed=[], skipped=[], lost=[], results_file=str(tmp_path / "r.h5"),
                       wall_time_s=0.0)
-    text = write_report(res, tmp_path).read_text()
+    text = write_study_report(res, tmp_path).read_text()
     head = text.split("![", 1)[0]
     assert "## Findings" in head and "saves 2.00 drives" in head     # linear: 4 - 2; shipped: 5 - 5
     assert "**holds**: Hypothesis" in head

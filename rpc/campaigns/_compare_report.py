@@ -11,7 +11,7 @@ from plant.channels import CORNERS
 
 from .compare import TOLERANCES, CompareResult
 
-__all__ = ["write_report"]
+__all__ = ["write_compare_report"]
 
 
 def _fmt(v, spec=".2f"):
@@ -217,7 +217,7 @@ def _window_note(rs) -> str:
             f"on the test part, {w} of the drive played (the target's span).")
 
 
-def write_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc compare") -> Path:
+def write_compare_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc compare") -> Path:
     """Draw the figures and write ``out_dir/report.md``; returns its path."""
     out = Path(out_dir)
     figs = _figures(res, out)

@@ -12,7 +12,7 @@ from plant.channels import CORNERS
 
 from .paper import PSD_FMAX_HZ, PSD_SEGMENT_S, RGA_THRESHOLD, PaperResult, improvement_pct, sprung_psd
 
-__all__ = ["write_report"]
+__all__ = ["write_paper_report"]
 
 _COLOURS = {"nlc": "tab:blue", "pid": "tab:red", "road": "k"}
 _LABELS = {"nlc": "NLC", "pid": "PID + Δp", "road": "road"}
@@ -313,7 +313,7 @@ def _sensitivity_text(res: PaperResult) -> str:
     return "  ".join(out)
 
 
-def write_report(res: PaperResult, out_dir: str | Path, *, command: str = "rpc paper") -> Path:
+def write_paper_report(res: PaperResult, out_dir: str | Path, *, command: str = "rpc paper") -> Path:
     """Draw the figures and write ``out_dir/report.md``; returns its path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

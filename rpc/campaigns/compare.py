@@ -305,7 +305,7 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
     return CompareResult(tasks=tasks, settings=settings, wall_time_s=time.perf_counter() - t0)
 
 
-def write_results(result: CompareResult, path: str | os.PathLike, report: str | None) -> Path:
+def write_compare_results(result: CompareResult, path: str | os.PathLike, report: str | None) -> Path:
     """``results.json`` (NaN/inf as null)."""
     p = Path(path)
     p.write_text(json.dumps(jsonable(result.to_json(report)), indent=2))

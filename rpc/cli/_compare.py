@@ -61,9 +61,9 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
 
     from plant.units import parse_tolerance
 
-    from ..campaigns._compare_report import write_report
+    from ..campaigns._compare_report import write_compare_report
     from .._guard import refuse_inside
-    from ..campaigns.compare import run_compare, write_results
+    from ..campaigns.compare import run_compare, write_compare_results
     from ..io._lock import StagedFolder, acquire_output_lock
 
     sp = _list(speeds) if speeds is not None else None
@@ -93,9 +93,9 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
         _relocate(res.tasks, str(stage.path), out_dir.rstrip(os.sep) or out_dir)
         command = "rpc compare" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
             if len(sys.argv) > 1 and sys.argv[1] == "compare" else "rpc compare"
-        write_report(res, stage.path, command=command)
+        write_compare_report(res, stage.path, command=command)
         rel_report = os.path.join(out_dir, "report.md")
-        write_results(res, os.path.join(stage.path, "results.json"), rel_report)
+        write_compare_results(res, os.path.join(stage.path, "results.json"), rel_report)
         stage.commit()
     rpath = Path(rel_report)
     jpath = Path(out_dir) / "results.json"

@@ -156,7 +156,7 @@ def _identify_external(directory, target, excitation, band, level, duration, rea
     from plant.units import parse_band
 
     from ._common import EXIT_WAITING
-    from ..lab.iterate import identify_external
+    from ..lab.identify import identify_external
     from ..identify import write_identification
 
     if not output.lower().endswith((".h5", ".hdf5")):

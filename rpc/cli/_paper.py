@@ -71,11 +71,11 @@ def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
     with StagedFolder(out_dir) as stage:
         res = run_paper(speeds=sp, length_m=length_m, rig=rig_name, parts=[p.strip() for p in parts.split(",") if p.strip()],
                         progress=say)
-        from ..campaigns._paper_report import write_report
+        from ..campaigns._paper_report import write_paper_report
 
         command = "rpc paper" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
             if len(sys.argv) > 1 and sys.argv[1] == "paper" else "rpc paper"
-        write_report(res, stage.path, command=command)
+        write_paper_report(res, stage.path, command=command)
         rpath = os.path.join(out_dir, "report.md")
         data = res.to_json(str(rpath))
         with open(os.path.join(stage.path, "results.json"), "w") as f:

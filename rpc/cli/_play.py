@@ -49,7 +49,7 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
     rig = rig_name
     from plant.parameters import file_hash
 
-    from ..lab.iterate import play_drive
+    from ..lab.play import play_on_simulated_rig
     from ..io import format_of, read_timehistory_any, write_timehistory_any
 
     fmt = format_of(output)                    # an unknown suffix: one line, before playing
@@ -79,7 +79,7 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
                    + " ".join(f"{c}={v:.4g}" for c, v in pre["predicted_peak"].items()), err=True)
     click.echo(f"rpc play: {drive} ({d.duration:.2f} s at {d.fs:g} Hz) on the {rig} rig with "
                f"{controller.lower()} ...", err=True)
-    out, info = play_drive(d, controller=controller.lower(), rig=rig, seed=seed, abort=levels)
+    out, info = play_on_simulated_rig(d, controller=controller.lower(), rig=rig, seed=seed, abort=levels)
     if pre is not None:
         from ..iteration._preplay import band_peaks
         names = [c for c in pre["predicted_peak"] if c in out.names]

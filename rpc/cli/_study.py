@@ -50,7 +50,7 @@ def _report_aside(write_report, res, out_dir: str, command: str):
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
     """Run the grid of SPEC (TOML) on Dask; results in DIR/results.h5, report in DIR/report.md."""
-    from ..campaigns.study._report import write_report
+    from ..campaigns.study._report import write_study_report
     from ..campaigns.study import load_study, run_study
 
     if scheduler is not None and workers is not None:
@@ -69,7 +69,7 @@ def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
     res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
     command = "rpc study" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 1 and sys.argv[1] == "study" else "rpc study"
-    rpath = _report_aside(write_report, res, out_dir, command)
+    rpath = _report_aside(write_study_report, res, out_dir, command)
     if as_json:
         click.echo(json.dumps(res.to_json(str(rpath)), indent=2))
     else:

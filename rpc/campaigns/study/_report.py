@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 
 from ._findings import feasibility
-from ._spec import StudyResult
+from ._run import StudyResult
 
-__all__ = ["write_report", "plot_iterations_vs_tracking", "plot_floor_vs_distortion", "plot_drives_heatmap",
+__all__ = ["write_study_report", "plot_iterations_vs_tracking", "plot_floor_vs_distortion", "plot_drives_heatmap",
            "plot_drives_vs_predictor", "plot_contraction", "plot_feasibility", "map_figures"]
 
 _COLOURS = {"nlc": "tab:blue", "pid": "tab:orange"}
@@ -109,7 +109,7 @@ def figure(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
     return path
 
 
-def write_report(res: StudyResult, out_dir: str | Path, *, command: str = "rpc study") -> Path:
+def write_study_report(res: StudyResult, out_dir: str | Path, *, command: str = "rpc study") -> Path:
     """``DIR/report.md`` and ``DIR/study.png``: the figure and the table of the grid."""
     out = Path(out_dir)
     rows = res.rows

@@ -1,0 +1,178 @@
+"""The rig identified through files: the identification drive written for the lab to play
+(``DIR/excitation.drv``, its design in the RPC III header), and the FRF estimated from the drive
+and the response the lab recorded (``rpc identify --external``, docs/lab.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from plant.channels import SPINDLE_CHANNELS
+from plant.parameters import default_actuator, file_hash
+from plant.signals import TimeHistory
+
+from .responses import (EXCITATION_DRIVE, EXCITATION_RESPONSE, ExternalError, Progress, _alternatives, _utc,
+                        find_response, read_response)
+
+__all__ = ["write_identification_drive", "excitation_design", "identify_external", "ExternalIdentification"]
+
+_LAYOUT_KEY = "RPCTK_EXCITATION_LAYOUT"
+
+
+def write_identification_drive(directory: str | Path, *, excitation: str = "multisine",
+                               band: tuple[float, float] = (0.5, 50.0), level: str | float = "auto",
+                               target: Any = None, duration: float | None = None, seed: int = 0,
+                               n_realisations: int = 4, n_periods: int = 2, n_transient: int = 1,
+                               half_stroke: float | None = None, force: bool = False) -> tuple[Path, dict[str, Any]]:
+    """Write ``DIR/excitation.drv``: the identification drive (multisine or random noise, faded
+    in and out so that it starts and ends at rest), scaled within the drive limits (peak
+    position, the identification's velocity limit, the iteration's command acceleration limit),
+    its design in the RPC III header (``RPCTK_*`` keys).  Returns the path and the design."""
+    from ..identify import (DEFAULT_FS, _make_excitation, check_drive_limits, plan_excitation)
+    from ..io import write_timehistory_any
+    from ..iteration import LIMITS, check_drive
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fs = DEFAULT_FS
+    hs = default_actuator().half_stroke if half_stroke is None else float(half_stroke)
+    plan = plan_excitation(band, level, target=target, fs=fs)
+    ex = _make_excitation(excitation, plan, band, fs, seed,
+                          duration=duration if excitation == "random" else None,
+                          period=duration if excitation == "multisine" else None,
+                          n_realisations=n_realisations, n_periods=n_periods, n_transient=n_transient)
+    scale = check_drive_limits(ex.signal, hs)["scale"]
+    acc = max(check_drive(ex.signal.data, fs, hs, LIMITS)["peak_acceleration_mps2"])
+    scale = min(scale, LIMITS["acceleration_mps2"] / max(acc, 1e-300))
+    drive = TimeHistory(ex.signal.data * scale, fs, ex.signal.names, ex.signal.units)
+    chk = check_drive(drive.data, fs, hs, LIMITS)
+    if not chk["ok"]:                 # cannot happen after scaling and the fade; belt and braces
+        raise ExternalError("identification drive over the limit or not at rest: " + "; ".join(chk["over"]))
+    header = {"RPCTK_EXCITATION": excitation, "RPCTK_BAND_HZ": f"{band[0]:g}-{band[1]:g}",
+              "RPCTK_SEED": str(seed), "RPCTK_SCALE": repr(float(scale)),
+              "RPCTK_LEVEL_RMS_M": ",".join(f"{v * scale:.6g}" for v in plan.rms),
+              "RPCTK_LEVEL_SOURCE": plan.source.encode("cp1252", "replace").decode("cp1252")[:96]}
+    if excitation == "multisine":
+        d = ex.design
+        k = np.asarray(d.lines)
+        if not np.array_equal(k, np.arange(k[0], k[-1] + 1)):
+            raise ExternalError("only contiguous multisine lines can be recorded in the drive file")
+        header[_LAYOUT_KEY] = (f"N={d.n_period} M={d.n_realisations} E={d.n_experiments} "
+                               f"P={d.n_periods} T={d.n_transient} tail={d.n_tail} "
+                               f"scheme={d.scheme} lines={k[0]}-{k[-1]} fade={d.fade:g}")
+    path = write_timehistory_any(directory / EXCITATION_DRIVE, drive, force=force, extra_header=header)
+    return Path(path), {"header": header, "limits": chk, "scale": float(scale), "plan": plan}
+
+
+def excitation_design(drive: TimeHistory, header: dict[str, str]):
+    """The :class:`identification.MultisineDesign` of an identification drive file, rebuilt from
+    its ``RPCTK_EXCITATION_LAYOUT`` header entry and its data (None for random excitation)."""
+    from identification import MultisineDesign
+
+    if header.get("RPCTK_EXCITATION", "").strip() == "random":
+        return None
+    text = header.get(_LAYOUT_KEY)
+    if not text:
+        raise ExternalError(f"the drive file has no {_LAYOUT_KEY} entry: not an identification drive "
+                            "written by 'rpc identify --external'")
+    try:
+        kv = dict(item.split("=", 1) for item in text.split())
+        N, M, E, P, T_, tail = (int(kv[x]) for x in ("N", "M", "E", "P", "T", "tail"))
+        lo, hi = (int(v) for v in kv["lines"].split("-"))
+        scheme, fade = kv["scheme"], float(kv["fade"])
+    except (KeyError, ValueError):
+        raise ExternalError(f"cannot read {_LAYOUT_KEY}={text!r}") from None
+    n_in = drive.n_channels
+    if scheme == "hadamard":
+        from scipy.linalg import hadamard
+        T = hadamard(n_in).astype(complex)
+    elif scheme == "dft":
+        i = np.arange(n_in)
+        T = np.exp(-2j * np.pi * np.outer(i, i) / n_in)
+    else:
+        T = np.ones((n_in, E), complex)
+    lines = np.arange(lo, hi + 1)
+    design = MultisineDesign(fs=drive.fs, n_period=N, lines=lines, n_inputs=n_in, n_realisations=M,
+                             n_experiments=E, n_periods=P, n_transient=T_, n_tail=tail, scheme=scheme,
+                             T=T, spectra=np.zeros((M, n_in, E, lines.size), complex),
+                             rms=np.sqrt(np.mean(drive.data ** 2, axis=1)), fade=fade,
+                             seed=header.get("RPCTK_SEED"))
+    if design.n_samples != drive.n_samples:
+        raise ExternalError(f"the drive has {drive.n_samples} samples, its recorded design "
+                            f"{design.n_samples}")
+    # the designed line spectra, as played (mean over the measured periods)
+    U = np.fft.rfft(design.split(drive.data), axis=-1)[..., lines] * (2.0 / N)   # (M, E, P, i, L)
+    return replace(design, spectra=np.transpose(U.mean(axis=2), (0, 2, 1, 3)))
+
+
+@dataclass(frozen=True)
+class ExternalIdentification:
+    """One call of :func:`identify_external`: waiting for ``record`` (``play`` to be played), or
+    done with the identification ``result``; ``files`` the files played and received."""
+
+    waiting: bool
+    message: str
+    play: Path
+    record: str
+    result: Any = None
+    files: list[dict[str, Any]] = field(default_factory=list)
+
+
+def identify_external(directory: str | Path, *, responses: Sequence[str] = SPINDLE_CHANNELS,
+                      band: tuple[float, float] | None = None, estimator: str = "H1",
+                      progress: Progress | None = None, **drive_options: Any) -> ExternalIdentification:
+    """First call: write ``DIR/excitation.drv`` (``drive_options`` go to
+    :func:`write_identification_drive`) and wait.  Later calls: wait while no
+    ``DIR/excitation_response.{rsp,h5,csv}`` exists, else read it and estimate the FRF from the
+    pair (:func:`rpc.identify.identify_from_records`).  ``band`` given and different from the one
+    the drive was made for is refused."""
+    from ..identify import ExcitationPlan, check_drive_limits, identify_from_records
+    from ..io import read_rpc3
+
+    say = progress or (lambda m: None)
+    directory = Path(directory)
+    drive_path = directory / EXCITATION_DRIVE
+    record = _alternatives(directory, EXCITATION_RESPONSE)
+    wait = (f"waiting: play {drive_path} on the rig and record {record}, then run this command again")
+    if not drive_path.exists():
+        opts = dict(drive_options)
+        if band is not None:
+            opts["band"] = band
+        path, info = write_identification_drive(directory, **opts)
+        say(f"wrote {path} ({info['header']['RPCTK_EXCITATION']}, scale {info['scale']:.3g})")
+        return ExternalIdentification(True, wait, path, record,
+                                      files=[{"role": "drive", "file": str(path), "sha256": file_hash(path)}])
+    resp_path = find_response(directory, EXCITATION_RESPONSE)
+    if resp_path is None:
+        return ExternalIdentification(True, wait, drive_path, record)
+    drive = read_rpc3(drive_path)
+    header = drive.meta.get("rpc3_header", {})
+    try:
+        rec_band = tuple(float(v) for v in header["RPCTK_BAND_HZ"].split("-"))
+    except (KeyError, ValueError):
+        raise ExternalError(f"{drive_path}: no RPCTK_BAND_HZ entry: not an identification drive "
+                            "written by 'rpc identify --external'") from None
+    if band is not None and tuple(map(float, band)) != rec_band:
+        raise ExternalError(f"{drive_path} was made for the band {rec_band[0]:g}-{rec_band[1]:g} Hz, "
+                            f"not {band[0]:g}-{band[1]:g} Hz")
+    design = excitation_design(drive, header)
+    resp = read_response(resp_path, channels=responses, fs=drive.fs, n_samples=drive.n_samples)
+    files = [{"role": "drive", "file": str(drive_path), "sha256": file_hash(drive_path)},
+             {"role": "response", "file": str(resp_path), "sha256": file_hash(resp_path),
+              "received_utc": _utc()}]
+    say(f"estimating the FRF from {drive_path.name} and {resp_path.name} ...")
+    rms = np.array([float(v) for v in header.get("RPCTK_LEVEL_RMS_M", "nan").split(",")])
+    plan = ExcitationPlan(rms, None, header.get("RPCTK_LEVEL_SOURCE", "as recorded in the drive file"))
+    limits = check_drive_limits(drive, default_actuator().half_stroke)
+    limits["scale"] = float(header.get("RPCTK_SCALE", "1"))
+    res = identify_from_records(
+        drive, resp, design, band=rec_band, estimator=estimator, controller="external",
+        controller_description=f"external rig (files in {directory})", plan=plan, limits=limits,
+        meta={"scale": limits["scale"], "seed": header.get("RPCTK_SEED"),
+              "excitation_design": {"type": "MultisineDesign" if design is not None else "random",
+                                    "layout": header.get(_LAYOUT_KEY)},
+              "external": {"directory": str(directory), "files": files}})
+    return ExternalIdentification(False, "identified", drive_path, record, result=res, files=files)
