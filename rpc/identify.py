@@ -262,7 +262,46 @@ def rest_check(rig, responses: Sequence[str], *, duration: float = 2.0, fs: floa
 # -- the result -------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RigIdentification:
-    """What :func:`identify_rig` found: the FRF and every check made on the way."""
+    """What :func:`identify_rig` found: the FRF and every check made on the way.
+
+    Made by :func:`identify_rig` (the simulated rig) and :func:`identify_from_records` (any
+    played drive and its recorded response, e.g. a lab's); frozen.
+
+    Attributes
+    ----------
+    frf : identification.FrequencyResponse
+        The MIMO FRF from the four drives to the response channels (the BLA with its noise and
+        distortion variances for a multisine; Welch H1/H2/Hv for random excitation).
+    controller, controller_description : str
+        The inner loop's name (``"nlc"``, ``"pid"``; ``"external"`` for a lab's rig) and its
+        description (gains).
+    band : (float, float)
+        The identification band (Hz).
+    excitation : str
+        ``"multisine"`` or ``"random"``.
+    plan : ExcitationPlan
+        The excitation's level and spectrum and where they came from.
+    limits : dict
+        The drive checked against the stroke and velocity limits (peaks, ``scale``).
+    rest : dict[str, dict[str, float]]
+        Mean and rms of each response with zero drive (:func:`rest_check`; empty from records).
+    max_current_a : dict[str, float]
+        The largest valve current per corner while the drive played (A).
+    scale_history : list of dict
+        Each scaling of the drive down (``scale``, ``reason``) before it played within limits.
+    run_time_s, simulated_s : float
+        Wall-clock seconds of the identification and seconds of drive played.
+    meta : dict
+        Scale, line spacing, rated current, seed, rate, estimator metadata, excitation design.
+
+    Examples
+    --------
+    >>> from rpc import identify_rig
+    >>> ident = identify_rig("nlc", band=(0.5, 50.0))        # doctest: +SKIP
+    >>> ident.frf.output_names                                # doctest: +SKIP
+    ('spindle_FL_acc', 'spindle_FR_acc', 'spindle_RR_acc', 'spindle_RL_acc')
+    >>> worst = min(ident.multiple_coherence_min().values())   # doctest: +SKIP
+    """
 
     frf: FrequencyResponse
     controller: str
@@ -371,12 +410,34 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
     duration : float, optional
         random: record length in s (default 60); multisine: one period in s (default 4).
     n_realisations, n_periods, n_transient : multisine layout (defaults 4 x (1 + 2) periods).
+    seed : int
+        Seed of the excitation's random phases (or noise).
     responses : rig channel names (default the four spindle accelerations)
+    estimator : "H1", "H2" or "Hv"
+        The Welch estimator of a random excitation.
+    fs : float
+        The rate (Hz) the drive is made at and the responses are recorded at.
+    progress : callable, optional
+        Called with one line per stage (excitation, rest check, each play).
+
+    Returns
+    -------
+    RigIdentification
+        The FRF, the excitation plan, the limits check, the rest check, the valve currents and
+        every scaling of the drive on the way.
 
     Raises
     ------
     IdentificationError
         Bad options, or the drive cannot be made to respect the limits.
+
+    Examples
+    --------
+    >>> from rpc import identify_rig, read_target
+    >>> target = read_target("road_response.h5")                 # doctest: +SKIP
+    >>> ident = identify_rig("pid", target=target, seed=1)        # doctest: +SKIP
+    >>> ident.excitation, ident.band                              # doctest: +SKIP
+    ('multisine', (0.5, 50.0))
     """
     from innerloop import Rig, RigLimitError, controller_from_name, play_drive
 

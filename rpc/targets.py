@@ -44,7 +44,10 @@ DEFAULT_SPEED_MPS = 55 * 0.44704
 class Target:
     """What the outer loop iterates towards, read once: responses, wheel inputs, description.
 
-    Parameters
+    Made by :func:`read_target` (a file) or :func:`make_road_target` (the bus driven over a
+    road); frozen.
+
+    Attributes
     ----------
     responses : TimeHistory, shape (n_channels, n_samples)
         The responses to reproduce on the rig (a road target: spindle and body accelerations).
@@ -55,6 +58,20 @@ class Target:
         The file's metadata (road, IRI, speed, vehicle file and hash for an ``rpc road`` target).
     path : Path or None
         The file it was read from (None for a target made in memory).
+    iri_m_per_km : dict[str, float]
+        The road's IRI per wheel track (``"left"``, ``"right"``), m/km, from ``meta``
+        (a ``KeyError`` for a target whose metadata has none).
+    speed_mps : float or None
+        The road speed (m/s) from ``meta``, None when the file does not say.
+    name : str
+        How reports name it: the file name, else ``"target"``.
+
+    Examples
+    --------
+    >>> from rpc import read_target
+    >>> target = read_target("road_response.h5")        # doctest: +SKIP
+    >>> target.responses.names[:2], target.wheel_inputs is not None   # doctest: +SKIP
+    (('spindle_FL_acc', 'spindle_FR_acc'), True)
     """
 
     responses: TimeHistory
@@ -87,9 +104,31 @@ def read_target(path: str | os.PathLike) -> Target:
 
     An HDF5 file's ``responses`` group (an ``rpc road`` target), or its only signal group, are
     the responses and ``wheel_inputs`` the road under the tyres; any other supported file (RPC
-    III, CSV, HDF5 with one time history) is responses only.  Raises
-    :class:`rpc.io.FileFormatError` (a :class:`~plant.errors.ToolkitError`) for a file that
-    cannot be read, with the file named.
+    III, CSV, HDF5 with one time history) is responses only.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The target file: HDF5 (``.h5``, ``.hdf5``), RPC III or CSV, chosen by its suffix.
+
+    Returns
+    -------
+    Target
+        The responses, the wheel inputs (None unless an HDF5 file holds a ``wheel_inputs``
+        group), the file's metadata (empty for a file other than such an HDF5 file) and ``path``.
+
+    Raises
+    ------
+    rpc.io.FileFormatError
+        A file that cannot be read, with the file named (a :class:`~plant.errors.ToolkitError`);
+        among them :class:`rpc.io.SchemaError` for wheel inputs that are not road heights in m.
+
+    Examples
+    --------
+    >>> from rpc import read_target
+    >>> target = read_target("road_response.h5")      # doctest: +SKIP
+    >>> target.name, target.wheel_inputs is None         # doctest: +SKIP
+    ('road_response.h5', False)
     """
     from .io import read_timehistory_any
     from .io.hdf5 import read_signal_file
@@ -151,13 +190,47 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
     Parameters
     ----------
     speed_mps : float
-        Vehicle speed (m/s).
-    profile, profile_file : optional
-        A measured or prepared road (a single-track profile is used for both wheel tracks).
+        Vehicle speed (m/s); default 55 mph.
+    profile, profile_file : RoadProfile, path, optional
+        A measured or prepared road (a single-track profile is used for both wheel tracks);
+        ``profile_file`` is read with :func:`rpc.io.read_profile` and wins over ``profile``.
         Without either, the default road: an ISO 8608 profile of ``length_m`` scaled to
         ``iri_m_per_km`` (default 170 in/mile, the paper's "mediocre" road), seeded.
+    iri_m_per_km : float, optional
+        The default road's IRI (m/km); refused unless positive and plausible for a road
+        (:func:`plant.units.check_road_iri`).
+    length_m : float
+        The default road's length (m); not used with a given profile.
+    seed : int, optional
+        The default road's seed (default the paper road's).
     fs : float
         Sample rate of the target file (Hz), e.g. 512 or 1024.
+    bus : BusParameters, optional
+        The vehicle (default :func:`plant.parameters.default_bus`).
+    segment_s : float
+        Simulated seconds per segment of the road simulation.
+
+    Returns
+    -------
+    Target
+        The target channels (:data:`TARGET_CHANNELS`) and the wheel inputs at ``fs``, both cut
+        to the shorter of the two, with the road, IRI per track, speed, vehicle file and hash,
+        simulation rate and tyre lift-off times in ``meta``; ``path`` None.
+
+    Raises
+    ------
+    plant.units.QuantityError, plant.errors.InputError
+        An IRI no road has (the requested one or a profile's), or a road longer than the memory allows
+        (:func:`rpc._guard.check_road_target_seconds`).
+    plant.on_road.RoadSimulationError
+        The bus leaves its envelope on the road.
+
+    Examples
+    --------
+    >>> from rpc import make_road_target
+    >>> target = make_road_target(speed_mps=20.0, length_m=200.0, seed=1)   # doctest: +SKIP
+    >>> target.meta["kind"], target.responses.fs                            # doctest: +SKIP
+    ('road response target', 1024.0)
     """
     from plant.units import check_road_iri
 

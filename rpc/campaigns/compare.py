@@ -227,6 +227,52 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
     Without it each speed's default-road target is used (:func:`speed_target`, cached in the
     toolkit's cache folder).  ``jobs`` worker processes (1: in this process).  ``rig``: the
     simulated rig (``"realistic"`` or ``"ideal"``), one per task for its identification and runs.
+
+    Parameters
+    ----------
+    controllers : sequence of "nlc", "pid"
+        The inner loops compared.
+    methods : sequence of "classic", "improved"
+        The laws each controller is iterated with, on one FRF per (controller, speed).
+    speeds : sequence of str
+        Speed labels (``"55mph"``, ``"80kmh"``, ...), one default-road target each; with
+        ``target``, at most one label, naming the file's speed.
+    target : str, optional
+        A target file to use instead of the default road.
+    out_dir : path
+        The folder of the FRF and run files of every task (created).
+    max_iter, floor_tol, gain, band : the iteration's drives at most, tolerance (%), gain and
+        band (Hz), checked as :class:`rpc.iteration.IterationSettings` checks them.
+    jobs : int
+        Worker processes (at most one per task; 1: in this process).
+    rig : "realistic" or "ideal"
+    progress : callable, optional
+        Called in this process with one line per stage.
+    verbose : bool
+        Each task prints its identification and iteration lines to stderr (``rpc compare: [nlc 55mph] ...``).
+
+    Returns
+    -------
+    CompareResult
+        One task per (controller, speed) with its identification figures and one run per
+        method (``results``: one JSON-ready object per (controller, speed, method)), the
+        settings and the wall-clock time; :meth:`CompareResult.goals` measures the issue's goals.
+
+    Raises
+    ------
+    CompareError
+        An unknown controller or rig, a bad method, gain, tolerance, band or speed, a repeated or
+        missing controller, method or speed, a target file that does not exist.  A target that
+        cannot be read or iterated raises the reader's or the iteration's error
+        (:func:`check_target`, in this process before any worker starts).
+
+    Examples
+    --------
+    >>> from rpc import run_compare
+    >>> res = run_compare(controllers=("nlc", "pid"), methods=("classic", "improved"),
+    ...                   speeds=("55mph",), out_dir="compare_out", jobs=2)      # doctest: +SKIP
+    >>> [(r["controller"], r["method"], r["iterations_to_2pct"]) for r in res.results]  # doctest: +SKIP
+    [('nlc', 'classic', ...), ('nlc', 'improved', ...), ('pid', 'classic', ...), ('pid', 'improved', ...)]
     """
     from plant.units import parse_speed
 

@@ -144,7 +144,31 @@ def returned_entry(result: "IterationResult") -> Mapping[str, Any] | None:
 
 
 def outer_loop_figures(result: "IterationResult") -> dict[str, Any]:
-    """Every figure of merit of one iteration run (see the module doc), JSON-ready."""
+    """Every figure of merit of one iteration run (see the module doc), JSON-ready.
+
+    Parameters
+    ----------
+    result : rpc.iteration.IterationResult
+        A finished (or stopped) run of :func:`rpc.iteration.iterate`.
+
+    Returns
+    -------
+    dict
+        :func:`run_metrics` of its history (iterations played, worst and per-channel errors,
+        ``iterations_to_5pct`` / ``iterations_to_2pct``, contraction, floor, stalled; the
+        improved law's predictions), and of the drive the run *returned* (the last accepted one):
+        ``final_error_pct`` and per channel, ``final_trac_worst`` and per channel; the run's
+        ``taper_s`` and ``error_window_s``; ``max_current_ma``, the largest valve current played.
+        None where the run has no such number.
+
+    Examples
+    --------
+    >>> from rpc import iterate, outer_loop_figures
+    >>> result = iterate(target.responses, controller="nlc", frf=ident.frf)   # doctest: +SKIP
+    >>> fig = outer_loop_figures(result)                                      # doctest: +SKIP
+    >>> fig["iterations_to_2pct"], fig["final_error_pct"]                     # doctest: +SKIP
+    (5, 1.7...)
+    """
     out = run_metrics(result.history)
     final = returned_entry(result)
     out["final_error_pct"] = None if final is None else float(final["max_error_pct"])
@@ -177,7 +201,32 @@ class PointRun:
 
 @dataclass(frozen=True)
 class PointResult:
-    """A point: its identification and one :class:`PointRun` per law."""
+    """A point: its identification and one :class:`PointRun` per law (what :func:`run_point`
+    returns; frozen).
+
+    Attributes
+    ----------
+    identification : rpc.identify.RigIdentification
+        The rig identified once on the target (its ``frf`` is the one every law iterated with).
+    frf_file : Path or None
+        Where the FRF was written (``run_point(frf_file=...)``), None if not written.
+    identify_time_s : float
+        Wall-clock seconds of the identification.
+    runs : list of PointRun
+        One per law, in the order of ``methods``: the :class:`rpc.iteration.IterationResult`,
+        its figures of merit (:func:`outer_loop_figures`), the drive against the road, the run
+        file and the run's wall-clock seconds.
+    band : (float, float)
+        The band (Hz) of the identification and the iteration.
+    road : numpy.ndarray (4, n) or None
+        The target's wheel inputs, when it has them at the iteration's rate.
+
+    Examples
+    --------
+    >>> point = run_point(target, "nlc", IterationSettings(), methods=("classic", "improved"))  # doctest: +SKIP
+    >>> {r.method: r.figures["iterations_to_2pct"] for r in point.runs}                         # doctest: +SKIP
+    {'classic': 6, 'improved': 3}
+    """
 
     identification: "RigIdentification"
     frf_file: Path | None
@@ -215,10 +264,26 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
     keep_pairs : keep every drive played and its responses (:class:`rpc.campaigns.frf_quality.PlayedPairs`,
         ``PointRun.pairs``) for an FRF estimated along the iteration; needs a ``Rig`` or a name.
 
+    Returns
+    -------
+    PointResult
+        The identification and one :class:`PointRun` per law (its run, figures of merit,
+        drive against the road, run file).
+
     Raises
     ------
     PointError
         The identification or an iteration raised a toolkit error (the stage is named).
+
+    Examples
+    --------
+    >>> from rpc import read_target, run_point
+    >>> from rpc.iteration import IterationSettings
+    >>> target = read_target("road_response.h5")                                  # doctest: +SKIP
+    >>> point = run_point(target, "nlc", IterationSettings(max_iter=8),
+    ...                   methods=("classic", "improved"))                        # doctest: +SKIP
+    >>> [run.figures["final_error_pct"] for run in point.runs]                     # doctest: +SKIP
+    [1.9..., 0.8...]
     """
     from dataclasses import replace
 
