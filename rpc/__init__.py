@@ -12,7 +12,10 @@ the curated face of the workflows::
     result = iterate(target.responses, controller="nlc", frf=ident.frf)
 
 Names load on first use, so ``import rpc.io`` (file formats only) stays light.
-Subpackages: :mod:`rpc.io` (file formats), :mod:`rpc.cli` (the ``rpc`` command).
+Rooms, bottom up (docs/architecture.md): :mod:`rpc.io` (file formats), :mod:`rpc.targets`,
+:mod:`rpc.identify`, :mod:`rpc.iteration` (the drive iteration), :mod:`rpc.lab` (drive files, a
+lab's rig through files), :mod:`rpc.campaigns` (the point pipeline, compare, paper, study),
+:mod:`rpc.cli` (the ``rpc`` command).
 """
 
 from __future__ import annotations
