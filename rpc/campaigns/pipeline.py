@@ -33,9 +33,9 @@ from plant.errors import ToolkitError, one_line
 if TYPE_CHECKING:
     from innerloop import Rig
 
-    from .identify import RigIdentification
-    from .iteration import IterationResult, IterationSettings
-    from .targets import Target
+    from ..identify import RigIdentification
+    from ..iteration import IterationResult, IterationSettings
+    from ..targets import Target
 
 __all__ = ["PointError", "PointRun", "PointResult", "run_point", "outer_loop_figures",
            "returned_entry", "run_metrics", "iterations_to", "band_limit", "drive_vs_road",
@@ -137,14 +137,38 @@ def drive_vs_road(drive: np.ndarray, road: np.ndarray, fs: float,
 def returned_entry(result: "IterationResult") -> Mapping[str, Any] | None:
     """The history entry of the drive a run returned (None if none;
     :func:`rpc.iteration._step.result_iteration`)."""
-    from .iteration._step import result_iteration
+    from ..iteration._step import result_iteration
 
     it = result_iteration(result.records, result.method) if result.records else None
     return None if it is None else result.history[it - 1]
 
 
 def outer_loop_figures(result: "IterationResult") -> dict[str, Any]:
-    """Every figure of merit of one iteration run (see the module doc), JSON-ready."""
+    """Every figure of merit of one iteration run (see the module doc), JSON-ready.
+
+    Parameters
+    ----------
+    result : rpc.iteration.IterationResult
+        A finished (or stopped) run of :func:`rpc.iteration.iterate`.
+
+    Returns
+    -------
+    dict
+        :func:`run_metrics` of its history (iterations played, worst and per-channel errors,
+        ``iterations_to_5pct`` / ``iterations_to_2pct``, contraction, floor, stalled; the
+        improved law's predictions), and of the drive the run *returned* (the last accepted one):
+        ``final_error_pct`` and per channel, ``final_trac_worst`` and per channel; the run's
+        ``taper_s`` and ``error_window_s``; ``max_current_ma``, the largest valve current played.
+        None where the run has no such number.
+
+    Examples
+    --------
+    >>> from rpc import iterate, outer_loop_figures
+    >>> result = iterate(target.responses, controller="nlc", frf=ident.frf)   # doctest: +SKIP
+    >>> fig = outer_loop_figures(result)                                      # doctest: +SKIP
+    >>> fig["iterations_to_2pct"], fig["final_error_pct"]                     # doctest: +SKIP
+    (5, 1.7...)
+    """
     out = run_metrics(result.history)
     final = returned_entry(result)
     out["final_error_pct"] = None if final is None else float(final["max_error_pct"])
@@ -172,12 +196,37 @@ class PointRun:
     drive_vs_road_inner: dict[str, Any] | None
     run_file: Path | None
     run_time_s: float
-    pairs: Any = None          # rpc.frf_quality.PlayedPairs when run_point(keep_pairs=True)
+    pairs: Any = None          # rpc.campaigns.frf_quality.PlayedPairs when run_point(keep_pairs=True)
 
 
 @dataclass(frozen=True)
 class PointResult:
-    """A point: its identification and one :class:`PointRun` per law."""
+    """A point: its identification and one :class:`PointRun` per law (what :func:`run_point`
+    returns; frozen).
+
+    Attributes
+    ----------
+    identification : rpc.identify.RigIdentification
+        The rig identified once on the target (its ``frf`` is the one every law iterated with).
+    frf_file : Path or None
+        Where the FRF was written (``run_point(frf_file=...)``), None if not written.
+    identify_time_s : float
+        Wall-clock seconds of the identification.
+    runs : list of PointRun
+        One per law, in the order of ``methods``: the :class:`rpc.iteration.IterationResult`,
+        its figures of merit (:func:`outer_loop_figures`), the drive against the road, the run
+        file and the run's wall-clock seconds.
+    band : (float, float)
+        The band (Hz) of the identification and the iteration.
+    road : numpy.ndarray (4, n) or None
+        The target's wheel inputs, when it has them at the iteration's rate.
+
+    Examples
+    --------
+    >>> point = run_point(target, "nlc", IterationSettings(), methods=("classic", "improved"))  # doctest: +SKIP
+    >>> {r.method: r.figures["iterations_to_2pct"] for r in point.runs}                         # doctest: +SKIP
+    {'classic': 6, 'improved': 3}
+    """
 
     identification: "RigIdentification"
     frf_file: Path | None
@@ -212,18 +261,34 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
     frf_file : where to write the FRF (HDF5, no plots), or None.
     run_file : method -> run file path (the iteration's state, written after each iteration), or
         None for no files.
-    keep_pairs : keep every drive played and its responses (:class:`rpc.frf_quality.PlayedPairs`,
+    keep_pairs : keep every drive played and its responses (:class:`rpc.campaigns.frf_quality.PlayedPairs`,
         ``PointRun.pairs``) for an FRF estimated along the iteration; needs a ``Rig`` or a name.
+
+    Returns
+    -------
+    PointResult
+        The identification and one :class:`PointRun` per law (its run, figures of merit,
+        drive against the road, run file).
 
     Raises
     ------
     PointError
         The identification or an iteration raised a toolkit error (the stage is named).
+
+    Examples
+    --------
+    >>> from rpc import read_target, run_point
+    >>> from rpc.iteration import IterationSettings
+    >>> target = read_target("road_response.h5")                                  # doctest: +SKIP
+    >>> point = run_point(target, "nlc", IterationSettings(max_iter=8),
+    ...                   methods=("classic", "improved"))                        # doctest: +SKIP
+    >>> [run.figures["final_error_pct"] for run in point.runs]                     # doctest: +SKIP
+    [1.9..., 0.8...]
     """
     from dataclasses import replace
 
-    from .identify import identify_rig, write_identification
-    from .iteration import FS, iterate
+    from ..identify import identify_rig, write_identification
+    from ..iteration import FS, iterate
 
     say = progress or (lambda m: None)
     band = settings.band
@@ -273,11 +338,11 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
 
 def _recording_simulator(rig: Any, settings: "IterationSettings"):
     """The rig's ``simulate`` (:func:`rpc.iteration.rig_simulator`) that also keeps each drive
-    played and its responses (the iteration's channels) in a :class:`~rpc.frf_quality.PlayedPairs`;
+    played and its responses (the iteration's channels) in a :class:`~rpc.campaigns.frf_quality.PlayedPairs`;
     returns it, the pairs and the Rig it plays."""
     from .frf_quality import PlayedPairs
-    from .iteration import rig_simulator
-    from .iteration._settings import response_channels
+    from ..iteration import rig_simulator
+    from ..iteration._settings import response_channels
 
     chans = response_channels(settings.channels)
     # the plates too when the improved law may use its physical model (iterate decides)
