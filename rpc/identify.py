@@ -393,14 +393,18 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
                  level: str | float = "auto", duration: float | None = None, seed: int = 0,
                  responses: Sequence[str] = SPINDLE_CHANNELS, estimator: str = "H1",
                  n_realisations: int = 4, n_periods: int = 2, n_transient: int = 1,
-                 fs: float = DEFAULT_FS, progress: Progress | None = None) -> RigIdentification:
+                 fs: float = DEFAULT_FS, progress: Progress | None = None,
+                 rig: str | None = None) -> RigIdentification:
     """Identify the rig's FRF from the four drives to ``responses`` with the given inner loop.
 
     Parameters
     ----------
     controller : "nlc", "pid" or an :class:`innerloop.Rig`
-        A name: the shipped rig with that inner loop and the paper's road-test gains.  A ``Rig``:
-        that rig as built (its controller and gains, bus, actuator and NLC model).
+        A name: rig ``rig`` with that inner loop as the rig tunes it (:func:`innerloop.make_rig`).
+        A ``Rig``: that rig as built (its controller and gains, bus, actuator and NLC model).
+    rig : "realistic" or "ideal", optional
+        The rig a controller name builds: default ``plant.imperfections.DEFAULT_RIG``, the
+        realistic rig, as every command; not with a ``Rig``.
     target : path, Target or TimeHistory, optional
         Road-response target (or its wheel inputs); its ``wheel_inputs`` shape the excitation
         (:func:`plan_excitation`).
@@ -439,7 +443,7 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
     >>> ident.excitation, ident.band                              # doctest: +SKIP
     ('multisine', (0.5, 50.0))
     """
-    from innerloop import Rig, RigLimitError, controller_from_name, play_drive
+    from innerloop import Rig, RigLimitError, play_drive
 
     say = progress or (lambda m: None)
     t_start = time.perf_counter()
@@ -457,15 +461,20 @@ def identify_rig(controller: "str | Rig" = "nlc", *, target: "str | Path | TimeH
         raise IdentificationError(f"unknown estimator {estimator!r}; choose H1, H2 or Hv")
     _check_record_size(excitation, duration, n_realisations, n_periods, n_transient)
     if isinstance(controller, Rig):
+        if rig is not None:
+            raise IdentificationError("give a controller name with rig=, or a Rig without it")
         rig = controller
         ctrl = rig.controller
         controller = ctrl.name
     else:
-        try:
-            ctrl = controller_from_name(controller)
+        from innerloop import make_rig
+        from plant.imperfections import DEFAULT_RIG
+
+        try:              # the inner loop as the rig tunes it, as every command builds it
+            rig = make_rig(str(controller).strip().lower(), DEFAULT_RIG if rig is None else rig)
         except ValueError as exc:
             raise IdentificationError(str(exc)) from None
-        rig = Rig(ctrl)
+        ctrl = rig.controller
     act = rig.actuator
 
     vmax = rig.deliverable_velocity()
@@ -669,15 +678,16 @@ def linearity_table(*, controllers: Sequence[str] = ("nlc", "pid"), band=DEFAULT
                     level: str | float = "auto", target=None, duration: float | None = None,
                     n_realisations: int = 4, seed: int = 0,
                     responses: Sequence[str] = SPINDLE_CHANNELS,
-                    progress: Progress | None = None) -> list[dict[str, Any]]:
-    """Identify the rig with each controller (multisines, same excitation) and tabulate, per
-    response channel, the nonlinear distortion and the noise of one realisation relative to the
-    BLA (dB, power average over the band) and the lowest multiple coherence."""
+                    progress: Progress | None = None, rig: str | None = None) -> list[dict[str, Any]]:
+    """Identify rig ``rig`` (default the realistic one, :func:`identify_rig`) with each controller
+    (multisines, same excitation) and tabulate, per response channel, the nonlinear distortion and
+    the noise of one realisation relative to the BLA (dB, power average over the band) and the
+    lowest multiple coherence."""
     rows = []
     for c in controllers:
         r = identify_rig(c, target=target, excitation="multisine", band=band, level=level,
                          duration=duration, seed=seed, responses=responses,
-                         n_realisations=n_realisations, progress=progress)
+                         n_realisations=n_realisations, progress=progress, rig=rig)
         dist, noise, mc = r.distortion_db(), r.noise_db(), r.multiple_coherence_min()
         for ch in r.frf.output_names:
             rows.append({"controller": c, "channel": ch, "distortion_db": dist[ch],

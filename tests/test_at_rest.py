@@ -136,7 +136,7 @@ def test_iterate_cli_drive_option(tmp_path):
     road = tmp_path / "road.h5"
     write_road_target(road, make_road_target(length_m=200.0))
     frf = tmp_path / "frf.h5"
-    write_identification(identify_rig("nlc", target=str(road), n_realisations=2), frf, plots=False)
+    write_identification(identify_rig("nlc", rig="ideal", target=str(road), n_realisations=2), frf, plots=False)
     res = CliRunner().invoke(main, ["iterate", "--target", str(road), "--frf", str(frf), "--drive",
                                     str(tmp_path / "d.drv"), "-o", str(tmp_path / "run.h5"), "--tol", "5%",
                                     "--rig", "ideal"])       # the rig the FRF was identified on

@@ -160,7 +160,7 @@ def waiting_run(tmp_path_factory, road):
 
     base = tmp_path_factory.mktemp("waiting")
     frf = base / "frf.h5"
-    write_identification(identify_rig("pid", target=str(road)), frf, plots=False)
+    write_identification(identify_rig("pid", rig="ideal", target=str(road)), frf, plots=False)
     lab, run = base / "lab", base / "run.h5"
     assert rpc("iterate", "--target", road, "--frf", frf, "--external", lab, "-o", run).exit_code == 5
     assert rpc("play", "--rig", "ideal", lab / "drive_001.drv", "-o", lab / "response_001.rsp", "--controller", "pid").exit_code == 0

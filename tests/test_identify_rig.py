@@ -31,7 +31,7 @@ def ident(request):
     """A BLA of the rig (6 realisations, 2 s periods) and the linearised model at its lines."""
     from innerloop import Rig, controller_from_name
 
-    res = identify_rig(request.param, excitation="multisine", duration=2.0, n_realisations=6,
+    res = identify_rig(request.param, rig="ideal", excitation="multisine", duration=2.0, n_realisations=6,
                        n_periods=2, n_transient=2, level=1e-3, seed=3)
     lin = linearise_rig(Rig(controller_from_name(request.param))).frf(res.frf.freq, SPINDLE_CHANNELS)
     return res, lin
@@ -95,7 +95,7 @@ def test_h1_random_agrees_with_linearised_rig():
     the nonlinear part that the coherence counts as noise)."""
     from innerloop import NLC, Rig
 
-    res = identify_rig("nlc", excitation="random", duration=30.0, level=1e-3, seed=1)
+    res = identify_rig("nlc", rig="ideal", excitation="random", duration=30.0, level=1e-3, seed=1)
     f = res.frf
     assert f.estimator == "H1" and f.distortion_var is None
     assert res.distortion_db() == {ch: None for ch in SPINDLE_CHANNELS}
@@ -107,7 +107,7 @@ def test_h1_random_agrees_with_linearised_rig():
 
 
 def test_linearity_table_runs():
-    rows = linearity_table(duration=2.0, n_realisations=2, level=5e-4)
+    rows = linearity_table(duration=2.0, n_realisations=2, level=5e-4, rig="ideal")
     assert {r["controller"] for r in rows} == {"nlc", "pid"} and len(rows) == 8
     text = format_linearity_table(rows)
     assert "NLC NL dB" in text and "PID NL dB" in text and "spindle_RL_acc" in text
@@ -116,7 +116,7 @@ def test_linearity_table_runs():
 
 def test_limits_scale_the_drive_down():
     # 20 mm rms pink: the velocity limit (0.5 m/s) forces a scale well below 1
-    res = identify_rig("nlc", excitation="multisine", duration=2.0, n_realisations=2, level=0.02)
+    res = identify_rig("nlc", rig="ideal", excitation="multisine", duration=2.0, n_realisations=2, level=0.02)
     assert res.meta["scale"] < 0.5
     assert res.scale_history and "limit" in res.scale_history[0]["reason"]
     lim = res.limits
@@ -173,7 +173,7 @@ def test_parse_band():
 
 @pytest.mark.slow
 def test_write_file_plots_and_control(tmp_path):
-    res = identify_rig("pid", excitation="multisine", duration=2.0, n_realisations=2, level=5e-4,
+    res = identify_rig("pid", rig="ideal", excitation="multisine", duration=2.0, n_realisations=2, level=5e-4,
                        responses=SPINDLE_CHANNELS + ("body_FL_acc",))
     out = tmp_path / "frf_pid.h5"
     path, plots = write_identification(res, out)
@@ -218,7 +218,7 @@ def test_cli(tmp_path):
 def test_random_excitation_coherent_across_the_band():
     """Random noise excites an octave beyond the band's low edge and the Welch segments give four
     lines per low edge, so the band edge is not starved (it read 0.2-0.5 before)."""
-    res = identify_rig("nlc", excitation="random", duration=60.0, seed=0)
+    res = identify_rig("nlc", rig="ideal", excitation="random", duration=60.0, seed=0)
     assert min(res.frf.multiple_coherence_min(res.band)) > 0.85
     assert res.meta["df_hz"] <= res.band[0] / 4
 

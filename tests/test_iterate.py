@@ -258,7 +258,7 @@ def test_nlc_converged_drive_matches_target(short_road_target):
     from plant.signals import resample_history
 
     tg = short_road_target.responses
-    frf = identify_rig("nlc", band=(0.5, 50.0), seed=0, n_realisations=2).frf
+    frf = identify_rig("nlc", rig="ideal", band=(0.5, 50.0), seed=0, n_realisations=2).frf
     res = iterate(tg, frf=frf, controller="nlc", rig="ideal", method="improved", tol_pct=5.0, max_iter=6)
     assert res.converged and res.limits_ok, res.message
     # play the final drive again, independently: the responses match the target in band

@@ -93,9 +93,7 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
     summaries = []
     for ctrl_name, out in zip(controllers, outputs):
         # toolkit errors (a malformed target, limits that cannot be met) are one line in the group
-        from innerloop import make_rig
-        sim = ctrl_name if rig_name == "ideal" else make_rig(ctrl_name, rig_name)
-        result = identify_rig(sim, target=target, excitation=excitation, band=band_hz,
+        result = identify_rig(ctrl_name, rig=rig_name, target=target, excitation=excitation, band=band_hz,
                               level=lv, duration=duration, seed=seed, responses=resp,
                               estimator=estimator, n_realisations=realisations, n_periods=periods,
                               progress=lambda m: click.echo(m, err=True))

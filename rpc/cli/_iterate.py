@@ -140,8 +140,6 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     step = f"gain {gain:g}" if method == "classic" else "full model steps"
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, {step}, tol {tol_pct:g} %, "
                f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, taper {taper_s:g} s, target {tpath}", err=True)
-    from innerloop import make_rig
-    sim = controller.lower() if rig_name == "ideal" else make_rig(controller.lower(), rig_name)
     frf_rig = getattr(frf, "meta", {}).get("rig") if frf is not None else None
     if frf_rig is not None and frf_rig != rig_name:
         click.echo(f"rpc iterate: warning: the FRF was identified on the {frf_rig} rig, the drives play on "
@@ -150,7 +148,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     # the chosen channels only from here on: a long target's other responses are not kept
     shape = replace(tg, responses=yt) if tg.wheel_inputs is not None else None
     del tg
-    res = iterate(yt, settings, controller=sim, frf=frf, state_path=output,
+    res = iterate(yt, settings, controller=controller.lower(), rig=rig_name, frf=frf, state_path=output,
                   resume=resume, identify_target=shape, progress=lambda m: click.echo(m, err=True))
     summary = res.summary()
     summary["output"] = output if os.path.exists(output) else None
