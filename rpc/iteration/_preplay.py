@@ -1,15 +1,17 @@
 """Checks before and while a drive plays (issue 15): the predicted response beside the target,
 a pre-play refusal, and the abort levels the rig watches.
 
-Before a drive is played its response is predicted from the model the law iterates with (the
-identified FRF, as the improved law updates it) on the record's lines: for the first drive
-``Y_pred = H U`` (:func:`rpc.iteration._lines.apply_lines`, ``U`` the spectrum of the tapered
-drive played), later from the best drive played so far and its measured response,
-``Y_pred = Y_best + H (U - U_best)``; back to time, band-limited like the target, its peak and
+Before a drive is played its response is predicted on the record's lines: by the law's own model
+when it has one (the improved law's physical model of the specimen or its grey-box,
+:meth:`rpc.iteration.ImprovedLaw.predict`, from the best drive played: ``basis`` "played + law
+model step"; the same prediction is handed to the law's update with the played drive), else by
+the FRF: ``Y_pred = H U`` for the first drive (:func:`rpc.iteration._lines.apply_lines`, ``U`` the
+spectrum of the tapered drive played), later ``Y_pred = Y_best + H (U - U_best)`` from the best
+drive played and its measured response.  Back to time, band-limited like the target, its peak and
 rms per channel on the test part stand beside the band-limited target's (and ``H U`` alone's
-peak, ``frf_peak``, the model's own figure).  A drive whose predicted peak on some channel
-exceeds ``preplay_factor`` x the target's peak, or that channel's abort level, is refused before
-it is played (the message names channel, predicted value and limit).
+peak, ``frf_peak``, the FRF's own figure).  A drive whose predicted peak on some channel exceeds
+``preplay_factor`` x the target's peak, or that channel's abort level, is refused before it is
+played (the message names channel, predicted value and limit).
 
 While a drive plays the rig checks :class:`innerloop.AbortLevels` at every control sample
 (:meth:`innerloop.Rig.simulate`): by default ``abort_factor`` x the target's peak on each
