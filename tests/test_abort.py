@@ -231,9 +231,9 @@ def test_play_safety_is_checked():
 
 # -- the rig in the loop and the command line ------------------------------------------------------
 @pytest.fixture(scope="module")
-def short_target(tmp_path_factory):
-    from rpc.targets import make_road_target, write_road_target
-    tg = make_road_target(length_m=100.0, speed_mps=20.0, fs=1024.0)
+def short_target(tmp_path_factory, short_road_target):
+    from rpc.targets import write_road_target
+    tg = short_road_target                      # the session's shared 100 m target (conftest.py)
     path = tmp_path_factory.mktemp("abort") / "road.h5"
     write_road_target(path, tg)
     return tg, path

@@ -23,11 +23,11 @@ NLC_DRIVE_VS_ROAD_PCT = 35.0
 
 
 @pytest.fixture(scope="module")
-def short_target(tmp_path_factory) -> Path:
-    from rpc.targets import make_road_target, write_road_target
+def short_target(tmp_path_factory, short_road_target) -> Path:
+    from rpc.targets import write_road_target
 
     p = tmp_path_factory.mktemp("cmp") / "short.h5"
-    write_road_target(p, make_road_target(length_m=100, speed_mps=20, fs=1024))
+    write_road_target(p, short_road_target)        # 100 m at 20 m/s, 1024 Hz (conftest.py)
     return p
 
 

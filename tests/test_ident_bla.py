@@ -92,9 +92,12 @@ def test_linear_with_noise_shows_no_distortion(linear_run):
     assert np.median(total / noise) == pytest.approx(1.0, abs=0.1)
     # The clipped difference max(total - noise, 0) only keeps positive scatter: with a
     # 10-dof total and a 12-dof noise estimate E[(chi2_10/10 - chi2_12/12)+] = 0.24 of the
-    # noise variance (Monte Carlo), averaged here over 4832 pair-lines (+-0.01); a real
-    # distortion is >> 1 (below).
-    assert bla.distortion_var.mean() / noise.mean() == pytest.approx(0.24, abs=0.05)
+    # noise variance (0.236: the law's expectation, drawn here from the two chi-square laws by
+    # Monte Carlo, +-0.001), averaged here over 4832 pair-lines (+-0.01); a real distortion is
+    # >> 1 (below).
+    rng = np.random.default_rng(0)
+    clipped = np.mean(np.maximum(rng.chisquare(10, 10 ** 6) / 10 - rng.chisquare(12, 10 ** 6) / 12, 0.0))
+    assert bla.distortion_var.mean() / noise.mean() == pytest.approx(clipped, abs=0.05)
     # the estimate agrees with the truth within its own stated uncertainty: for a complex
     # Gaussian error with E|e|^2 = var the median of |e| / sqrt(var) is sqrt(ln 2) = 0.83
     z = np.abs(bla.H - exact_frf(sysd, bla.freq)) / np.sqrt(total)

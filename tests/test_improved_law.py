@@ -208,15 +208,10 @@ def test_cli_refuses_a_gain_for_the_improved_law(tmp_path):
 
 # -- the nonlinear rig -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def short_case():
-    from rpc.identify import identify_rig
-    from rpc.targets import make_road_target
-    from innerloop import controller_from_name, make_rig
-
-    tg = make_road_target(length_m=100.0, speed_mps=20.0, fs=1024.0)
-    rig = make_rig(controller_from_name("nlc"), "ideal")       # the numbers depend on the rig
-    frf = identify_rig(rig, target=tg, band=(0.5, 50.0), seed=0, n_realisations=2).frf
-    return tg, rig, frf
+def short_case(short_road_target, ideal_nlc_rig, ideal_nlc_frf):
+    # the session's shared target, ideal NLC rig and its FRF (tests/conftest.py): the numbers
+    # depend on the rig, which is the ideal one explicitly
+    return short_road_target, ideal_nlc_rig, ideal_nlc_frf
 
 
 def test_improved_beats_classic_on_the_nonlinear_rig(short_case):

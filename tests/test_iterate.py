@@ -133,9 +133,12 @@ def test_improved_recovers_where_classic_diverges():
     res = iterate(tg, frf=bad, simulate=rig, method="improved", gain=1.9, tol_pct=1e-9, max_iter=8,
                   safety=off, **STAND_IN)
     e = [h["max_error_pct"] for h in res.history]
-    # the first pair moves the model to the rig (the 60 deg are a per-line factor): the second
-    # drive is within 7 % (the taper's floor on this periodic stand-in is ~5.5 %)
-    assert e[1] < 7.0 and min(e) < 0.1 * e_c[-1]
+    # the first pair moves the model to the rig: the 60 deg are one factor per line, which one
+    # noise-free pair of a linear rig determines, so the second drive is the exact model's first
+    # drive (its error is the taper's floor on this periodic stand-in, ~6 %), up to the law's
+    # regularisation and smoothing: 10 % allowed
+    exact = iterate(tg, frf=rig.frf(), simulate=LinearRig(), method="improved", max_iter=1, **STAND_IN)
+    assert e[1] < 1.1 * exact.history[0]["max_error_pct"] and min(e) < 0.1 * e_c[-1]
     # the back-off (a rig that changes under the law) is tested in test_improved_law.py
 
 
@@ -246,12 +249,8 @@ def test_cli_output_exists_exit_3(tmp_path):
 
 
 # -- the nonlinear rig ---------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def short_road_target():
-    from rpc.targets import make_road_target
-    return make_road_target(length_m=100.0, speed_mps=20.0, fs=1024.0)
-
-
+# short_road_target: the session's shared 100 m target (tests/conftest.py)
+@pytest.mark.rig
 def test_nlc_converged_drive_matches_target(short_road_target):
     from rpc.identify import identify_rig
     from innerloop import Rig, controller_from_name

@@ -34,8 +34,21 @@ def test_deliverable_velocity_formula_and_the_shipped_figures():
     assert v[0] == pytest.approx(q0 / act.area_bottom)
     assert v[1] == pytest.approx(v[2]) and v[3] == 0.0
     vmax = Rig(NLC.paper_road()).deliverable_velocity()          # 12 m bus, static loads
-    assert vmax[:2] == pytest.approx([1.492, 1.492], abs=2e-3)  # front, p_L = 5.29 MPa
-    assert vmax[2:] == pytest.approx([1.356, 1.356], abs=2e-3)  # rear, p_L = 7.98 MPa
+    # the static load from statics alone: the body's weight split by its lever arms (the front
+    # axle carries m_s g l_r / (l_f + l_r)), plus the axle's and the plate's weight, half per
+    # side; equal piston areas: p_L = F / A.  The shipped figures: 1.492 m/s front (p_L = 5.29
+    # MPa), 1.356 m/s rear (7.98 MPa)
+    from plant.parameters import GRAVITY, default_bus
+    bus = default_bus()
+    assert act.area_bottom == act.area_top
+    axle = np.array([bus.sprung_mass * bus.lr / (bus.lf + bus.lr) + bus.front_mass,
+                     bus.sprung_mass * bus.lf / (bus.lf + bus.lr) + bus.rear_mass]) * GRAVITY / 2
+    p_load = (np.repeat(axle, 2) + act.moving_mass * GRAVITY) / act.area_bottom
+    v_statics = act.rated_flow * np.sqrt((act.supply_pressure - act.return_pressure - p_load)
+                                         / act.rated_pressure_drop) / act.area_bottom
+    assert vmax == pytest.approx(v_statics, rel=1e-9)
+    assert vmax[1] == pytest.approx(vmax[0], rel=1e-12) and vmax[3] == pytest.approx(vmax[2], rel=1e-12)
+    assert vmax[2] < vmax[0]                                     # the rear axle carries more
     assert rated_force(act) == pytest.approx(21e6 * 5.655e-3)
 
 

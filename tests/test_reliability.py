@@ -26,7 +26,7 @@ RUNNER = CliRunner()
 
 # -- fixtures: small real inputs ------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def files(tmp_path_factory) -> dict[str, Path]:
+def files(tmp_path_factory, short_road_target) -> dict[str, Path]:
     """A short road target, a second one of the same length, bad FRFs, a profile in mm, ..."""
     from identification import FrequencyResponse
     from plant.channels import SPINDLE_CHANNELS, drive_channels
@@ -38,7 +38,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("rel")
     out = {"dir": d}
     out["target"] = d / "target.h5"
-    write_road_target(out["target"], make_road_target(length_m=100, speed_mps=20, fs=1024))
+    write_road_target(out["target"], short_road_target)      # 100 m at 20 m/s (conftest.py)
     out["target2"] = d / "target2.h5"
     write_road_target(out["target2"], make_road_target(length_m=100, speed_mps=20, fs=1024, seed=7))
     f = np.arange(0.25, 60.01, 0.25)

@@ -135,7 +135,8 @@ def test_paper_road():
     assert road.length_m == pytest.approx(500.0)
     tr = road.iri_tracks()
     target = parse_iri("170in/mi")
-    assert target == pytest.approx(2.683, abs=1e-3)
+    # 1 m/km = (1 / 0.0254) in per (1 / 1.609344) mi = 63.36 in/mi (the inch and the mile exactly)
+    assert target == pytest.approx(170.0 * 0.0254 / 1.609344, rel=1e-12)
     assert tr["mean"] == pytest.approx(target, rel=1e-3)
     assert road.meta["iri_in_per_mile"]["mean"] == pytest.approx(170.0, rel=1e-3)
     assert road.meta["iri_scaling_convention"] == "mean"

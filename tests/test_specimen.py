@@ -114,15 +114,9 @@ def test_cli_names_a_bad_specimen_file_in_one_line(tmp_path):
 
 # -- on the rig --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def rig_case():
-    from innerloop import controller_from_name, make_rig
-    from rpc.identify import identify_rig
-    from rpc.targets import make_road_target
-
-    tg = make_road_target(length_m=100.0, speed_mps=20.0, fs=1024.0)
-    rig = make_rig(controller_from_name("nlc"), "ideal")
-    frf = identify_rig(rig, target=tg, band=(0.5, 50.0), seed=0, n_realisations=2).frf
-    return tg, rig, frf
+def rig_case(short_road_target, ideal_nlc_rig, ideal_nlc_frf):
+    # the session's shared target, ideal NLC rig and its FRF (tests/conftest.py)
+    return short_road_target, ideal_nlc_rig, ideal_nlc_frf
 
 
 def test_the_physical_model_lands_the_second_drive_where_the_grey_box_does_not(rig_case):

@@ -14,9 +14,14 @@ from rpc.study import StudyError, build_rig, load_study, parse_study, run_point
 BASE = {"study": {"max_iter": 3, "road_length": "100m", "ident_realisations": 2, "ident_period_s": 2.0}}
 
 
-def test_shipped_map_study_has_200_points_and_every_axis():
+def test_shipped_map_studies_have_234_points_and_every_axis():
     sp = load_study("data/studies/inner_outer.toml")
-    assert len(sp.points) >= 200
+    # the union of the four blocks' product grids, the count docs/inner_outer.md quotes: a
+    # change of the grid must change the docs too
+    assert len(sp.points) == 234
+    # the improved law's map is the same grid with another law (data/studies/inner_outer_improved.toml)
+    improved = load_study("data/studies/inner_outer_improved.toml")
+    assert [p["label"] for p in improved.points] == [p["label"] for p in sp.points]
     assert sp.name == "inner_outer"                 # not a loop variable's value
     vehicles = {tuple(sorted(p["vehicle"].items())) for p in sp.points}
     assert len(vehicles) >= 6
