@@ -249,6 +249,7 @@ def linear_frf(tmp_path_factory):
     return frf, path
 
 
+@pytest.mark.rig
 def test_the_rig_in_the_loop_aborts_on_servo_error_and_ramps_down(short_target, linear_frf, tmp_path):
     from rpc.io import read_run
     path = tmp_path / "run.h5"
@@ -264,6 +265,7 @@ def test_the_rig_in_the_loop_aborts_on_servo_error_and_ramps_down(short_target, 
     assert resp.duration == pytest.approx(ab["time_s"] + 0.2 + 0.5, abs=0.01)   # up to it, ramp, hold
 
 
+@pytest.mark.rig
 def test_cli_abort_exit_6_one_line(short_target, linear_frf, tmp_path):
     from rpc.cli import main
     out = tmp_path / "run.h5"
@@ -280,6 +282,7 @@ def test_cli_abort_exit_6_one_line(short_target, linear_frf, tmp_path):
     assert len(bad.output.strip().splitlines()) == 1
 
 
+@pytest.mark.rig
 def test_no_abort_with_the_default_levels(short_target, linear_frf):
     for ctrl in (NLC.paper_road(), PID.paper_road()):
         res = iterate(short_target[0].responses, controller=Rig(ctrl), frf=linear_frf[0] if

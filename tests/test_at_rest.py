@@ -124,6 +124,7 @@ def test_drive_file_round_trip_with_its_check(tmp_path, suffix):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_iterate_cli_drive_option(tmp_path):
     from click.testing import CliRunner
 

@@ -41,6 +41,7 @@ def compared(short_target, tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_json_shape(compared):
     out, js = compared
     assert set(js) >= {"results", "report"}
@@ -65,6 +66,7 @@ def test_json_shape(compared):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_report_references_existing_pngs(compared):
     out, _ = compared
     text = (out / "report.md").read_text()
@@ -76,6 +78,7 @@ def test_report_references_existing_pngs(compared):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_nlc_drive_approaches_the_road(compared):
     _, js = compared
     for r in js["results"]:
@@ -88,6 +91,7 @@ def test_nlc_drive_approaches_the_road(compared):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_refuses_to_overwrite(compared, short_target):
     out, _ = compared
     r = CliRunner().invoke(main, ["compare", "--target", str(short_target), "-o", str(out)])

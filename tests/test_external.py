@@ -108,6 +108,7 @@ def external_loop(road, lab, frf, run, controller, method, max_calls=12):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("controller,method", [("pid", "classic"), ("nlc", "classic"), ("pid", "improved")])
+@pytest.mark.rig
 def test_end_to_end_matches_simulated_loop(tmp_path, road, controller, method):
     from rpc.iteration import iterate
     from rpc.targets import read_target
@@ -190,6 +191,7 @@ def _response(w, k=1):
     return read_timehistory_any(w / "lab" / f"response_{k:03d}.rsp")
 
 
+@pytest.mark.rig
 def test_missing_response_waits(tmp_path, waiting_run, road):
     w = _copy(waiting_run, tmp_path)
     res = _refused(w, road, code=5)
@@ -198,6 +200,7 @@ def test_missing_response_waits(tmp_path, waiting_run, road):
 
 @pytest.mark.parametrize("case", ["channels", "length", "rate", "twice", "out_of_order", "several",
                                   "consumed_changed", "drive_changed"])
+@pytest.mark.rig
 def test_bad_responses_refused(tmp_path, waiting_run, road, case):
     w = _copy(waiting_run, tmp_path)
     lab = w / "lab"
@@ -231,6 +234,7 @@ def test_bad_responses_refused(tmp_path, waiting_run, road, case):
     _refused(w, road, 1, text)
 
 
+@pytest.mark.rig
 def test_other_rate_resampled(tmp_path, waiting_run, road):
     """A response recorded at another rate (>= 256 Hz, same duration) is resampled, as targets are."""
     from plant.signals import resample_history
@@ -242,6 +246,7 @@ def test_other_rate_resampled(tmp_path, waiting_run, road):
     assert res.exit_code == 5 and "drive_003.drv" in res.stdout
 
 
+@pytest.mark.rig
 def test_fresh_run_refuses_used_folder(tmp_path, waiting_run, road):
     w = _copy(waiting_run, tmp_path)
     res = rpc("iterate", "--target", road, "--frf", w / "frf.h5", "--external", w / "lab", "-o", w / "new.h5")

@@ -41,6 +41,7 @@ def ident(request):
 TOL = {"nlc": (0.02, 0.08), "pid": (0.05, 0.25)}
 
 
+@pytest.mark.rig
 def test_bla_agrees_with_linearised_rig(ident):
     """The BLA (1 mm rms, 6 realisations) agrees with the closed-loop linearisation at the
     static equilibrium where the multiple coherence exceeds 0.9.
@@ -73,6 +74,7 @@ def test_bla_agrees_with_linearised_rig(ident):
         assert np.median(z) < 1.5, np.median(z)
 
 
+@pytest.mark.rig
 def test_report_figures(ident):
     res, _ = ident
     s = res.summary(output="x.h5")
@@ -89,6 +91,7 @@ def test_report_figures(ident):
     json.dumps(s)
 
 
+@pytest.mark.rig
 def test_h1_random_agrees_with_linearised_rig():
     """H1 from 30 s of random noise: median error below 10 % of the row norm where the multiple
     coherence exceeds 0.9 (random error sqrt((1-g2)/(2 K g2)) ~ 6 % at K = 29, g2 = 0.9, plus
@@ -106,6 +109,7 @@ def test_h1_random_agrees_with_linearised_rig():
     assert np.median(rel) < 0.10
 
 
+@pytest.mark.rig
 def test_linearity_table_runs():
     rows = linearity_table(duration=2.0, n_realisations=2, level=5e-4)
     assert {r["controller"] for r in rows} == {"nlc", "pid"} and len(rows) == 8
@@ -114,6 +118,7 @@ def test_linearity_table_runs():
     assert all(r["distortion_db"] is not None and np.isfinite(r["distortion_db"]) for r in rows)
 
 
+@pytest.mark.rig
 def test_limits_scale_the_drive_down():
     # 20 mm rms pink: the velocity limit (0.5 m/s) forces a scale well below 1
     res = identify_rig("nlc", excitation="multisine", duration=2.0, n_realisations=2, level=0.02)
@@ -172,6 +177,7 @@ def test_parse_band():
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_write_file_plots_and_control(tmp_path):
     res = identify_rig("pid", excitation="multisine", duration=2.0, n_realisations=2, level=5e-4,
                        responses=SPINDLE_CHANNELS + ("body_FL_acc",))
@@ -191,6 +197,7 @@ def test_write_file_plots_and_control(tmp_path):
         write_identification(res, out)
 
 
+@pytest.mark.rig
 def test_cli(tmp_path):
     r = CliRunner(mix_stderr=False) if "mix_stderr" in CliRunner.__init__.__code__.co_varnames else CliRunner()
     out = tmp_path / "frf_nlc.h5"
@@ -215,6 +222,7 @@ def test_cli(tmp_path):
         assert not bad_out.exists()
 
 
+@pytest.mark.rig
 def test_random_excitation_coherent_across_the_band():
     """Random noise excites an octave beyond the band's low edge and the Welch segments give four
     lines per low edge, so the band edge is not starved (it read 0.2-0.5 before)."""
@@ -224,6 +232,7 @@ def test_random_excitation_coherent_across_the_band():
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_cli_both_controllers_side_by_side(tmp_path):
     out = tmp_path / "frf.h5"
     res = CliRunner().invoke(main, ["identify", "--controller", "both", "--duration", "2",

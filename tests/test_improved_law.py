@@ -214,6 +214,7 @@ def short_case(short_road_target, ideal_nlc_rig, ideal_nlc_frf):
     return short_road_target, ideal_nlc_rig, ideal_nlc_frf
 
 
+@pytest.mark.rig
 def test_improved_beats_classic_on_the_nonlinear_rig(short_case):
     tg, rig, frf = short_case
     runs = {m: iterate(tg.responses, frf=frf, controller=rig, method=m, tol_pct=2.0, max_iter=6)

@@ -263,7 +263,8 @@ def test_nlc_converged_drive_matches_target(short_road_target):
     # play the final drive again, independently: the responses match the target in band
     out = resample_history(Rig(controller_from_name("nlc")).simulate(res.drive).outputs, FS)
     n, pad = tg.n_samples, res.meta["pad_samples"]         # the drive has a lead-in and lead-out
-    assert res.drive.n_samples == n + 2 * pad and pad == 1024
+    # each as long as the default taper: 1 s at the target's 1024 Hz
+    assert res.drive.n_samples == n + 2 * pad and pad == round(1.0 * FS)
     f = np.fft.rfftfreq(n, 1 / FS)
     keep = (f >= 0.5) & (f <= 50.0)
     for ch in SPINDLE_CHANNELS:

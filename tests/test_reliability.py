@@ -204,6 +204,7 @@ def run_file(files, tmp_path_factory) -> Path:
     return d / "run.h5"
 
 
+@pytest.mark.rig
 def test_resume_refuses_another_target_of_the_same_length(files, run_file):
     before = run_file.read_bytes()
     res = _run(["iterate", "--target", files["target2"], "--max-iter", "3", "--resume", "-o", run_file],
@@ -215,6 +216,7 @@ def test_resume_refuses_another_target_of_the_same_length(files, run_file):
 @pytest.mark.parametrize("extra, text", [(["--gain", "0.4"], "gain"), (["--method", "improved"], "method"),
                                          (["--controller", "pid"], "controller"),
                                          (["--band", "1-40Hz"], "band_hz")])
+@pytest.mark.rig
 def test_resume_refuses_other_settings(files, run_file, extra, text):
     before = run_file.read_bytes()
     res = _run(["iterate", "--target", files["target"], "--max-iter", "3", "--resume", "-o", run_file, *extra],
@@ -223,6 +225,7 @@ def test_resume_refuses_other_settings(files, run_file, extra, text):
     assert run_file.read_bytes() == before
 
 
+@pytest.mark.rig
 def test_resume_with_nothing_left_changes_nothing(files, run_file):
     before = run_file.read_bytes()
     res = _run(["iterate", "--target", files["target"], "--max-iter", "2", "--resume", "-o", run_file],
@@ -232,6 +235,7 @@ def test_resume_with_nothing_left_changes_nothing(files, run_file):
     assert run_file.read_bytes() == before
 
 
+@pytest.mark.rig
 def test_run_file_records_its_inputs(run_file):
     from rpc.io import read_run
 
@@ -298,6 +302,7 @@ def test_compare_fault_leaves_old_folder(files, tmp_path, monkeypatch, fault, co
         assert ".tmp" not in _error_lines(res)[0]
 
 
+@pytest.mark.rig
 def test_compare_report_fault_leaves_old_folder(files, tmp_path, monkeypatch):
     """The work done, the report half written when the disk fills: the old folder stays."""
     import rpc._compare_report

@@ -119,13 +119,26 @@ def rig_case(short_road_target, ideal_nlc_rig, ideal_nlc_frf):
     return short_road_target, ideal_nlc_rig, ideal_nlc_frf
 
 
-def test_the_physical_model_lands_the_second_drive_where_the_grey_box_does_not(rig_case):
+@pytest.fixture(scope="module")
+def two_drives(rig_case):
+    """The improved law's first two drives on the rig with its default physical model, and the
+    progress lines: one run that two tests read (neither changes it; the progress callback does
+    not change the run)."""
     tg, rig, frf = rig_case
     lines = []
-    runs = {s: iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2,
-                                                       specimen=s), frf=frf, controller=rig,
-                       progress=lines.append if s == "default" else None)
-            for s in ("default", "none")}
+    res = iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2,
+                                                  specimen="default"), frf=frf, controller=rig,
+                  progress=lines.append)
+    return res, tuple(lines)
+
+
+@pytest.mark.rig
+def test_the_physical_model_lands_the_second_drive_where_the_grey_box_does_not(rig_case, two_drives):
+    tg, rig, frf = rig_case
+    runs = {"default": two_drives[0],
+            "none": iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2,
+                                                            specimen="none"), frf=frf, controller=rig)}
+    lines = two_drives[1]
     # the bus fitted, then the lab's model of the inner loop against plates linear in the drive
     first = next(line for line in lines if line.startswith("iteration 1:") and "max|i|" in line)
     assert "specimen fit" in first and "with the servo model" in first and "linear in the drives" in first
@@ -137,6 +150,7 @@ def test_the_physical_model_lands_the_second_drive_where_the_grey_box_does_not(r
     assert phys[1]["max_error_pct"] < 0.5 * grey[1]["max_error_pct"]
 
 
+@pytest.mark.rig
 def test_resume_with_the_physical_model_is_identical(rig_case, tmp_path):
     tg, rig, frf = rig_case
     cfg = lambda n: IterationSettings(method="improved", tol_pct=0.01, max_iter=n)  # noqa: E731
@@ -153,6 +167,7 @@ def test_resume_with_the_physical_model_is_identical(rig_case, tmp_path):
                 controller=rig, state_path=path, resume=True)
 
 
+@pytest.mark.rig
 def test_a_simulator_without_plates_leaves_the_grey_box(rig_case):
     """A rig that does not measure its plates (a custom simulate): the grey-box makes every step."""
     from rpc.iteration import rig_simulator
@@ -165,6 +180,7 @@ def test_a_simulator_without_plates_leaves_the_grey_box(rig_case):
     assert all(c not in PLATE_CHANNELS for c in res.channels)
 
 
+@pytest.mark.rig
 def test_a_rejected_drive_of_the_physical_model_hands_the_steps_to_the_grey_box(rig_case):
     """The rig answers the second drive 1.8 x too strongly: that drive is rejected, and the steps
     after it are the grey-box's (the physical model, which made it, is not trusted again)."""
@@ -193,12 +209,12 @@ def test_a_rejected_drive_of_the_physical_model_hands_the_steps_to_the_grey_box(
     assert any("the grey-box makes the steps from here" in line for line in lines)
 
 
-def test_a_step_over_a_limit_is_halved_before_it_is_refused(rig_case):
+@pytest.mark.rig
+def test_a_step_over_a_limit_is_halved_before_it_is_refused(rig_case, two_drives):
     """A stroke limit between u0's peak and the full second step's: that drive is not played, the
     improved law halves its step from the same base until the drive is within, and plays it."""
     tg, rig, frf = rig_case
-    free = iterate(tg.responses, IterationSettings(method="improved", tol_pct=0.01, max_iter=2),
-                   frf=frf, controller=rig)
+    free = two_drives[0]            # the same settings without a limit: specimen "default" is the default
     p0, p1 = (max(r.limits["peak_position_m"]) for r in free.records)
     assert p1 > p0                                    # the full step reaches further than u0
     limit = 0.5 * (p0 + p1)

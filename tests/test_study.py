@@ -118,6 +118,7 @@ def test_variants_validated_and_nlc_model_defaults_to_perfect_knowledge():
     assert np.max(np.abs(c.outputs.data[:4] - a[:4])) > 1e-7
 
 
+@pytest.mark.rig
 def test_realistic_study_points_run_the_realistic_rig():
     """The study's default rig is the realistic one: an NLC without poles takes the poles designed
     for it, PID its K_dp reading, and both points run."""
@@ -144,6 +145,7 @@ def test_realistic_study_points_run_the_realistic_rig():
 
 # -- cluster against one by one --------------------------------------------------------------
 @pytest.mark.slow
+@pytest.mark.rig
 def test_two_worker_study_matches_points_one_by_one(spec, one_by_one, client, tmp_path):
     res = run_study(spec, tmp_path, client=client)
     assert res.complete and len(res.executed) == 5 and not res.skipped
@@ -168,6 +170,7 @@ def test_two_worker_study_matches_points_one_by_one(spec, one_by_one, client, tm
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_interrupted_study_resumes_and_skips_finished_points(spec, one_by_one, client, tmp_path):
     def stop(row):
         raise KeyboardInterrupt
@@ -186,6 +189,7 @@ def test_interrupted_study_resumes_and_skips_finished_points(spec, one_by_one, c
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_killed_worker_loses_no_point(spec, one_by_one, client, tmp_path):
     """Kill a worker process that is running a point (SIGKILL) once the first point is written:
     the nanny restarts it, the scheduler reruns its task, the study completes, no row twice."""
@@ -228,6 +232,7 @@ def test_cli_refuses_bad_study_with_one_line(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_cli_runs_on_an_existing_scheduler_and_resumes(client, one_by_one, tmp_path):
     """``rpc study SPEC --scheduler ADDRESS --json`` against a running cluster (the test's local
     one, reached by its address like a remote one), then the same command again: all skipped."""

@@ -85,6 +85,7 @@ def test_bad_map_axes_refused_with_one_line(raw, match):
         parse_study(raw)
 
 
+@pytest.mark.rig
 def test_profile_road_and_pole_scale_points():
     raw = dict(BASE, controller=[{"type": "nlc", "pole_scale": [0.5]}],
                road=[{"profile": "sorel_iri_profile_1.txt", "start": "100m"}])
@@ -198,6 +199,7 @@ def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
     assert [f["statement"] for f in js["findings"]] == [f["statement"] for f in res.findings()]
 
 
+@pytest.mark.rig
 def test_keeping_the_played_pairs_changes_no_number():
     """rpc.pipeline.run_point(keep_pairs=True) plays through a recording wrapper of the rig: the
     iteration's history is the same, bit for bit, as without it (abort levels checked alike)."""
