@@ -41,6 +41,8 @@ def test_json_matches_reference(sorel_path, research_data, seg_text, seg):
     assert out["segments"][0]["start_m"] == pytest.approx(478.0)      # first sample
     # whole length is the full file (478-1022 m), which the reference does not tabulate
     assert out["start_m"] == 478.0 and out["end_m"] == 1022.0
+    # a regression anchor, not a derived value: the toolkit's own IRI of the full file (the
+    # segments, above, are the ones checked against the authors' reference)
     assert out["iri_m_per_km"] == pytest.approx(3.3355, abs=1e-3)
     assert out["iri_in_per_mile"] == pytest.approx(out["iri_m_per_km"] * 63.36)
 
