@@ -231,9 +231,9 @@ def test_play_safety_is_checked():
 
 # -- the rig in the loop and the command line ------------------------------------------------------
 @pytest.fixture(scope="module")
-def short_target(tmp_path_factory):
-    from rpc.targets import make_road_target, write_road_target
-    tg = make_road_target(length_m=100.0, speed_mps=20.0, fs=1024.0)
+def short_target(tmp_path_factory, short_road_target):
+    from rpc.targets import write_road_target
+    tg = short_road_target                      # the session's shared 100 m target (conftest.py)
     path = tmp_path_factory.mktemp("abort") / "road.h5"
     write_road_target(path, tg)
     return tg, path
@@ -249,6 +249,7 @@ def linear_frf(tmp_path_factory):
     return frf, path
 
 
+@pytest.mark.rig
 def test_the_rig_in_the_loop_aborts_on_servo_error_and_ramps_down(short_target, linear_frf, tmp_path):
     from rpc.io import read_run
     path = tmp_path / "run.h5"
@@ -264,6 +265,7 @@ def test_the_rig_in_the_loop_aborts_on_servo_error_and_ramps_down(short_target, 
     assert resp.duration == pytest.approx(ab["time_s"] + 0.2 + 0.5, abs=0.01)   # up to it, ramp, hold
 
 
+@pytest.mark.rig
 def test_cli_abort_exit_6_one_line(short_target, linear_frf, tmp_path):
     from rpc.cli import main
     out = tmp_path / "run.h5"
@@ -280,6 +282,7 @@ def test_cli_abort_exit_6_one_line(short_target, linear_frf, tmp_path):
     assert len(bad.output.strip().splitlines()) == 1
 
 
+@pytest.mark.rig
 def test_no_abort_with_the_default_levels(short_target, linear_frf):
     for ctrl in (NLC.paper_road(), PID.paper_road()):
         res = iterate(short_target[0].responses, controller=Rig(ctrl), frf=linear_frf[0] if

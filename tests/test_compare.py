@@ -23,11 +23,11 @@ NLC_DRIVE_VS_ROAD_PCT = 35.0
 
 
 @pytest.fixture(scope="module")
-def short_target(tmp_path_factory) -> Path:
-    from rpc.targets import make_road_target, write_road_target
+def short_target(tmp_path_factory, short_road_target) -> Path:
+    from rpc.targets import write_road_target
 
     p = tmp_path_factory.mktemp("cmp") / "short.h5"
-    write_road_target(p, make_road_target(length_m=100, speed_mps=20, fs=1024))
+    write_road_target(p, short_road_target)        # 100 m at 20 m/s, 1024 Hz (conftest.py)
     return p
 
 
@@ -41,6 +41,7 @@ def compared(short_target, tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_json_shape(compared):
     out, js = compared
     assert set(js) >= {"results", "report"}
@@ -65,6 +66,7 @@ def test_json_shape(compared):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_report_references_existing_pngs(compared):
     out, _ = compared
     text = (out / "report.md").read_text()
@@ -76,6 +78,7 @@ def test_report_references_existing_pngs(compared):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_nlc_drive_approaches_the_road(compared):
     _, js = compared
     for r in js["results"]:
@@ -88,6 +91,7 @@ def test_nlc_drive_approaches_the_road(compared):
 
 
 @pytest.mark.slow
+@pytest.mark.rig
 def test_refuses_to_overwrite(compared, short_target):
     out, _ = compared
     r = CliRunner().invoke(main, ["compare", "--target", str(short_target), "-o", str(out)])

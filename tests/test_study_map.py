@@ -14,9 +14,14 @@ from rpc.campaigns.study import StudyError, build_rig, load_study, parse_study, 
 BASE = {"study": {"max_iter": 3, "road_length": "100m", "ident_realisations": 2, "ident_period_s": 2.0}}
 
 
-def test_shipped_map_study_has_200_points_and_every_axis():
+def test_shipped_map_studies_have_234_points_and_every_axis():
     sp = load_study("data/studies/inner_outer.toml")
-    assert len(sp.points) >= 200
+    # the union of the four blocks' product grids, the count docs/inner_outer.md quotes: a
+    # change of the grid must change the docs too
+    assert len(sp.points) == 234
+    # the improved law's map is the same grid with another law (data/studies/inner_outer_improved.toml)
+    improved = load_study("data/studies/inner_outer_improved.toml")
+    assert [p["label"] for p in improved.points] == [p["label"] for p in sp.points]
     assert sp.name == "inner_outer"                 # not a loop variable's value
     vehicles = {tuple(sorted(p["vehicle"].items())) for p in sp.points}
     assert len(vehicles) >= 6
@@ -80,6 +85,7 @@ def test_bad_map_axes_refused_with_one_line(raw, match):
         parse_study(raw)
 
 
+@pytest.mark.rig
 def test_profile_road_and_pole_scale_points():
     raw = dict(BASE, controller=[{"type": "nlc", "pole_scale": [0.5]}],
                road=[{"profile": "sorel_iri_profile_1.txt", "start": "100m"}])
@@ -193,6 +199,7 @@ def test_report_puts_the_findings_first_and_draws_the_map(tmp_path):
     assert [f["statement"] for f in js["findings"]] == [f["statement"] for f in res.findings()]
 
 
+@pytest.mark.rig
 def test_keeping_the_played_pairs_changes_no_number():
     """rpc.campaigns.pipeline.run_point(keep_pairs=True) plays through a recording wrapper of the rig: the
     iteration's history is the same, bit for bit, as without it (abort levels checked alike)."""
