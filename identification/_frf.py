@@ -85,6 +85,20 @@ class FrequencyResponse:
     -----
     Arrays are stored read-only.  Build modified copies with
     :func:`dataclasses.replace` or the slicing methods.
+
+    Attributes
+    ----------
+    n_outputs, n_inputs, n_freq : int
+        The shape of ``H``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> f = np.linspace(1.0, 50.0, 50)
+    >>> frf = FrequencyResponse(f, np.ones((4, 4, 50), complex), ("xd_FL", "xd_FR", "xd_RR", "xd_RL"),
+    ...                         ("m",) * 4, ("a", "b", "c", "d"), ("m/s^2",) * 4, estimator="H1")
+    >>> frf.n_outputs, frf.n_inputs, frf.n_freq
+    (4, 4, 50)
     """
 
     freq: np.ndarray

@@ -189,6 +189,23 @@ class Rig:
         Overrides the imperfections' seed; run ``r`` of this rig (since :meth:`reset_oil`) draws
         its noise from ``numpy.random.SeedSequence([seed, r])`` (:mod:`innerloop._stream`):
         reproducible, new every run.
+
+    Attributes
+    ----------
+    controller, bus, actuator, imperfections, nlc_model :
+        As given (the defaults filled in).
+    rig_name : str
+        ``"ideal"`` or ``"realistic"``.
+    oil_temperature : float or None
+        The realistic rig's oil temperature now (degC; None on the ideal rig).
+
+    Examples
+    --------
+    >>> from innerloop import NLC, Rig, make_rig
+    >>> Rig(NLC.paper_road()).rig_name              # the ideal rig, the paper's model
+    'ideal'
+    >>> make_rig("pid", "realistic").rig_name       # the realistic one, its loop tuned for it
+    'realistic'
     """
 
     def __init__(self, controller: Controller, *, bus: BusParameters | None = None,

@@ -43,7 +43,21 @@ def one_line(text: object) -> str:
 
 
 class ToolkitError(Exception):
-    """Base class of every error the rpc toolkit raises on purpose."""
+    """Base class of every error the rpc toolkit raises on purpose.
+
+    Every toolkit error also derives from the built-in it resembles (``ValueError`` for bad input,
+    ``RuntimeError`` for a simulation that cannot go on, ``FileExistsError`` for an output that
+    exists); the ``rpc`` command turns any of them into one line and a non-zero exit.
+
+    Examples
+    --------
+    >>> from plant.errors import ToolkitError
+    >>> from plant.units import parse_speed
+    >>> try:
+    ...     parse_speed("fast")
+    ... except ToolkitError as exc:
+    ...     print(type(exc).__name__, isinstance(exc, ValueError))
+    QuantityError True"""
 
     def __reduce__(self):
         state = {k: _picklable(v) for k, v in self.__dict__.items()}

@@ -41,6 +41,24 @@ class TimeHistory:
         Time of the first sample in s (default 0).
     meta : mapping, optional
         Free-form metadata (road, speed, parameter file and hash, ...).
+
+    Attributes
+    ----------
+    n_channels, n_samples : int
+    duration : float
+        ``n_samples / fs`` in s.
+    time : ndarray, shape (n_samples,)
+        Sample times in s from ``t0``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> th = TimeHistory(np.zeros((2, 1024)), 1024.0, ("spindle_FL_acc", "spindle_FR_acc"),
+    ...                  ("m/s^2", "m/s^2"))
+    >>> th.n_channels, th.duration, th.unit("spindle_FR_acc")
+    (2, 1.0, 'm/s^2')
+    >>> th.select(["spindle_FR_acc"]).names
+    ('spindle_FR_acc',)
     """
 
     data: np.ndarray

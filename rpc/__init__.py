@@ -38,6 +38,7 @@ _FACE = {
     "RigIdentification": "rpc.identify",
     "iterate": "rpc.iteration",
     "IterationResult": "rpc.iteration",
+    "IterationStatus": "rpc.iteration",
     "IterationError": "rpc.iteration",
     "run_point": "rpc.campaigns.pipeline",
     "PointResult": "rpc.campaigns.pipeline",

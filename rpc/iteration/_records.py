@@ -24,6 +24,12 @@ class IterationStatus(StrEnum):
     ABORTED : a drive left an abort level while it played (the rig ramped down to rest; the
         record of the abort is :attr:`IterationResult.abort`).
     WAITING : the external loop waits for the lab to play a drive and record its response.
+
+    Examples
+    --------
+    >>> from rpc import IterationStatus
+    >>> IterationStatus("stopped") is IterationStatus.STOPPED, IterationStatus.CONVERGED == "converged"
+    (True, True)
     """
 
     CONVERGED = "converged"

@@ -44,7 +44,18 @@ def full_limits(limits: Mapping[str, float] | None) -> dict[str, float]:
 
 
 class IterationError(ToolkitError, ValueError):
-    """Bad input to the iteration (target, channels, FRF, options, state file)."""
+    """Bad input to the iteration (target, channels, FRF, options, state file); a
+    :class:`~plant.errors.ToolkitError` and a ``ValueError``, its message naming the bad value.
+
+    Examples
+    --------
+    >>> from rpc.iteration import IterationError, IterationSettings
+    >>> try:
+    ...     IterationSettings(method="newton")
+    ... except IterationError as exc:
+    ...     print(exc)
+    unknown method 'newton'; choose classic or improved
+    """
 
 
 PREPLAY_FACTOR = 1.5    # refuse a drive whose predicted peak exceeds 1.5 x the target's peak
