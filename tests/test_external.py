@@ -241,6 +241,7 @@ def test_other_rate_resampled(tmp_path, waiting_run, road):
 
     w = _copy(waiting_run, tmp_path)
     r = _response(w)
+    r = TimeHistory(r.data * 0.9, r.fs, r.names, r.units)    # not response_001 again (a replay is refused)
     write_timehistory_any(w / "lab" / "response_002.h5", resample_history(r, 2048.0))
     res = rpc("iterate", "--target", road, "--external", w / "lab", "-o", w / "run.h5")
     assert res.exit_code == 5 and "drive_003.drv" in res.stdout

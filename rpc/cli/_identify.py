@@ -43,9 +43,12 @@ __all__ = ["identify_cmd"]
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of the excitation.")
 @click.option("--external", "external", default=None, type=click.Path(file_okay=False, path_type=str),
               help="Identify a lab's rig through files in this folder: the first call writes "
-                   "DIR/excitation.drv and exits 5 naming it and DIR/excitation_response.rsp "
-                   "(.h5/.csv accepted) to record; the same command run again reads the response "
-                   "and writes the FRF.  --controller is not used.")
+                   "DIR/excitation.drv (its SHA-256 in DIR/excitation.json) and exits 5 naming it "
+                   "and DIR/excitation_response.rsp (.h5/.csv accepted) to record; the same command "
+                   "run again reads the response and writes the FRF.  Refused: an excitation.drv "
+                   "changed since it was written, a response left from an earlier drive, a channel "
+                   "with no signal, accelerations not in m/s^2 (g is not converted).  --controller "
+                   "is not used.")
 @rig_option
 @click.option("--no-plots", is_flag=True, help="Do not write the PNG plots.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=str),

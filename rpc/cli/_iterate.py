@@ -30,7 +30,9 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--controller", default="nlc", show_default=True,
               type=click.Choice(["nlc", "pid"], case_sensitive=False), help="Inner loop of the rig.")
 @click.option("--frf", "frf_path", default=None, type=click.Path(dir_okay=False, path_type=str),
-              help="FRF file from 'rpc identify' (default: identify the rig first, shaped by the target).")
+              help="FRF file from 'rpc identify' (default: identify the rig first, shaped by the "
+                   "target); its outputs must be in the target's units; a warning when it was "
+                   "identified on another rig or inner loop.")
 @click.option("--gain", default=None, type=float,
               help="The classic law's gain in (0, 2), default 0.5: u_next = u + gain * H+ e on "
                    "every in-band line.  Not for the improved law (it takes full steps on its "
@@ -51,7 +53,10 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "DIR/drive_NNN.drv and exits 5 naming DIR/response_NNN.rsp (.h5/.csv accepted) "
                    "to record; the next call reads it.  Exit 0 converged (DIR/drive_final.drv), 4 "
                    "not converged or stopped at a limit.  The state lives in OUTPUT; the first call "
-                   "needs --frf.")
+                   "needs --frf.  Refused: a response with a channel with no signal, in another "
+                   "unit than the target's (g is not converted), or (nearly) the same as an "
+                   "earlier one while the drives differ (changed by less than 0.1 x the drives' "
+                   "change); DIR/drive_final.drv missing or changed after convergence.")
 @rig_option
 @click.option("--taper", "taper", default="1s", show_default=True,
               help="Lead-in and lead-out added to the record, over which every drive and the "
@@ -133,7 +138,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     if frf_path is not None:
         from ..io import read_frf
         frf = read_frf(frf_path)
-        check_frf(frf, yt.names, band_hz)
+        check_frf(frf, yt.names, band_hz, yt.units)
     acquire_output_lock(output)      # a second writer of OUTPUT is refused until this command ends
     if external is not None:
         _iterate_external(tg, settings, frf, external, output, as_json, force)
@@ -145,6 +150,11 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         click.echo(f"rpc iterate: warning: the FRF was identified on the {frf_rig} rig, the drives play on "
                    f"the {rig_name} rig (--rig); a model of another rig can make the iteration diverge",
                    err=True)
+    frf_ctrl = str(getattr(frf, "meta", {}).get("controller") or "").lower() if frf is not None else ""
+    if frf_ctrl in ("nlc", "pid") and frf_ctrl != controller.lower():
+        click.echo(f"rpc iterate: warning: the FRF was identified with the {frf_ctrl} controller, the drives "
+                   f"play with {controller.lower()} (--controller); a model of another inner loop can make "
+                   "the iteration diverge", err=True)
     # the chosen channels only from here on: a long target's other responses are not kept
     shape = replace(tg, responses=yt) if tg.wheel_inputs is not None else None
     del tg

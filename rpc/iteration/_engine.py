@@ -140,7 +140,7 @@ class IterationEngine:
     def start(self, frf: Any) -> None:
         """A fresh run on the identified ``frf`` (:class:`identification.FrequencyResponse`)."""
         run, cfg = self.run, self.cfg
-        model = record_frf(frf, run.chans, run.f, run.inb, cfg.band, self.say)
+        model = record_frf(frf, run.chans, run.f, run.inb, cfg.band, self.say, units=run.target.units)
         self.law = self._law_class().start(model, gain=cfg.gain, weights=cfg.weight_array(),
                                            band_lines=run.inb, cfg=run.law_cfg)
         self._attach_models()

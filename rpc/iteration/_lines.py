@@ -158,10 +158,14 @@ def apply_lines(M: "np.ndarray | LineMatrix", X: np.ndarray) -> np.ndarray:
     return np.einsum("ijk,jk->ik", M, X)
 
 
-def check_frf(frf: FrequencyResponse, channels: Sequence[str], band: tuple[float, float]) -> None:
+def check_frf(frf: FrequencyResponse, channels: Sequence[str], band: tuple[float, float],
+              units: Sequence[str] | None = None) -> None:
     """Refuse an FRF that cannot drive this iteration: not the rig's four drives as inputs, a
-    response channel missing, NaN/inf or all-zero rows, or a frequency range short of ``band``."""
+    response channel missing or (``units``: the target's, per channel) in another unit, NaN/inf
+    or all-zero rows, or a frequency range short of ``band``."""
     from plant.channels import drive_channels
+
+    from ._target import same_unit
 
     if not isinstance(frf, FrequencyResponse):
         raise IterationError(f"frf must be an identification.FrequencyResponse (read a file with "
@@ -174,6 +178,13 @@ def check_frf(frf: FrequencyResponse, channels: Sequence[str], band: tuple[float
     missing = [c for c in channels if c not in outputs]
     if missing:
         raise IterationError(f"the FRF has no response channel(s) {', '.join(missing)}")
+    if units is not None:
+        f_units = tuple(frf.output_units)
+        other = [f"{c} is in {f_units[outputs.index(c)]!r}, the target's in {u!r}"
+                 for c, u in zip(channels, units) if not same_unit(f_units[outputs.index(c)], u)]
+        if other:
+            raise IterationError(f"the FRF's responses are not in the target's units: {'; '.join(other)} "
+                                 "(identify with responses in the target's units)")
     H = np.asarray(frf.H)[[outputs.index(c) for c in channels]]
     if not np.all(np.isfinite(H)):
         raise IterationError("the FRF has NaN or infinite values")
@@ -207,13 +218,14 @@ class RecordFRF:
 
 
 def record_frf(frf: FrequencyResponse, channels: Sequence[str], f: np.ndarray, inb: np.ndarray,
-               band: tuple[float, float], say: Callable[[str], None]) -> RecordFRF:
-    """Check ``frf`` against the responses and the four drives and put it on the grid ``f``
-    (``inb`` the record's band)."""
+               band: tuple[float, float], say: Callable[[str], None],
+               units: Sequence[str] | None = None) -> RecordFRF:
+    """Check ``frf`` against the responses (``units``: theirs, per channel) and the four drives
+    and put it on the grid ``f`` (``inb`` the record's band)."""
     if not isinstance(frf, FrequencyResponse):
         raise IterationError(f"frf must be an identification.FrequencyResponse (read a file with "
                              f"rpc.io.read_frf), got {type(frf).__name__}")
-    check_frf(frf, channels, band)
+    check_frf(frf, channels, band, units)
     outputs = tuple(frf.output_names)
     rows = tuple(outputs.index(c) for c in channels)
     fq = np.asarray(frf.freq)

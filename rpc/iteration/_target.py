@@ -10,10 +10,36 @@ from plant.signals import TimeHistory, resample_history
 
 from ._settings import FS, IterationError, response_channels
 
-__all__ = ["prepare_target", "MIN_FS", "MIN_DURATION"]
+__all__ = ["prepare_target", "MIN_FS", "MIN_DURATION", "G_MPS2", "same_unit", "unit_problems"]
 
 MIN_FS = 256.0                    # a target below this is refused (band up to 50 Hz needs margin)
 MIN_DURATION = 2.0                # s
+G_MPS2 = 9.80665                  # standard gravity: 1 g in m/s^2 (named in the refusal of a unit 'g')
+
+_SI_ACC = ("m/s^2", "m/s2", "m/s**2")
+
+
+def _norm_unit(unit: str) -> str:
+    u = str(unit).replace(" ", "")
+    return "m/s^2" if u in _SI_ACC else u
+
+
+def same_unit(a: str, b: str) -> bool:
+    """Whether two unit labels name the same unit (``m/s^2``, ``m/s2`` and ``m/s**2`` are one;
+    otherwise the labels as written, spaces ignored)."""
+    return _norm_unit(a) == _norm_unit(b)
+
+
+def _is_acceleration(name: str) -> bool:
+    return (name.endswith("_acc") and name.startswith(("spindle_", "body_"))
+            and not name.startswith(("body_pitch", "body_roll")))
+
+
+def unit_problems(names: Sequence[str], units: Sequence[str]) -> list[tuple[str, str]]:
+    """The acceleration channels (``spindle_*_acc``, ``body_*_acc``) not in m/s^2, as (name,
+    unit): the one rule for targets and recorded responses (a unit ``g`` is not converted: the
+    file is refused, naming the channels)."""
+    return [(n, u) for n, u in zip(names, units) if _is_acceleration(n) and _norm_unit(u) != "m/s^2"]
 
 
 def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None) -> TimeHistory:
@@ -30,11 +56,9 @@ def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None) -
     if not np.all(np.isfinite(sel.data)):
         bad = [n for n, row in zip(sel.names, sel.data) if not np.all(np.isfinite(row))]
         raise IterationError(f"target has NaN or infinite samples in {', '.join(bad)}")
-    for name, unit in zip(sel.names, sel.units):
-        if name.endswith("_acc") and name.startswith(("spindle_", "body_")) and not name.startswith(
-                ("body_pitch", "body_roll")):
-            if unit.replace(" ", "") not in ("m/s^2", "m/s2", "m/s**2"):
-                raise IterationError(f"channel {name} is in {unit!r}; expected m/s^2")
+    bad_units = unit_problems(sel.names, sel.units)
+    if bad_units:
+        raise IterationError(f"channel {bad_units[0][0]} is in {bad_units[0][1]!r}; expected m/s^2")
     if sel.fs < MIN_FS:
         raise IterationError(f"target sample rate {sel.fs:g} Hz is below {MIN_FS:g} Hz")
     if sel.duration < MIN_DURATION:

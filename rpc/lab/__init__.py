@@ -27,11 +27,13 @@ from .drivefile import (drive_check_record, read_drive_check, safety_header, saf
 from .identify import ExternalIdentification, excitation_design, identify_external, write_identification_drive
 from .iterate import ExternalStep, iterate_external
 from .play import RIGS, play_on_simulated_rig
-from .responses import (EXCITATION_DRIVE, EXCITATION_RESPONSE, RESPONSE_SUFFIXES, ExternalError,
-                        ExternalExistsError, drive_name, find_response, read_response, response_stem)
+from .responses import (EXCITATION_DRIVE, EXCITATION_RECORD, EXCITATION_RESPONSE, RESPONSE_SUFFIXES,
+                        ExternalError, ExternalExistsError, drive_name, find_response, read_response,
+                        response_stem)
 
 __all__ = ["drive_check_record", "read_drive_check", "safety_header", "safety_record", "write_drive_file",
-           "write_safety_sidecar", "EXCITATION_DRIVE", "EXCITATION_RESPONSE", "RESPONSE_SUFFIXES", "RIGS",
+           "write_safety_sidecar", "EXCITATION_DRIVE", "EXCITATION_RECORD", "EXCITATION_RESPONSE",
+           "RESPONSE_SUFFIXES", "RIGS",
            "ExternalError", "ExternalExistsError", "ExternalIdentification", "ExternalStep", "drive_name",
            "excitation_design", "find_response", "identify_external", "iterate_external",
            "play_on_simulated_rig", "read_response", "response_stem", "write_identification_drive"]

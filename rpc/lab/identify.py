@@ -14,8 +14,8 @@ from plant.channels import SPINDLE_CHANNELS
 from plant.parameters import default_actuator, file_hash
 from plant.signals import TimeHistory
 
-from .responses import (EXCITATION_DRIVE, EXCITATION_RESPONSE, ExternalError, Progress, _alternatives, _utc,
-                        find_response, read_response)
+from .responses import (EXCITATION_DRIVE, EXCITATION_RECORD, EXCITATION_RESPONSE, ExternalError,
+                        ExternalExistsError, Progress, _alternatives, _utc, find_response, read_response)
 
 __all__ = ["write_identification_drive", "excitation_design", "identify_external", "ExternalIdentification"]
 
@@ -30,7 +30,9 @@ def write_identification_drive(directory: str | Path, *, excitation: str = "mult
     """Write ``DIR/excitation.drv``: the identification drive (multisine or random noise, faded
     in and out so that it starts and ends at rest), scaled within the drive limits (peak
     position, the identification's velocity limit, the iteration's command acceleration limit),
-    its design in the RPC III header (``RPCTK_*`` keys).  Returns the path and the design."""
+    its design in the RPC III header (``RPCTK_*`` keys), and beside it ``DIR/excitation.json``
+    (its SHA-256 and the time it was written: :func:`identify_external` refuses a drive that has
+    changed since).  Returns the path and the design."""
     from ..identify import (DEFAULT_FS, _make_excitation, check_drive_limits, plan_excitation)
     from ..io import write_timehistory_any
     from ..iteration import LIMITS, check_drive
@@ -63,8 +65,48 @@ def write_identification_drive(directory: str | Path, *, excitation: str = "mult
         header[_LAYOUT_KEY] = (f"N={d.n_period} M={d.n_realisations} E={d.n_experiments} "
                                f"P={d.n_periods} T={d.n_transient} tail={d.n_tail} "
                                f"scheme={d.scheme} lines={k[0]}-{k[-1]} fade={d.fade:g}")
-    path = write_timehistory_any(directory / EXCITATION_DRIVE, drive, force=force, extra_header=header)
-    return Path(path), {"header": header, "limits": chk, "scale": float(scale), "plan": plan}
+    path = Path(write_timehistory_any(directory / EXCITATION_DRIVE, drive, force=force, extra_header=header))
+    try:
+        _write_record(directory, path)
+    except BaseException:
+        path.unlink(missing_ok=True)     # no drive without its record: the next call writes both again
+        raise
+    return path, {"header": header, "limits": chk, "scale": float(scale), "plan": plan}
+
+
+def _write_record(directory: Path, drive_path: Path) -> None:
+    import json
+
+    from ..io._atomic import atomic_output
+
+    rec = {"format": "rpc-toolkit excitation record", "version": 1, "file": drive_path.name,
+           "sha256": file_hash(drive_path), "written_utc": _utc()}
+    with atomic_output(directory / EXCITATION_RECORD, force=True) as tmp:
+        tmp.write_text(json.dumps(rec, indent=2))
+
+
+def _check_excitation(directory: Path, drive_path: Path, resp_path: Path | None) -> str:
+    """The SHA-256 of ``DIR/excitation.drv``, refused when it differs from the one recorded in
+    ``DIR/excitation.json`` when it was written (a drive edited, or re-made elsewhere), or when
+    there is no record."""
+    import json
+
+    rec_path = directory / EXCITATION_RECORD
+    again = (f"remove {drive_path.name}" + (f" and {resp_path.name}" if resp_path else "")
+             + " and run this command again for a new identification drive")
+    try:
+        rec = json.loads(rec_path.read_text())
+        want = str(rec["sha256"])
+    except FileNotFoundError:
+        raise ExternalError(f"{drive_path}: no {rec_path.name} beside it (the SHA-256 recorded when "
+                            f"'rpc identify --external' wrote it), so it cannot be checked; {again}") from None
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ExternalError(f"{rec_path}: not a record written by 'rpc identify --external'; {again}") from None
+    got = file_hash(drive_path)
+    if got != want:
+        raise ExternalError(f"{drive_path} has changed since it was written (SHA-256 {got[:12]}..., "
+                            f"{want[:12]}... when written, {rec_path.name}): restore it, or {again}")
+    return got
 
 
 def excitation_design(drive: TimeHistory, header: dict[str, str]):
@@ -138,6 +180,11 @@ def identify_external(directory: str | Path, *, responses: Sequence[str] = SPIND
     record = _alternatives(directory, EXCITATION_RESPONSE)
     wait = (f"waiting: play {drive_path} on the rig and record {record}, then run this command again")
     if not drive_path.exists():
+        stale = find_response(directory, EXCITATION_RESPONSE) if directory.is_dir() else None
+        if stale is not None:
+            raise ExternalExistsError(f"{stale} is there but {drive_path.name} is not: it answers an "
+                                      f"earlier identification drive; restore that {drive_path.name}, or "
+                                      f"move {stale.name} away for a new one")
         opts = dict(drive_options)
         if band is not None:
             opts["band"] = band
@@ -148,6 +195,7 @@ def identify_external(directory: str | Path, *, responses: Sequence[str] = SPIND
     resp_path = find_response(directory, EXCITATION_RESPONSE)
     if resp_path is None:
         return ExternalIdentification(True, wait, drive_path, record)
+    drive_sha = _check_excitation(directory, drive_path, resp_path)
     drive = read_rpc3(drive_path)
     header = drive.meta.get("rpc3_header", {})
     try:
@@ -160,7 +208,7 @@ def identify_external(directory: str | Path, *, responses: Sequence[str] = SPIND
                             f"not {band[0]:g}-{band[1]:g} Hz")
     design = excitation_design(drive, header)
     resp = read_response(resp_path, channels=responses, fs=drive.fs, n_samples=drive.n_samples)
-    files = [{"role": "drive", "file": str(drive_path), "sha256": file_hash(drive_path)},
+    files = [{"role": "drive", "file": str(drive_path), "sha256": drive_sha},
              {"role": "response", "file": str(resp_path), "sha256": file_hash(resp_path),
               "received_utc": _utc()}]
     say(f"estimating the FRF from {drive_path.name} and {resp_path.name} ...")

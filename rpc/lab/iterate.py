@@ -55,6 +55,22 @@ class ExternalStep:
         return out
 
 
+#: A response to drive k must differ from the response to an earlier drive j by at least this
+#: share of the drives' difference (relative rms, largest over the channels).  On the simulated
+#: rig any two drives' responses differ by 0.5-1.8 x the drives' difference (measured on the
+#: ideal rig, 100 m road: PID classic, 5 drives; NLC improved, 2 drives), while the same drive
+#: recorded again differs by its noise alone (realistic rig, PID: 0.55 % against the 7.0 % of
+#: drives 1 and 2, 0.08 x).
+MIN_RESPONSE_CHANGE = 0.1
+
+
+def _rel_rms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """rms(a - b) / rms(b) per channel (0 where both are zero)."""
+    num = np.sqrt(np.mean((a - b) ** 2, axis=-1))
+    den = np.sqrt(np.mean(b ** 2, axis=-1))
+    return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.where(num > 0, np.inf, 0.0))
+
+
 def _scan_responses(directory: Path) -> dict[int, list[Path]]:
     out: dict[int, list[Path]] = {}
     if directory.is_dir():
@@ -162,11 +178,30 @@ class _ExternalRun:
         """A call after the run stopped (or ran out of drives: ``--max-iter`` may have been raised)."""
         e = self.engine
         if e.status is not None or e.k_done >= e.cfg.max_iter:
-            final = self.directory / FINAL_DRIVE
-            final = final if e.status == "converged" and final.exists() else None
+            final = self.check_final() if e.status == "converged" else None
             return self.finish(str(e.status or "not_converged"), final=final)
         e.message = ""
         return self.next_drive(e.k_done + 1)
+
+    def check_final(self) -> Path | None:
+        """``DIR/drive_final.drv`` of a converged run, refused when it is missing or differs from
+        the SHA-256 recorded when it was written (the run file holds the converged drive)."""
+        final = self.directory / FINAL_DRIVE
+        rec = [f for f in self.files if f["role"] == "final_drive"]
+        if not rec:
+            return final if final.exists() else None
+        want = rec[-1]["sha256"]
+        copy = (f"restore it from a copy (the converged drive is also in the run file: rpc convert "
+                f"--group drive_final {self.state_path} OTHER.drv)")
+        if not final.is_file():
+            raise ExternalError(f"the run converged, but {final} is missing (SHA-256 {want[:12]}... when "
+                                f"written): {copy}")
+        got = file_hash(final)
+        if got != want:
+            raise ExternalError(f"the run converged, but {final} has changed since it was written "
+                                f"(SHA-256 {got[:12]}..., {want[:12]}... when written): it is not the "
+                                f"converged drive; {copy}")
+        return final
 
     def next_drive(self, k: int) -> ExternalStep:
         """Check drive ``k``, write it and wait; or stop at a limit / max_iter."""
@@ -223,7 +258,9 @@ class _ExternalRun:
                                     f"already used for iteration {f['iteration']}: a response arrived twice")
         run = e.run
         resp = read_response(resp_path, channels=run.chans, fs=run.fs, n_samples=run.n,
-                             optional=PLATE_CHANNELS if e.nominal is not None else ())
+                             optional=PLATE_CHANNELS if e.nominal is not None else (),
+                             units=run.target.units)
+        self._check_new_recording(k, drive_path, resp_path, resp)
         try:
             check_recorded(run, resp)     # the lab's rig should have stopped: the run file stays as it was
         except RigAbortError as exc:
@@ -257,6 +294,38 @@ class _ExternalRun:
                     if p.name == got[j]["file"] and file_hash(p) != got[j]["sha256"]:
                         raise ExternalError(f"{p} was already used for iteration {j} and has changed since; "
                                             "restore it (the next response is " f"{response_stem(k)})")
+
+    def _check_new_recording(self, k: int, drive_path: Path, resp_path: Path, resp: TimeHistory) -> None:
+        """Refuse a response (nearly) the same as an earlier one while the drives differ: a new
+        recording of an earlier drive saved under this drive's name.  The response's change
+        (relative rms of the difference, the largest over its channels) must be at least
+        :data:`MIN_RESPONSE_CHANGE` of the drives' change."""
+        from ..io import read_timehistory_any
+
+        run = self.engine.run
+        chans = tuple(run.chans)
+        y = resp.select(chans).data
+        u = None
+        for f in self.files:
+            j = f["iteration"]
+            p, dp = self.directory / f["file"], self.directory / drive_name(j)
+            if f["role"] != "response" or j >= k or not p.is_file() or not dp.is_file():
+                continue
+            if u is None:
+                u = read_timehistory_any(drive_path).data
+            uj = read_timehistory_any(dp).data
+            if uj.shape != u.shape:
+                continue
+            du = float(np.max(_rel_rms(u, uj)))
+            if not du > 0:
+                continue                      # the same drive: the same response is expected
+            yj = read_response(p, channels=chans, fs=run.fs, n_samples=run.n).data
+            dy = float(np.max(_rel_rms(y, yj)))
+            if dy < MIN_RESPONSE_CHANGE * du:
+                raise ExternalError(
+                    f"{resp_path} is nearly the same as {p.name} (responses differ by {100 * dy:.3g} % rms, "
+                    f"drives {drive_path.name} and {dp.name} by {100 * du:.3g} %): a new recording of "
+                    f"drive {j}? play {drive_path.name} and record {resp_path.stem} again")
 
     def converged(self, k: int) -> ExternalStep:
         from .drivefile import drive_check_record, write_drive_file

@@ -14,11 +14,12 @@ from plant.signals import TimeHistory, resample_history
 from plant.errors import ToolkitError
 
 __all__ = ["ExternalError", "ExternalExistsError", "RESPONSE_SUFFIXES", "EXCITATION_DRIVE",
-           "EXCITATION_RESPONSE", "FINAL_DRIVE", "find_response", "read_response", "drive_name",
-           "response_stem", "safety_name"]
+           "EXCITATION_RECORD", "EXCITATION_RESPONSE", "FINAL_DRIVE", "find_response", "read_response",
+           "drive_name", "response_stem", "safety_name"]
 
 RESPONSE_SUFFIXES = (".rsp", ".h5", ".csv")
 EXCITATION_DRIVE = "excitation.drv"
+EXCITATION_RECORD = "excitation.json"    # the identification drive's SHA-256, written with it
 EXCITATION_RESPONSE = "excitation_response"
 FINAL_DRIVE = "drive_final.drv"
 _RESPONSE_RE = re.compile(r"^response_(\d{3,})\.(rsp|h5|csv)$", re.IGNORECASE)
@@ -54,6 +55,15 @@ def safety_name(k: int) -> str:
 def _alternatives(directory: Path, stem: str) -> str:
     return f"{directory / stem}.rsp (or .h5/.csv)"
 
+
+def _grouped(pairs: Sequence[tuple[str, str]], form: str = "{cs} in {x!r}") -> str:
+    """``[(channel, x), ...]`` as ``a, b in 'x'; c in 'y'`` (channels with the same x together)."""
+    by: dict[str, list[str]] = {}
+    for c, x in pairs:
+        by.setdefault(x, []).append(c)
+    return "; ".join(form.format(cs=", ".join(cs), x=x) for x, cs in by.items())
+
+
 # -- response files ----------------------------------------------------------------------------
 def find_response(directory: str | Path, stem: str) -> Path | None:
     """``DIR/stem.rsp``, ``.h5`` or ``.csv``, whichever exists (None if none); several is refused."""
@@ -66,13 +76,16 @@ def find_response(directory: str | Path, stem: str) -> Path | None:
 
 
 def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_samples: int,
-                  optional: Sequence[str] = ()) -> TimeHistory:
-    """A recorded response, checked against the drive it answers: the ``channels`` present, the
-    same length in time; another rate (>= 256 Hz, as for targets) is resampled to ``fs`` with the
-    toolkit's anti-alias FIR.  Returns the chosen channels, and those of ``optional`` the file
-    holds, at ``fs``, ``n_samples`` long."""
+                  optional: Sequence[str] = (), units: Sequence[str] | None = None) -> TimeHistory:
+    """A recorded response, checked against the drive it answers: the ``channels`` present, in
+    the right units (acceleration channels in m/s^2, a unit ``g`` refused by name, not converted;
+    with ``units``, each channel in the unit given, e.g. the target's), none of them flat (every
+    sample the same: a dead DAQ channel), the same length in time; another rate (>= 256 Hz, as
+    for targets) is resampled to ``fs`` with the toolkit's anti-alias FIR.  Returns the chosen
+    channels, and those of ``optional`` the file holds, at ``fs``, ``n_samples`` long."""
     from ..io import read_timehistory_any
     from ..iteration import MIN_FS
+    from ..iteration._target import G_MPS2, same_unit, unit_problems
 
     path = Path(path)
     th = read_timehistory_any(path)           # a malformed file: FileFormatError naming it
@@ -80,6 +93,22 @@ def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_sam
     if missing:
         raise ExternalError(f"{path}: no channel(s) {', '.join(missing)} (it has {', '.join(th.names)})")
     th = th.select(tuple(channels) + tuple(c for c in optional if c in th.names and c not in channels))
+    sel = th.select(tuple(channels))
+    bad = unit_problems(sel.names, sel.units)
+    if bad:
+        g = (f" (not converted: record in m/s^2, or multiply by {G_MPS2:g} and relabel the channels)"
+             if any(u.strip().lower() == "g" for _, u in bad) else "")
+        raise ExternalError(f"{path}: {_grouped(bad)}; expected m/s^2{g}")
+    if units is not None:
+        other = [f"{c} is in {u!r}, the target's in {w!r}" for c, u, w in zip(sel.names, sel.units, units)
+                 if not same_unit(u, w)]
+        if other:
+            raise ExternalError(f"{path}: {'; '.join(other)}")
+    flat = [(c, f"{row[0]:g} {u}".strip()) for c, u, row in zip(sel.names, sel.units, sel.data)
+            if row.size and np.all(row == row[0])]
+    if flat:
+        raise ExternalError(f"{path}: no signal in {_grouped(flat, '{cs} (every sample {x})')}: a dead "
+                            "DAQ channel? record the response again")
     want_s = n_samples / fs
     if th.fs != fs:
         n_at = want_s * th.fs
