@@ -112,7 +112,7 @@ def test_identify_external_refuses_a_response_to_an_earlier_drive(tmp_path, iden
     (lab / "excitation.drv").unlink()
     before = _snapshot(lab)
     res = rpc("identify", "--external", lab, "--target", road, *IDENT, "--seed", 1, "-o", tmp_path / "frf.h5")
-    _one_error(res, 3, "excitation_response.rsp", "answers an earlier identification drive")
+    _one_error(res, 3, "excitation_response.rsp answers an earlier identification drive")
     assert _snapshot(lab) == before and not (lab / "excitation.drv").exists()
     assert not (tmp_path / "frf.h5").exists()
 
@@ -218,9 +218,9 @@ def test_external_response_refused(tmp_path, waiting_run, road, case):
         units = tuple("g" if a else u for a, u in zip(acc, r2.units))
         write_timehistory_any(out, _with(r2, data=data, units=units))
         texts = ("spindle_FL_acc", "in 'g'", "expected m/s^2", "9.80665")
-    elif case == "replayed":               # drive 1 played again on the (deterministic) ideal rig
+    elif case == "replayed":               # drive 1 played again on the (deterministic) ideal rig,
+        out = lab / "response_002.h5"      # saved as HDF5: other bytes (not caught by SHA-256)
         assert rpc("play", "--rig", "ideal", lab / "drive_001.drv", "-o", out, "--controller", "pid").exit_code == 0
-        assert out.read_bytes() != (lab / "response_001.rsp").read_bytes()    # not caught by SHA-256
         texts = ("nearly the same as response_001.rsp", "drive 1")
     else:                                  # drive 1 recorded again on a noisy rig: 0.5 % noise
         rng = np.random.default_rng(0)
@@ -229,7 +229,7 @@ def test_external_response_refused(tmp_path, waiting_run, road, case):
         texts = ("nearly the same as response_001.rsp", "drive 1")
     before = _snapshot(w)
     res = rpc("iterate", "--target", road, "--external", lab, "-o", w / "run.h5")
-    _one_error(res, 1, "response_002.rsp", *texts)
+    _one_error(res, 1, out.name, *texts)
     assert _snapshot(w) == before
 
 
@@ -288,3 +288,14 @@ def test_read_response_units_against_the_target(tmp_path):
     assert read_response(p, units=("m/s^2", "deg/s^2"), **kw).n_samples == 2048
     with pytest.raises(ExternalError, match=r"body_pitch_acc is in 'deg/s\^2', the target's in 'rad/s\^2'"):
         read_response(p, units=("m/s^2", "rad/s^2"), **kw)
+
+
+def test_new_identification_drive_refused_beside_a_response(tmp_path, ident_lab):
+    """From Python too: write_identification_drive(force=True) over a drive the lab answered."""
+    from rpc.lab import ExternalExistsError, write_identification_drive
+
+    lab = _copy_lab(ident_lab, tmp_path)
+    before = _snapshot(lab)
+    with pytest.raises(ExternalExistsError, match="answers an earlier identification drive"):
+        write_identification_drive(lab, duration=2.0, n_realisations=2, seed=1, force=True)
+    assert _snapshot(lab) == before

@@ -32,12 +32,19 @@ def write_identification_drive(directory: str | Path, *, excitation: str = "mult
     position, the identification's velocity limit, the iteration's command acceleration limit),
     its design in the RPC III header (``RPCTK_*`` keys), and beside it ``DIR/excitation.json``
     (its SHA-256 and the time it was written: :func:`identify_external` refuses a drive that has
-    changed since).  Returns the path and the design."""
+    changed since).  Refused (:class:`ExternalExistsError`, even with ``force``) while
+    ``DIR/excitation_response.*`` exists: it answers an earlier drive.  Returns the path and the
+    design."""
     from ..identify import (DEFAULT_FS, _make_excitation, check_drive_limits, plan_excitation)
     from ..io import write_timehistory_any
     from ..iteration import LIMITS, check_drive
 
     directory = Path(directory)
+    stale = find_response(directory, EXCITATION_RESPONSE) if directory.is_dir() else None
+    if stale is not None:       # it would be paired with the new drive
+        raise ExternalExistsError(f"{stale} answers an earlier identification drive: move it away before a "
+                                  f"new {EXCITATION_DRIVE} is written (or restore the {EXCITATION_DRIVE} it "
+                                  "answers)")
     directory.mkdir(parents=True, exist_ok=True)
     fs = DEFAULT_FS
     hs = default_actuator().half_stroke if half_stroke is None else float(half_stroke)
@@ -180,11 +187,6 @@ def identify_external(directory: str | Path, *, responses: Sequence[str] = SPIND
     record = _alternatives(directory, EXCITATION_RESPONSE)
     wait = (f"waiting: play {drive_path} on the rig and record {record}, then run this command again")
     if not drive_path.exists():
-        stale = find_response(directory, EXCITATION_RESPONSE) if directory.is_dir() else None
-        if stale is not None:
-            raise ExternalExistsError(f"{stale} is there but {drive_path.name} is not: it answers an "
-                                      f"earlier identification drive; restore that {drive_path.name}, or "
-                                      f"move {stale.name} away for a new one")
         opts = dict(drive_options)
         if band is not None:
             opts["band"] = band
