@@ -58,9 +58,10 @@ class ExternalStep:
 #: A response to drive k must differ from the response to an earlier drive j by at least this
 #: share of the drives' difference (relative rms, largest over the channels).  On the simulated
 #: rig any two drives' responses differ by 0.5-1.8 x the drives' difference (measured on the
-#: ideal rig, 100 m road: PID classic, 5 drives; NLC improved, 2 drives), while the same drive
-#: recorded again differs by its noise alone (realistic rig, PID: 0.55 % against the 7.0 % of
-#: drives 1 and 2, 0.08 x).
+#: 100 m road, 5 s at 20 m/s: ideal rig, PID classic, 5 drives, and NLC improved, 2 drives;
+#: realistic rig, PID classic, 7 drives: 1.2-1.7 x), while the same drive recorded again
+#: differs by its noise alone (realistic rig, PID: 0.55 % against the 7.0 % of drives 1 and 2,
+#: 0.08 x).
 MIN_RESPONSE_CHANGE = 0.1
 
 
