@@ -33,7 +33,8 @@ if TYPE_CHECKING:
     from .targets import Target
 
 __all__ = ["RigIdentification", "ExcitationPlan", "identify_rig", "identify_from_records", "plan_excitation",
-           "check_drive_limits", "rest_check", "write_identification", "linearity_table",
+           "check_drive_limits", "rest_check", "write_identification", "plot_files",
+           "check_identification_outputs", "linearity_table",
            "format_linearity_table", "parse_band", "DEFAULT_BAND", "DEFAULT_LEVEL_RMS",
            "STROKE_MARGIN", "VELOCITY_LIMIT", "CURRENT_MARGIN", "HF_EMPHASIS"]
 
@@ -629,33 +630,62 @@ def _design_meta(ex: Excitation) -> dict[str, Any]:
 
 
 # -- writing ----------------------------------------------------------------------------------
+PLOT_KINDS = ("frf", "coherence", "distortion")
+"""The PNG plots :func:`write_identification` may write beside the FRF file (``<stem>_<kind>.png``;
+``distortion`` for a BLA only, ``coherence`` when the estimate has one)."""
+
+
+def plot_files(path: str | Path) -> list[Path]:
+    """Every PNG :func:`write_identification` may write beside the FRF file ``path``:
+    ``<stem>_frf.png``, ``<stem>_coherence.png``, ``<stem>_distortion.png``."""
+    stem = Path(path).with_suffix("")
+    return [Path(f"{stem}_{kind}.png") for kind in PLOT_KINDS]
+
+
+def check_identification_outputs(path: str | Path, *, force: bool = False, plots: bool = True) -> None:
+    """Before any work: refuse (:class:`rpc.io.OutputExistsError`, exit 3 on the command line) an
+    existing FRF file or, with ``plots``, an existing plot beside it (:func:`plot_files`, the same
+    no-overwrite rule as the FRF file) unless ``force``.  The folder need not exist yet (an
+    external identification's first call creates it)."""
+    from .io import OutputExistsError
+
+    for p in [Path(path), *(plot_files(path) if plots else [])]:
+        if not force and (p.exists() or p.is_symlink()):
+            raise OutputExistsError(p)
+
+
 def write_identification(result: RigIdentification, path: str | Path, *, force: bool = False,
                          plots: bool = True) -> tuple[Path, list[str]]:
     """Write the FRF file (HDF5 schema v1) and, with ``plots``, PNGs next to it.
 
     Plots: ``<stem>_frf.png`` (magnitude/phase grid), ``<stem>_coherence.png`` and, for a BLA,
-    ``<stem>_distortion.png``.  Returns (path, plot paths).
+    ``<stem>_distortion.png`` (:func:`plot_files`).  Like the FRF file, a plot that exists is
+    not replaced without ``force`` (refused before anything is written) and each is written
+    atomically.  Returns (path, plot paths).
     """
     from .io import write_frf
 
+    check_identification_outputs(path, force=force, plots=plots)
     summary = result.summary(output=str(path))
     summary.pop("plots")
     meta = jsonable({**summary, "n_realisations": result.frf.n_realisations, **result.meta}, max_array=64)
     out = write_frf(path, replace(result.frf, meta=meta), force=force)
     written: list[str] = []
     if plots:
-        written = _plots(result, Path(out))
+        written = _plots(result, Path(out), force=force)
     return Path(out), written
 
 
-def _plots(result: RigIdentification, path: Path) -> list[str]:
+def _plots(result: RigIdentification, path: Path, *, force: bool = False) -> list[str]:
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     from identification import plot_coherence, plot_distortion, plot_frf
 
-    stem = path.with_suffix("")
+    from .io._atomic import atomic_output
+
+    names = dict(zip(PLOT_KINDS, plot_files(path)))
     title = f"rig FRF, {result.controller_description}, {result.excitation}"
     files = []
     jobs = [("frf", lambda: plot_frf(result.frf, label=result.frf.estimator))]
@@ -666,9 +696,12 @@ def _plots(result: RigIdentification, path: Path) -> list[str]:
     for name, make in jobs:
         fig, _ = make()
         fig.suptitle(f"{title}: {name}")
-        p = f"{stem}_{name}.png"
-        fig.savefig(p, dpi=80)
-        plt.close(fig)
+        p = str(names[name])
+        try:
+            with atomic_output(p, force=force) as tmp:
+                fig.savefig(tmp, dpi=80, format="png")
+        finally:
+            plt.close(fig)
         files.append(p)
     return files
 

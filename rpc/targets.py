@@ -32,7 +32,7 @@ from plant.signals import StreamResampler, TimeHistory
 from .io.profile import read_profile
 
 __all__ = ["Target", "RoadTarget", "TARGET_CHANNELS", "read_target", "make_road_target",
-           "write_road_target", "default_target_path", "default_target"]
+           "write_road_target", "check_target_output", "default_target_path", "default_target"]
 
 TARGET_CHANNELS = (tuple(f"spindle_{c}_acc" for c in CORNERS) + tuple(f"body_{c}_acc" for c in CORNERS)
                    + ("body_bounce_acc", "body_pitch_acc", "body_roll_acc"))
@@ -317,10 +317,26 @@ def _simulate_target(sim_in: TimeHistory, bus: BusParameters, fs: float,
     return responses, liftoff, fs_sim
 
 
+def check_target_output(path: str | os.PathLike) -> None:
+    """Refuse (:class:`plant.errors.InputError`, one line) a target file name whose suffix is not
+    HDF5's (``.h5``, ``.hdf5``): a road target holds the responses, the wheel inputs and the
+    road's metadata, which only HDF5 keeps; ``rpc convert`` makes an RPC III or CSV copy of its
+    responses."""
+    from plant.errors import InputError
+
+    p = os.fspath(path)
+    if Path(p).suffix.lower() not in (".h5", ".hdf5"):
+        raise InputError(f"{p}: a road target is written as HDF5 (.h5 or .hdf5: the responses, the "
+                         f"wheel inputs and the road); for an RPC III or CSV copy of its responses "
+                         f"write TARGET.h5, then run 'rpc convert TARGET.h5 {Path(p).name}'")
+
+
 def write_road_target(path: str | os.PathLike, target: Target, *, force: bool = False) -> Path:
-    """Write ``target`` to an HDF5 file (atomically; refuses to overwrite unless ``force``)."""
+    """Write ``target`` to an HDF5 file (atomically; refuses to overwrite unless ``force``; a name
+    that is not ``.h5``/``.hdf5`` is refused, :func:`check_target_output`)."""
     from .io import write_signals
 
+    check_target_output(path)
     return write_signals(path, {"responses": target.responses, "wheel_inputs": target.wheel_inputs},
                          meta=target.meta, force=force)
 

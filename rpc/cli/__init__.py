@@ -96,20 +96,23 @@ def _parsed(parser):
 @click.option("--fs", default=1024, show_default=True, type=click.Choice(["256", "512", "1024", "2048"]),
               help="Sample rate of the target file (Hz).")
 @click.option("-o", "--output", default="road_response.h5", show_default=True,
-              type=click.Path(dir_okay=False, path_type=str), help="Target file to write (HDF5).")
+              type=click.Path(dir_okay=False, path_type=str),
+              help="Target file to write: HDF5, .h5 or .hdf5 (another suffix is refused; "
+                   "'rpc convert' makes an RPC III or CSV copy of its responses).")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> None:
     """Run the bus on a road (no rig) and write the road-response target file."""
     import os
 
-    from ..targets import make_road_target, write_road_target
+    from ..targets import check_target_output, make_road_target, write_road_target
 
     if iri is not None and profile is not None:
         _fail("give --iri or --profile, not both")
     from .._guard import refuse_same_file
 
     refuse_same_file(output, {"profile": profile})
+    check_target_output(output)              # HDF5 only: refused before the road is simulated
     if os.path.exists(output) and not force:
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
     click.echo(f"rpc road: {'profile ' + profile if profile else 'generated road'} at "

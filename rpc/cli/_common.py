@@ -13,8 +13,8 @@ import click
 from plant.errors import one_line
 from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 
-__all__ = ["fail", "rig_option", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS", "EXIT_NOT_CONVERGED",
-           "EXIT_WAITING", "EXIT_INTERRUPTED", "EXIT_ABORTED"]
+__all__ = ["fail", "json_printed", "rig_option", "ToolkitGroup", "EXIT_ERROR", "EXIT_EXISTS",
+           "EXIT_NOT_CONVERGED", "EXIT_WAITING", "EXIT_INTERRUPTED", "EXIT_ABORTED"]
 
 EXIT_ERROR = 1       # bad input: one line on stderr, nothing written
 EXIT_EXISTS = 3      # the output exists and --force was not given
@@ -25,6 +25,7 @@ EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT)
 
 _META_ARGS = "rpc.args"
 _META_ERROR = "rpc.error"
+_META_JSON = "rpc.json_printed"     # the command printed its own JSON document (one per run)
 
 # what to tell a user who pressed Ctrl-C, per command
 _RESUME_HINT = {
@@ -46,6 +47,14 @@ def rig_option(f):
         help="Simulated rig: 'realistic' (data/realistic.toml: valve spool, control delay, noisy "
              "sensors, DAQ chain, oil warm-up, the inner loops tuned for it; docs/realistic.md) or "
              "'ideal' (the model as the paper states it, deterministic).")(f)
+
+
+def json_printed() -> None:
+    """Tell the ``rpc`` group that the command printed its own JSON document on stdout (an error
+    document, or the status of a call that exits 5): the group then prints no second one."""
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None:
+        ctx.meta[_META_JSON] = True
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
@@ -130,7 +139,8 @@ class ToolkitGroup(click.Group):
             return self._invoke(ctx)
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-            if code not in (0, EXIT_NOT_CONVERGED, EXIT_ABORTED) and self._wants_json(ctx):   # those print their own JSON
+            if code not in (0, EXIT_NOT_CONVERGED, EXIT_ABORTED) and self._wants_json(ctx) \
+                    and not ctx.meta.get(_META_JSON):          # those print their own JSON
                 msg = ctx.meta.get(_META_ERROR) or f"exit {code}"
                 click.echo(json.dumps({"error": msg, "exit_code": code}))
             raise

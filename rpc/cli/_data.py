@@ -33,9 +33,12 @@ EXIT_EXISTS = 3
 
 def _fail(message: str, code: int = EXIT_INVALID, as_json: bool = False,
           payload: dict[str, Any] | None = None) -> NoReturn:
+    from ._common import json_printed
+
     line = " ".join(str(message).split())
     if as_json:
-        click.echo(json.dumps({**(payload or {}), "ok": False, "error": line}))
+        click.echo(json.dumps({**(payload or {}), "ok": False, "error": line, "exit_code": code}))
+        json_printed()                # the one JSON document: the rpc group adds none
     click.echo(f"error: {line}", err=True)
     raise SystemExit(code)
 

@@ -49,8 +49,11 @@ __all__ = ["identify_cmd"]
 @rig_option
 @click.option("--no-plots", is_flag=True, help="Do not write the PNG plots.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=str),
-              help="FRF file to write (HDF5 schema v1).")
-@click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
+              help="FRF file to write (HDF5 schema v1); the plots go beside it as "
+                   "OUTPUT-stem_frf.png, _coherence.png, _distortion.png.")
+@click.option("--force", is_flag=True, help="Overwrite the output and the plots beside it if they "
+                                            "exist (never the target or, with --external, the "
+                                            "lab's drive or response file: refused).")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def identify_cmd(controller, target, excitation, band, level, duration, realisations, periods,
                  estimator, responses, seed, external, rig_name, no_plots, output, force, as_json) -> None:
@@ -76,9 +79,12 @@ def identify_cmd(controller, target, excitation, band, level, duration, realisat
         outputs = [f"{stem}_{c}{ext}" for c in controllers]
     else:
         outputs = [output]
+    from ..identify import check_identification_outputs
+
     for out in outputs:
         if os.path.exists(out) and not force:
             _fail(f"{out}: file exists; refusing to overwrite (use --force)", 3)
+        check_identification_outputs(out, force=force, plots=not no_plots)   # the PNGs beside it too
     try:
         band_hz = parse_band(band)
         lv = "auto" if level.strip().lower() == "auto" else float(level)
@@ -153,14 +159,22 @@ def _identify_external(directory, target, excitation, band, level, duration, rea
     from plant.channels import SPINDLE_CHANNELS
     from plant.units import parse_band
 
-    from ._common import EXIT_WAITING
+    from ._common import EXIT_WAITING, json_printed
     from ..lab.identify import identify_external
     from ..identify import write_identification
 
     if not output.lower().endswith((".h5", ".hdf5")):
         _fail(f"{output}: the FRF file must be HDF5 (.h5 or .hdf5)")
+    from .._guard import refuse_same_file
+    from ..identify import check_identification_outputs
+    from ..lab.identify import external_identification_files
+
+    # the lab's files (even with --force: the recording would be replaced by the FRF made from it)
+    for label, path in [("target", target), *external_identification_files(directory)]:
+        refuse_same_file(output, {label: path})
     if os.path.exists(output) and not force:
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
+    check_identification_outputs(output, force=force, plots=not no_plots)   # the PNGs beside it too
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     band_hz = parse_band(band)
@@ -177,6 +191,7 @@ def _identify_external(directory, target, excitation, band, level, duration, rea
         if as_json:
             click.echo(json.dumps({"status": "waiting", "play": str(st.play), "record": st.record,
                                    "files": st.files}, indent=2))
+            json_printed()            # the one JSON document of the call
         click.echo(st.message, err=as_json)
         sys.exit(EXIT_WAITING)
     path, plots = write_identification(st.result, output, force=force, plots=not no_plots)

@@ -17,7 +17,7 @@ from dataclasses import replace
 import click
 import numpy as np
 
-from ._common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, rig_option
+from ._common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, json_printed, rig_option
 from ._safety import safety_from_options, safety_options
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
@@ -230,6 +230,7 @@ def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> N
                                                                               EXIT_NOT_CONVERGED)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
+        json_printed()                # the one JSON document of the call (exit 5 included)
         if step.status == "waiting":
             click.echo(step.message, err=True)
         sys.exit(code)

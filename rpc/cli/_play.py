@@ -40,7 +40,8 @@ __all__ = ["play_cmd"]
                    "(up to it and the ramp-down) and exits 6.")
 @click.option("--abort-servo-error", default=None,
               help="Abort level on |x_d - x_p| of every actuator, e.g. 5mm (default: not checked).")
-@click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
+@click.option("--force", is_flag=True, help="Overwrite the output if it exists (never the drive or the "
+                                            "FRF file, even through a link: refused).")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, abort_servo_error, force,
              as_json) -> None:
@@ -50,9 +51,11 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
     from plant.parameters import file_hash
 
     from ..lab.play import play_on_simulated_rig
+    from .._guard import refuse_same_file
     from ..io import format_of, read_timehistory_any, write_timehistory_any
 
     fmt = format_of(output)                    # an unknown suffix: one line, before playing
+    refuse_same_file(output, {"drive": drive, "FRF": frf_path})   # even with --force: it would be lost
     if os.path.exists(output) and not force:
         _fail(f"{output}: file exists; refusing to overwrite (use --force)", 3)
     if not os.path.exists(drive):

@@ -22,6 +22,13 @@ Layout (see ``docs/file-formats.md``, "CSV")::
   ``(n - 1) / (t_last - t_first)``.
 * Every channel needs a unit (``[]`` is refused unless ``default_unit`` is given).
 * Values are decimal numbers; empty cells, NaN and Inf are refused.
+* Spreadsheet formula injection: a channel name that starts with ``=``, ``+``, ``-``, ``@``, a tab
+  or a carriage return (:data:`FORMULA_START`) would run as a formula when the file is opened in
+  a spreadsheet, so the writer prefixes it with a single quote (OWASP's convention: the
+  spreadsheet shows the name as text), and a name that starts with a single quote gets one more.
+  The reader removes that one leading quote from the names of a file whose first line is
+  ``# rpc-toolkit csv v1`` (one this toolkit wrote), so write -> read gives back the names
+  exactly; a file without that line keeps its names as they are (``'=x`` stays ``'=x``).
 """
 
 from __future__ import annotations
@@ -39,12 +46,28 @@ from ._atomic import atomic_output
 from ._checks import check_signal, make_timehistory
 from .errors import CSVError, PathLike
 
-__all__ = ["TIME_TOLERANCE", "read_csv", "write_csv"]
+__all__ = ["TIME_TOLERANCE", "FORMULA_START", "read_csv", "write_csv"]
 
 TIME_TOLERANCE = 0.01
 """Largest deviation of a time stamp from the uniform grid, as a fraction of 1/fs."""
 
 _MAGIC = "# rpc-toolkit csv v1"
+
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+"""First characters that make a spreadsheet read a cell as a formula (OWASP, CSV injection)."""
+_QUOTE = "'"
+
+
+def _escape_name(name: str) -> str:
+    """A channel name as written to CSV: a single quote before one that a spreadsheet would run as
+    a formula (:data:`FORMULA_START`) or that starts with a quote itself (so the reader's
+    :func:`_unescape_name` is exact)."""
+    return _QUOTE + name if name.startswith(FORMULA_START + (_QUOTE,)) else name
+
+
+def _unescape_name(name: str) -> str:
+    """The inverse of :func:`_escape_name` (files with the toolkit's first line only)."""
+    return name[1:] if name.startswith(_QUOTE) else name
 
 
 def _decimal_places(text: str) -> int:
@@ -135,7 +158,10 @@ def read_csv(path: PathLike, *, default_unit: str | None = None) -> TimeHistory:
     if not text.strip():
         raise CSVError(path, "empty file")
     rows: list[tuple[int, list[str]]] = []
+    ours = False                  # written by this toolkit: its names are escaped (module doc)
     for lineno, row in enumerate(_csv.reader(io.StringIO(text)), start=1):
+        if lineno == 1 and row and row[0].strip() == _MAGIC:
+            ours = True
         if not row or all(not c.strip() for c in row):
             continue
         if row[0].lstrip().startswith("#"):
@@ -158,7 +184,7 @@ def read_csv(path: PathLike, *, default_unit: str | None = None) -> TimeHistory:
     if units[0] != "s":
         raise CSVError(path, f"first column {names_row[0]!r} must be time in [s], got [{units[0]}]",
                        f"line {units_line}")
-    names = names_row[1:]
+    names = [_unescape_name(n) for n in names_row[1:]] if ours else names_row[1:]
     ch_units = units[1:]
     defaulted = []
     for i, u in enumerate(ch_units):
@@ -200,7 +226,9 @@ def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False,
 
     Values and times are written with Python's shortest round-trip
     representation, so :func:`read_csv` gives back the same float64 samples,
-    ``fs`` and ``t0``.  ``meta`` is not stored.
+    ``fs`` and ``t0``.  ``meta`` is not stored.  A channel name a spreadsheet would run as a
+    formula (``=HYPERLINK(...)``, ``+``, ``-``, ``@``, tab) is written with a single quote before
+    it, which :func:`read_csv` removes again (module docstring).
 
     Parameters
     ----------
@@ -233,7 +261,7 @@ def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False,
     w = _csv.writer(out, lineterminator="\n")
     out.write(_MAGIC + "\n")
     out.write("".join(f"# {c}\n" for c in comments))
-    w.writerow(["time", *th.names])
+    w.writerow(["time", *map(_escape_name, th.names)])      # no formula for a spreadsheet
     w.writerow(["[s]", *(f"[{u}]" for u in th.units)])
     t = th.time.tolist()
     cols = th.data.T.tolist()

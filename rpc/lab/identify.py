@@ -14,12 +14,23 @@ from plant.channels import SPINDLE_CHANNELS
 from plant.parameters import default_actuator, file_hash
 from plant.signals import TimeHistory
 
-from .responses import (EXCITATION_DRIVE, EXCITATION_RESPONSE, ExternalError, Progress, _alternatives, _utc,
-                        find_response, read_response)
+from .responses import (EXCITATION_DRIVE, EXCITATION_RESPONSE, RESPONSE_SUFFIXES, ExternalError, Progress,
+                        _alternatives, _utc, find_response, read_response)
 
-__all__ = ["write_identification_drive", "excitation_design", "identify_external", "ExternalIdentification"]
+__all__ = ["write_identification_drive", "excitation_design", "identify_external", "ExternalIdentification",
+           "external_identification_files"]
 
 _LAYOUT_KEY = "RPCTK_EXCITATION_LAYOUT"
+
+
+def external_identification_files(directory: str | Path) -> list[tuple[str, Path]]:
+    """The files of ``DIR`` an external identification reads, as (label, path): the drive
+    ``DIR/excitation.drv`` and each name the lab's response may have
+    (``DIR/excitation_response.rsp``, ``.h5``, ``.csv``), whether they exist yet or not; an
+    output is never one of them (:func:`rpc._guard.refuse_same_file`)."""
+    d = Path(directory)
+    return [("identification drive", d / EXCITATION_DRIVE),
+            *(("lab's recorded response", d / (EXCITATION_RESPONSE + s)) for s in RESPONSE_SUFFIXES)]
 
 
 def write_identification_drive(directory: str | Path, *, excitation: str = "multisine",

@@ -5,14 +5,18 @@ with the same engine as the simulated loop (:class:`rpc.iteration.IterationEngin
 number and every file played and received with its SHA-256) lives in the run file.
 
 Every refusal raises :class:`~rpc.lab.responses.ExternalError` (one line in the ``rpc`` group)
-before anything is written, so the run file stays as it was.  See docs/lab.md.
+before anything is written, so the run file stays as it was.  A call's files and its run file
+are one transaction: a failure while they are written (a full disk, Ctrl-C) removes the drive
+and sidecar the call wrote, so the folder stays as the saved run file describes it.  See
+docs/lab.md.
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -116,7 +120,9 @@ class _ExternalRun:
             raise ExternalError("a fresh external run needs the FRF (--frf FILE): identify the lab's "
                                 "rig first with 'rpc identify --external DIR'")
         d = self.directory
+        # every file a run writes (drives, the final drive, their safety sidecars) or reads
         stale = sorted([p.name for p in d.glob("drive_*.drv")]
+                       + [p.name for p in d.glob("drive_*.safety.json")]
                        + [p.name for ps in _scan_responses(d).values() for p in ps]) if d.is_dir() else []
         if stale:
             raise ExternalExistsError(f"{d} already holds {', '.join(stale[:3])}"
@@ -180,12 +186,14 @@ class _ExternalRun:
             e.stopped(planned.refusal + " (not written)")
             self.save(True, None)
             return self.finish("stopped")
-        p = self.write_drive(k, planned.u, planned.chk)
-        e.message = f"waiting: play {p} on the rig and record {self.record_of(k)}, then run this command again"
-        self.save(False, k)
+        written: list[Path] = []
+        with _undo_on_failure(written):
+            p = self.write_drive(k, planned.u, planned.chk, written)
+            e.message = f"waiting: play {p} on the rig and record {self.record_of(k)}, then run this command again"
+            self.save(False, k)
         return self.finish("waiting", p, self.record_of(k))
 
-    def write_drive(self, k: int, u: np.ndarray, chk: dict[str, Any]) -> Path:
+    def write_drive(self, k: int, u: np.ndarray, chk: dict[str, Any], written: list[Path]) -> Path:
         from .drivefile import safety_header, safety_record, write_safety_sidecar
         from ..io import write_timehistory_any
         from ..iteration._step import drive_history
@@ -196,7 +204,8 @@ class _ExternalRun:
                             units=dict(zip(run.chans, run.target.units)))
         p = Path(write_timehistory_any(d / drive_name(k), drive_history(run, u), force=True,
                                        extra_header=safety_header(rec, side.name)))
-        write_safety_sidecar(side, rec, force=True)
+        written.append(p)
+        written.append(write_safety_sidecar(side, rec, force=True))
         self.files.append({"iteration": k, "role": "drive", "file": p.name, "sha256": file_hash(p),
                            "written_utc": _utc()})
         self.files.append({"iteration": k, "role": "safety", "file": side.name, "sha256": file_hash(side),
@@ -262,11 +271,30 @@ class _ExternalRun:
         from .drivefile import drive_check_record, write_drive_file
 
         e = self.engine
-        final = write_drive_file(self.directory / FINAL_DRIVE, e.drive_th,
-                                 drive_check_record(e.drive_th, self.hs, e.cfg.limits, iteration=k,
-                                                    taper_s=e.cfg.taper_s,
-                                                    error_window_s=e.run.error_window_s), force=True)
-        self.files.append({"iteration": k, "role": "final_drive", "file": final.name,
-                           "sha256": file_hash(final), "written_utc": _utc()})
-        self.save(True, None)
+        written: list[Path] = []
+        with _undo_on_failure(written):
+            final = write_drive_file(self.directory / FINAL_DRIVE, e.drive_th,
+                                     drive_check_record(e.drive_th, self.hs, e.cfg.limits, iteration=k,
+                                                        taper_s=e.cfg.taper_s,
+                                                        error_window_s=e.run.error_window_s), force=True)
+            written.append(final)
+            self.files.append({"iteration": k, "role": "final_drive", "file": final.name,
+                               "sha256": file_hash(final), "written_utc": _utc()})
+            self.save(True, None)
         return self.finish("converged", final=final)
+
+
+@contextmanager
+def _undo_on_failure(written: list[Path]) -> Iterator[None]:
+    """One call's files are a transaction with the run file: when anything fails before the run
+    file is saved (a full disk, Ctrl-C), the files this call wrote (``written``: the drive, its
+    safety sidecar, the final drive) are removed, so that the folder and the run file agree and
+    the next call, once the cause is fixed, starts from the saved state as if this call had not
+    run (the command line's message says nothing was left behind)."""
+    try:
+        yield
+    except BaseException:
+        for p in written:
+            with suppress(FileNotFoundError):
+                p.unlink()
+        raise
