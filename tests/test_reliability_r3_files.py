@@ -227,6 +227,35 @@ def test_iterate_external_refuses_a_stale_safety_sidecar(tmp_path):
         assert _snapshot(tmp_path) == before
 
 
+@pytest.mark.parametrize("how", ["response name", "link to a response"])
+def test_iterate_external_run_file_is_not_a_response(tmp_path, how):
+    """Related to case 2 (an output that is the lab's recording): the run file may not take a
+    response's name in the lab folder, directly or through a link."""
+    tg, frf = _target(tmp_path / "t.h5"), _frf(tmp_path / "frf.h5")
+    (tmp_path / "lab").mkdir()
+    run = tmp_path / "lab" / "response_001.h5"
+    if how == "link to a response":
+        run = tmp_path / "run.h5"
+        run.symlink_to(tmp_path / "lab" / "response_001.h5")     # the lab will record there
+    before = _snapshot(tmp_path)
+    res = _run(["iterate", "--target", tg, "--frf", frf, "--external", "lab", "-o", run,
+                "--taper", "0", "--band", "5-30Hz"], tmp_path)
+    _assert_one_line(res, 1, "the run file is named as a response")
+    assert _snapshot(tmp_path) == before and not list((tmp_path / "lab").iterdir())
+
+
+def test_iterate_drive_file_is_not_the_run_file_through_a_link(tmp_path, monkeypatch):
+    import rpc.iteration
+
+    def boom(*a, **k):
+        raise AssertionError("work started before the refusal")
+    monkeypatch.setattr(rpc.iteration, "iterate", boom)
+    tg = _target(tmp_path / "t.h5")
+    (tmp_path / "link.h5").symlink_to(tmp_path / "run.h5")
+    res = _run(["iterate", "--target", tg, "-o", "run.h5", "--drive", "link.h5", "--rig", "ideal"], tmp_path)
+    _assert_one_line(res, 1, "the output is the run file")
+
+
 # -- 4. rpc road writes HDF5 only -------------------------------------------------------------------
 @pytest.mark.parametrize("name", ["x.rsp", "x.drv", "x.csv", "x.txt"])
 def test_road_refuses_a_non_hdf5_name_before_simulating(tmp_path, monkeypatch, name):

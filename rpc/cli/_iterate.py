@@ -66,7 +66,8 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "128 s; the classic law ignores it.")
 @click.option("--drive", "drive_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Also write the final drive to FILE (RPC III .drv/.rsp, HDF5 .h5 or CSV by "
-                   "suffix), its limits and at-rest check in the file's metadata.")
+                   "suffix), its limits and at-rest check in the file's metadata (never the run "
+                   "file, the target or the FRF, also through a link: refused).")
 @safety_options
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
@@ -104,7 +105,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             _fail(f"--drive {drive_path}: {exc}")
         if os.path.abspath(drive_path) == os.path.abspath(output):
             _fail(f"--drive {drive_path} is the run file")
-        refuse_same_file(drive_path, {"target": target, "FRF": frf_path})
+        refuse_same_file(drive_path, {"target": target, "FRF": frf_path, "run": output})   # links too
         if os.path.exists(drive_path) and not force:
             _fail(f"{drive_path}: file exists; refusing to overwrite (use --force)", 3)
         if external is not None:

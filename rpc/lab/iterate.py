@@ -13,6 +13,7 @@ docs/lab.md.
 
 from __future__ import annotations
 
+import os
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,6 +70,16 @@ def _scan_responses(directory: Path) -> dict[int, list[Path]]:
     return out
 
 
+def _refuse_run_file_in_place_of_a_response(state_path: Path, directory: Path) -> None:
+    """The run file may not be (or link to) a name of the folder's responses
+    (``DIR/response_NNN.h5``): it would replace the lab's recording, or be read as one."""
+    real_dir = os.path.realpath(directory)
+    for p in {state_path, Path(os.path.realpath(state_path))}:
+        if _RESPONSE_RE.match(p.name) and os.path.realpath(p.parent) == real_dir:
+            raise ExternalError(f"{state_path}: the run file is named as a response of {directory} "
+                                f"({p.name}); give the run file another name (e.g. run.h5)")
+
+
 def iterate_external(target: TimeHistory, settings: Any = None, *, directory: str | Path,
                      state_path: str | Path, frf: Any = None, progress: Progress | None = None,
                      half_stroke: float | None = None, restart: bool = False) -> ExternalStep:
@@ -86,6 +97,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
 
     cfg = settings if settings is not None else IterationSettings()
     directory, state_path = Path(directory), Path(state_path)
+    _refuse_run_file_in_place_of_a_response(state_path, directory)
     act = default_actuator()
     hs = act.half_stroke if half_stroke is None else float(half_stroke)
     # the improved law's physical model, when the lab's response files hold the plate positions
