@@ -49,8 +49,9 @@ __all__ = ["identify_cmd"]
 @rig_option
 @click.option("--no-plots", is_flag=True, help="Do not write the PNG plots.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=str),
-              help="FRF file to write (HDF5 schema v1); the plots go beside it as "
-                   "OUTPUT-stem_frf.png, _coherence.png, _distortion.png.")
+              help="FRF file to write (HDF5 schema v1); the plots go beside it (-o p.h5: "
+                   "p_frf.png, p_coherence.png, p_distortion.png), each refused if it exists "
+                   "unless --force.")
 @click.option("--force", is_flag=True, help="Overwrite the output and the plots beside it if they "
                                             "exist (never the target or, with --external, the "
                                             "lab's drive or response file: refused).")
