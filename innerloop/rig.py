@@ -14,8 +14,9 @@ the samples recorded up to then.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
@@ -181,7 +182,8 @@ class Rig:
     imperfections : RigImperfections, optional
         The realistic rig (``data/realistic.toml``, :func:`realistic_rig`): spool dynamics,
         control delay, noisy and quantised feedback, the measured responses' DAQ chain and the
-        oil warming up run after run (:attr:`oil_temperature`, :meth:`reset_oil`).  None (the
+        oil warming up run after run (:attr:`oil_temperature`, :meth:`reset_oil`;
+        :meth:`carried_state` for a resumed run).  None (the
         default) or everything switched off: the ideal rig, bit-identical to the model without
         them.  ``actuator`` is then the rig at the oil's reference temperature, and the NLC
         believes it (unless ``nlc_model`` says otherwise), not the warmer or colder oil.
@@ -265,6 +267,32 @@ class Rig:
         """Back to the cold start: the initial oil temperature and run counter 0 (noise seeds)."""
         self._played = 0.0
         self._runs = 0
+
+    def carried_state(self) -> dict[str, Any]:
+        """What this rig carries from one run to the next, JSON-ready: the realistic rig's
+        seconds played (the oil's temperature follows from them) and its run counter (run ``r``
+        draws its noise from ``SeedSequence([seed, r])``); ``{}`` on the ideal rig, which keeps
+        nothing.  :meth:`restore_carried_state` continues from it (a resumed iteration)."""
+        if self.imperfections is None:
+            return {}
+        return {"seconds_played": float(self._played), "runs": int(self._runs)}
+
+    def restore_carried_state(self, state: Mapping[str, Any]) -> None:
+        """Continue from :meth:`carried_state` of a rig built the same way (same imperfections
+        and seed: the caller checks that); the next run is then the one that rig would have
+        played next, bit for bit.  Raises ``ValueError`` on a state this rig cannot carry."""
+        state = dict(state or {})
+        if self.imperfections is None:
+            if state:
+                raise ValueError(f"the ideal rig carries no state between runs, got {sorted(state)}")
+            return
+        played, runs = state.get("seconds_played"), state.get("runs")
+        if (isinstance(played, bool) or not isinstance(played, (int, float)) or not math.isfinite(played)
+                or played < 0 or isinstance(runs, bool) or not isinstance(runs, int) or runs < 0
+                or set(state) != {"seconds_played", "runs"}):
+            raise ValueError(f"not a realistic rig's state (seconds_played >= 0 and runs >= 0 an "
+                             f"integer): {state}")
+        self._played, self._runs = float(played), int(runs)
 
     def _set_temperature(self, temp: float | None) -> None:
         """Plant parameters (and its equilibrium) at oil temperature ``temp``."""

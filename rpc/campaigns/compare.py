@@ -137,11 +137,44 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
             "signals": sig, "task_time_s": time.perf_counter() - t0}
 
 
-def _worker_init() -> None:
-    """Workers leave Ctrl-C to the parent (which stops them): no traceback from each worker."""
+def _worker_init(parent: int | None = None) -> None:
+    """Workers leave Ctrl-C to the parent (which stops them): no traceback from each worker; and
+    they die with the parent ``parent`` (its pid), even when it is killed (SIGKILL)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent is not None:
+        die_with_parent(parent)
+
+
+def die_with_parent(parent: int) -> None:
+    """End this (forked worker) process when its parent, pid ``parent``, ends, however it ends:
+    on Linux the kernel sends it SIGKILL (``prctl(PR_SET_PDEATHSIG)``); elsewhere, or if that
+    call fails, a daemon thread checks ``os.getppid()`` every 0.5 s.  A parent that ended before
+    this call ends the worker at once.  Without this a killed ``rpc compare`` leaves its workers
+    blocked forever on the task queue."""
+    import signal
+    import threading
+
+    armed = False
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError, TypeError):
+            import ctypes
+
+            PR_SET_PDEATHSIG = 1
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    if os.getppid() != parent:            # the parent is gone already (before the signal was set)
+        os._exit(1)
+    if armed:
+        return
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="rpc-parent-watch", daemon=True).start()
 
 
 def check_target(path: str | os.PathLike, band: tuple[float, float] = (0.5, 50.0)) -> None:
@@ -331,7 +364,8 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
         from concurrent.futures import ProcessPoolExecutor
 
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                   initargs=(os.getpid(),))
         try:
             tasks = list(pool.map(_task, todo))
         except BaseException:

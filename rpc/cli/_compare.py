@@ -85,7 +85,7 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
     # the report is built in a sibling folder and put in place at the end: an interrupted or
     # failed run leaves DIR as it was.  A toolkit error (bad target, options, a rig that leaves
     # its envelope) becomes one line in the rpc group (rpc.cli._common.ToolkitGroup)
-    with StagedFolder(out_dir) as stage:
+    with StagedFolder(out_dir, progress=say) as stage:
         res = run_compare(controllers=_list(controllers), methods=_list(methods),
                           speeds=sp if sp is not None else ([] if target else ["55mph"]),
                           target=target, out_dir=stage.path, max_iter=max_iter, floor_tol=ftol,

@@ -77,7 +77,8 @@ def validate_cmd(file: str, show_all: bool, default_unit: str | None, as_json: b
     """Check FILE (HDF5, RPC III or CSV, chosen by extension) and summarise it.
 
     Prints "FILE: valid (...)" and exits 0, or prints one error line on
-    stderr and exits 1.
+    stderr and exits 1.  A run file's content is checked against its stored
+    SHA-256 (one of an earlier version without it is valid, "no SHA-256").
     """
     payload: dict[str, Any] = {"file": file}
 
@@ -109,6 +110,9 @@ def validate_cmd(file: str, show_all: bool, default_unit: str | None, as_json: b
                     detail += ": " + "; ".join(parts)
                 if info["content"] == "iteration_run":
                     detail = f"{len(arrays)} arrays, " + detail
+                    detail += ("; SHA-256 checked" if info.get("sha256") else
+                               "; no SHA-256 (a run file of an earlier version: its content cannot "
+                               "be checked)")
             return {"format": "hdf5", "content": info["content"], "detail": detail,
                     "objects": objs, "format_version": info["format_version"]}
         if fmt == "rpc3":

@@ -45,7 +45,9 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--method", default="classic", show_default=True, type=click.Choice(["classic", "improved"]),
               help="Classic RPC law or the improved one (a model fitted from every played pair, "
                    "full steps, back-off, the predicted error recorded).")
-@click.option("--resume", is_flag=True, help="Continue the run saved in OUTPUT.")
+@click.option("--resume", is_flag=True,
+              help="Continue the run saved in OUTPUT (refused if its content does not match its "
+                   "SHA-256; the rig continues with the oil and noise run where they were).")
 @click.option("--external", "external", default=None, type=click.Path(file_okay=False, path_type=str),
               help="Iterate a lab's rig through files in this folder: each call writes the next "
                    "DIR/drive_NNN.drv and exits 5 naming DIR/response_NNN.rsp (.h5/.csv accepted) "

@@ -68,7 +68,7 @@ def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
     say = lambda m: click.echo(f"rpc paper: {m}", err=True)  # noqa: E731
     # built in a sibling folder (created now: an unwritable place fails before any work) and put
     # in place at the end; an interrupted or failed run leaves DIR as it was
-    with StagedFolder(out_dir) as stage:
+    with StagedFolder(out_dir, progress=say) as stage:
         res = run_paper(speeds=sp, length_m=length_m, rig=rig_name, parts=[p.strip() for p in parts.split(",") if p.strip()],
                         progress=say)
         from ..campaigns._paper_report import write_paper_report

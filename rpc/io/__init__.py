@@ -10,6 +10,7 @@ Public API::
     frf_from_fields(freq, H, input_names, output_names, input_units, output_units, extras, meta)
     FRFData: another name of identification.FrequencyResponse, the one FRF type
     write_run(path, arrays, signals, meta, *, force=False);  read_run(path) -> RunData
+        (a run file carries the SHA-256 of its content, checked by every reader and validate)
     validate(path) -> list[str];  check(path) -> content;  file_info(path) -> dict
     # RPC III (rpc.io.rpc3)
     read_rpc3(path, *, default_unit=None);  write_rpc3(path, th, *, data_type, byte_order, ...)

@@ -10,6 +10,11 @@ process that holds it.  The lock file is removed on release.
 temporary folder and puts it in place in :meth:`~StagedFolder.commit`: the old folder is renamed
 aside, the new one renamed onto its name, the old one removed.  Until the commit the old folder
 is untouched; an interrupted run removes its temporary folder and leaves the old one as it was.
+The temporary folders carry their process's pid in their name (``.DIR.<pid>.<random>.tmp``, the
+old one renamed aside ``.DIR.<pid>.<random>.old``): a run killed outright (SIGKILL, a crash of
+the machine) cannot remove its own, so the next :class:`StagedFolder` of the same ``DIR`` removes
+every one whose process is gone (:func:`stale_staging_folders`) and says so; one of a process
+still running, or of an earlier version (no pid in its name), is named and left alone.
 """
 
 from __future__ import annotations
@@ -17,9 +22,11 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
+from typing import Callable
 
 from plant.errors import ToolkitError
 
@@ -30,7 +37,8 @@ try:  # pragma: no cover - every POSIX system has it
 except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["OutputLockedError", "OutputLock", "acquire_output_lock", "lock_path", "StagedFolder"]
+__all__ = ["OutputLockedError", "OutputLock", "acquire_output_lock", "lock_path", "StagedFolder",
+           "stale_staging_folders"]
 
 
 class OutputLockedError(ToolkitError, RuntimeError):
@@ -121,10 +129,61 @@ def acquire_output_lock(output: PathLike) -> OutputLock:
     return lock
 
 
-class StagedFolder:
-    """A folder output built in a sibling temporary folder, put in place by :meth:`commit`."""
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (a zombie counts; another user's process counts)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:                  # EPERM: it exists, it is someone else's
+        return True
+    return True
 
-    def __init__(self, final: PathLike) -> None:
+
+def stale_staging_folders(final: PathLike) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """The staging folders of the folder output ``final`` left beside it by runs that were killed:
+    ``(stale, kept)``, ``stale`` those whose process (the pid in the name) no longer runs,
+    ``kept`` the others with why they are left alone (a process still running, no pid in the
+    name: an earlier version's, or an aside ``.old`` copy that holds the only ``final``)."""
+    final = Path(os.path.abspath(os.fspath(final)))
+    name = re.escape(final.name)
+    with_pid = re.compile(rf"^\.{name}\.(\d+)\.[A-Za-z0-9_]+\.(tmp|old)$")
+    without_pid = re.compile(rf"^\.{name}\.[A-Za-z0-9_]+\.(tmp|old)$")
+    stale: list[Path] = []
+    kept: list[tuple[Path, str]] = []
+    try:
+        entries = sorted(final.parent.iterdir())
+    except OSError:
+        return stale, kept
+    for p in entries:
+        if p.is_symlink() or not p.is_dir():
+            continue
+        m = with_pid.match(p.name)
+        if m is None:
+            if without_pid.match(p.name):
+                kept.append((p, "no process recorded in its name (an earlier version's)"))
+            continue
+        pid = int(m.group(1))
+        if pid == os.getpid() or _pid_alive(pid):
+            kept.append((p, f"its process {pid} is still running"))
+        elif m.group(2) == "old" and not (final.exists() or final.is_symlink()):
+            kept.append((p, f"it holds the previous {final.name} (the run was killed while putting "
+                            f"the new one in place): rename it back to {final.name}"))
+        else:
+            stale.append(p)
+    return stale, kept
+
+
+class StagedFolder:
+    """A folder output built in a sibling temporary folder, put in place by :meth:`commit`.
+
+    ``progress`` (one line per event) is told of the staging folders left by killed runs of the
+    same ``final`` that are removed now, and of those left alone (:func:`stale_staging_folders`).
+    """
+
+    def __init__(self, final: PathLike, progress: "Callable[[str], None] | None" = None) -> None:
         self.final = Path(os.path.abspath(os.fspath(final)))
         parent = self.final.parent
         try:
@@ -134,8 +193,21 @@ class StagedFolder:
                                      f"{exc.strerror or exc}") from None
         if not parent.is_dir():
             raise NotADirectoryError(errno.ENOTDIR, f"{os.fspath(parent)!r} is not a folder")
+        say = progress or (lambda m: None)
+        stale, kept = stale_staging_folders(self.final)
+        self.removed: list[Path] = []
+        for p in stale:
+            shutil.rmtree(p, ignore_errors=True)
+            if not p.exists():
+                self.removed.append(p)
+                say(f"removed {os.fspath(p)}, the staging folder of a run that was killed")
+            else:
+                say(f"note: cannot remove {os.fspath(p)}, the staging folder of a run that was killed")
+        for p, why in kept:
+            say(f"note: {os.fspath(p)} looks like a staging folder of {self.final.name}; left alone: {why}")
+        self._prefix = f".{self.final.name}.{os.getpid()}."
         try:
-            self.path = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.", suffix=".tmp", dir=parent))
+            self.path = Path(tempfile.mkdtemp(prefix=self._prefix, suffix=".tmp", dir=parent))
         except OSError as exc:
             raise OSError(exc.errno, f"cannot write in the folder {os.fspath(parent)!r}: "
                                      f"{exc.strerror or exc}") from None
@@ -146,8 +218,7 @@ class StagedFolder:
         """Put the built folder in place of ``final`` (the old one, if any, is removed)."""
         old = None
         if self.final.exists() or self.final.is_symlink():
-            old = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.", suffix=".old",
-                                        dir=self.final.parent))
+            old = Path(tempfile.mkdtemp(prefix=self._prefix, suffix=".old", dir=self.final.parent))
             os.rmdir(old)
             os.rename(self.final, old)
         try:

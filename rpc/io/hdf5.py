@@ -36,6 +36,7 @@ and refuse it with the first problem found.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -74,6 +75,8 @@ __all__ = [
     "validate",
     "check",
     "file_info",
+    "RUN_SHA256_ATTR",
+    "run_sha256",
 ]
 
 FORMAT_NAME = "rpc-toolkit"
@@ -91,6 +94,11 @@ FRF_EXTRAS: dict[str, tuple[str, ...]] = {
     "distortion_var": ("n_out", "n_in", "n_freq"),
 }
 """Optional FRF arrays (float64) and their shapes; other names are refused."""
+
+RUN_SHA256_ATTR = "content_sha256"
+"""Root attribute of an ``iteration_run`` file: the SHA-256 of its content (:func:`run_sha256`),
+written by :func:`write_run` and checked by :func:`validate` and every reader."""
+_SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 _COHERENCE_SLACK = 1e-9  # rounding in an estimator may put coherence a hair above 1
@@ -192,11 +200,15 @@ class RunData:
         Named time histories (target, drive, response, ...).
     meta : dict
         JSON-serialisable run metadata (controller, beta, ...).
+    sha256 : str or None
+        The file's stored SHA-256 of its content (:data:`RUN_SHA256_ATTR`), checked when read;
+        None for a file written before run files carried one (its content is unchecked).
     """
 
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
     signals: dict[str, TimeHistory] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    sha256: str | None = None
 
 
 # ---------------------------------------------------------------------------
@@ -473,6 +485,62 @@ def _frf_problems(f: h5py.File) -> list[str]:
     return problems
 
 
+def _hash_part(h: "hashlib._Hash", *parts: Any) -> None:
+    """Each part length-prefixed (bytes as they are, anything else as its ``repr``/text)."""
+    for p in parts:
+        b = p if isinstance(p, (bytes, memoryview)) else str(p).encode("utf-8")
+        h.update(len(b).to_bytes(8, "little"))
+        h.update(b)
+
+
+def _hash_dataset(h: "hashlib._Hash", ds: h5py.Dataset) -> None:
+    """A dataset's dtype, shape and bytes in C order, read in blocks along the first axis."""
+    _hash_part(h, ds.dtype.str, repr(tuple(ds.shape)))
+    if ds.ndim == 0 or ds.size == 0:
+        _hash_part(h, np.ascontiguousarray(np.asarray(ds[()])).tobytes())
+        return
+    step = max(1, 4_000_000 // max(1, ds.size // ds.shape[0]))
+    for start in range(0, ds.shape[0], step):
+        h.update(np.ascontiguousarray(ds[start:start + step]).tobytes())
+
+
+def run_sha256(f: h5py.File) -> str:
+    """SHA-256 of an ``iteration_run`` file's content: its root ``content`` and ``meta_json``
+    (the run's settings, history, scalars), every array (name, dtype, shape, bytes) and every
+    signal (name, ``fs``, ``t0``, names, units, ``meta_json``, samples), in name order."""
+    h = hashlib.sha256()
+    _hash_part(h, "rpc-toolkit iteration_run v1", _attr_str(f.attrs.get("content")) or "",
+               _attr_str(f.attrs.get("meta_json")) or "")
+    for name in sorted(f["arrays"].keys()):
+        _hash_part(h, "array", name)
+        _hash_dataset(h, f["arrays"][name])
+    for name in sorted(f["signals"].keys()):
+        g = f["signals"][name]
+        _hash_part(h, "signal", name, repr(_attr_float(g.attrs.get("fs"))),
+                   repr(_attr_float(g.attrs.get("t0"))),
+                   json.dumps(_str_list(g.attrs.get("channel_names", [])) or []),
+                   json.dumps(_str_list(g.attrs.get("units", [])) or []),
+                   _attr_str(g.attrs.get("meta_json")) or "")
+        _hash_dataset(h, g["data"])
+    return h.hexdigest()
+
+
+def _run_sha256_problems(f: h5py.File) -> list[str]:
+    """The stored SHA-256 against the content (none stored: a run file of an earlier version,
+    accepted; its readers are told, :attr:`RunData.sha256` None)."""
+    if RUN_SHA256_ATTR not in f.attrs:
+        return []
+    stored = _attr_str(f.attrs[RUN_SHA256_ATTR])
+    if stored is None or not _SHA256_RE.match(stored):
+        return [f"/: attribute '{RUN_SHA256_ATTR}' must be a SHA-256 (64 lowercase hex digits), "
+                f"got {f.attrs[RUN_SHA256_ATTR]!r}"]
+    if run_sha256(f) != stored:
+        return [f"/: the content does not match its SHA-256 ('{RUN_SHA256_ATTR}'): the run file was "
+                f"damaged or edited after it was written; it cannot be used (start afresh, or use a "
+                f"copy from before)"]
+    return []
+
+
 def _run_problems(f: h5py.File) -> list[str]:
     problems: list[str] = []
     for member in ("arrays", "signals"):
@@ -490,6 +558,8 @@ def _run_problems(f: h5py.File) -> list[str]:
             problems.append(f"{w}: dtype {obj.dtype} is not numeric")
     for name, obj in f["signals"].items():
         problems += _signal_group_problems(obj, f"/signals/{name}")
+    if not problems:
+        problems += _run_sha256_problems(f)
     return problems
 
 
@@ -908,6 +978,8 @@ def write_run(path: PathLike, arrays: Mapping[str, Any] | None = None,
             gs = f.create_group("signals", track_order=True)
             for name, th, mj in prepared_signals:
                 _write_signal_group(gs, name, th, mj)
+            f.flush()
+            f.attrs[RUN_SHA256_ATTR] = run_sha256(f)    # of what the file holds, read back
         _finish(tmp, path)
     return Path(path)
 
@@ -926,7 +998,8 @@ def read_run(path: PathLike) -> RunData:
         arrays = {k: (np.asarray(v) if not isinstance(v, np.ndarray) else v) for k, v in arrays.items()}
         signals = {name: _read_signal_group(path, g, f"/signals/{name}")
                    for name, g in f["signals"].items()}
-        return RunData(arrays=arrays, signals=signals, meta=_root_meta(f))
+        return RunData(arrays=arrays, signals=signals, meta=_root_meta(f),
+                       sha256=_attr_str(f.attrs.get(RUN_SHA256_ATTR)))
 
 
 def file_info(path: PathLike) -> dict[str, Any]:
@@ -938,7 +1011,8 @@ def file_info(path: PathLike) -> dict[str, Any]:
         ``format_version``, ``creator``, ``created``, ``content``, ``meta``
         and ``objects``: a list of dicts (``path``, ``kind`` and shape
         information: ``n_channels``, ``n_samples``, ``fs`` for signals;
-        ``n_out``, ``n_in``, ``n_freq`` for an FRF; ``shape``, ``dtype`` for arrays).
+        ``n_out``, ``n_in``, ``n_freq`` for an FRF; ``shape``, ``dtype`` for arrays); for a
+        run also ``sha256``, its stored SHA-256 (checked), None when it has none.
 
     Raises
     ------
@@ -974,4 +1048,5 @@ def file_info(path: PathLike) -> dict[str, Any]:
                 [{"path": f"/arrays/{n}", "kind": "array", "shape": list(d.shape), "dtype": str(d.dtype)}
                  for n, d in f["arrays"].items()]
                 + [sig(f"/signals/{n}", g) for n, g in f["signals"].items()])
+            info["sha256"] = _attr_str(f.attrs.get(RUN_SHA256_ATTR))   # checked; None: none stored
     return info

@@ -29,7 +29,7 @@ from ._lawsettings import DEFAULT, LawSettings
 from ._lines import record_frf
 from ._preplay import aborted_run, preplay_line
 from ._records import IterationRecord, IterationResult, IterationStatus
-from ._settings import IterationSettings, check_band_lines
+from ._settings import IterationError, IterationSettings, check_band_lines
 from ._state import load_state, save_state
 from ._step import RunSetup, StepOutcome, check_retreating, drive_history, keeps_result, \
     measure_step, result_iteration, setup_run
@@ -151,6 +151,10 @@ class IterationEngine:
         path)`` refuses other settings or inputs); returns the saved state (its run entries)."""
         st, saved, hist, self.drive_th, self.resp_th = load_state(state_path)
         check(saved, self.settings_record, state_path)
+        if st.get("content_sha256") is None:
+            self.say(f"warning: {state_path} has no SHA-256 of its content (a run file of an earlier "
+                     f"version): it is resumed unchecked")
+        self._restore_rig(st.get("rig_state"), state_path)
         self.records = [IterationRecord.from_dict(h) for h in hist]
         run = self.run
         self.law = self._law_class().from_record(st, weights=self.cfg.weight_array(), band_lines=run.inb,
@@ -163,6 +167,23 @@ class IterationEngine:
         elif not bool(st.get("limits_ok", True)):
             self.status = IterationStatus.ABORTED if st.get("aborted") else IterationStatus.STOPPED
         return st
+
+    def _restore_rig(self, rig_state: Any, state_path: str | Path) -> None:
+        """The simulated rig continues where the saved run left it (the realistic rig's oil
+        temperature and noise run counter), so that the resumed run is the uninterrupted one."""
+        rig = self.rig
+        if rig is None or not hasattr(rig, "restore_carried_state"):
+            return
+        if rig_state is None:
+            if rig.carried_state():
+                self.say(f"warning: {state_path} does not hold the rig's state (a run file of an earlier "
+                         f"version): the {rig.rig_name} rig restarts with cold oil and its first noise "
+                         f"run, so the resumed drives differ from an uninterrupted run")
+            return
+        try:
+            rig.restore_carried_state(rig_state)
+        except ValueError as exc:
+            raise IterationError(f"cannot resume from {state_path}: its rig state: {exc}") from None
 
     def replay_abort(self) -> None:
         """A resumed run whose last drive aborted plays it again (the levels may differ now)."""
@@ -215,7 +236,9 @@ class IterationEngine:
     def state(self, done: bool) -> dict[str, Any]:
         """The run file's state: the run's entries and the law's."""
         st = self.status
-        return {"U": self.U, **self.law.record(), "k": self.k_done, "done": done,
+        rig = self.rig
+        rig_state = rig.carried_state() if rig is not None and hasattr(rig, "carried_state") else None
+        return {"U": self.U, **self.law.record(), "k": self.k_done, "done": done, "rig_state": rig_state,
                 "message": self.message if done else "",
                 "limits_ok": st not in (IterationStatus.STOPPED, IterationStatus.ABORTED) if done else True,
                 "converged": st == IterationStatus.CONVERGED if done else False,

@@ -14,8 +14,10 @@ from ._settings import IterationError
 
 __all__ = ["save_state", "load_state"]
 
-#: the run's own entries of the saved state (the law's are its state's fields)
-_RUN_META = ("done", "message", "limits_ok", "converged", "aborted")
+#: the run's own entries of the saved state (the law's are its state's fields); ``rig_state`` is
+#: what the simulated rig carries between runs (:meth:`innerloop.Rig.carried_state`; None: no
+#: rig in this process, or a run file written before it was kept)
+_RUN_META = ("done", "message", "limits_ok", "converged", "aborted", "rig_state")
 #: arrays a run file keeps beside the state that are not part of it
 _DERIVED_ARRAYS = ("rms_error_pct", "predicted_error_pct")
 
@@ -58,21 +60,27 @@ def save_state(path, state: dict[str, Any], settings: dict[str, Any], history: l
     meta = {"settings": settings, "history": history, "scalars": scalars,
             "done": state.get("done", False), "message": state.get("message", ""),
             "limits_ok": state.get("limits_ok", True), "converged": state.get("converged", False),
-            "aborted": state.get("aborted"), "line_matrices": line_matrices}
+            "aborted": state.get("aborted"), "line_matrices": line_matrices,
+            "rig_state": state.get("rig_state")}
     if extra_meta:
         meta.update(extra_meta)
     write_run(path, arrays=arrays, signals=signals, meta=meta, force=True)
 
 
 def load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory | None, TimeHistory | None]:
-    """The saved state (arrays, per-line matrices, scalars and :data:`_RUN_META` by name), the
-    settings, the history, the result's drive and responses of the run file ``path``."""
+    """The saved state (arrays, per-line matrices, scalars and :data:`_RUN_META` by name, and
+    ``content_sha256``, the file's checked SHA-256, None when it has none), the settings, the
+    history, the result's drive and responses of the run file ``path``.  A file whose content
+    does not match its SHA-256 is refused (:func:`rpc.io.read_run`)."""
     from ..io import read_run
 
     try:
         run = read_run(path)
     except (ValueError, OSError) as exc:
-        raise IterationError(f"cannot resume from {path}: {exc}") from None
+        why = str(exc)          # a file error names the file: say it once
+        pre = f"{getattr(exc, 'path', None)}: "
+        why = why[len(pre):] if getattr(exc, "path", None) is not None and why.startswith(pre) else why
+        raise IterationError(f"cannot resume from {path}: {why}") from None
     st: dict[str, Any] = {k: np.asarray(v) for k, v in run.arrays.items() if k not in _DERIVED_ARRAYS}
     for k, (k0, n_freq) in (run.meta.get("line_matrices") or {}).items():
         if st.get(k) is not None:
@@ -80,5 +88,6 @@ def load_state(path) -> tuple[dict[str, Any], dict[str, Any], list, TimeHistory 
     st.update(run.meta.get("scalars", {}))
     for k in _RUN_META:
         st[k] = run.meta.get(k)
+    st["content_sha256"] = run.sha256
     return (st, run.meta.get("settings", {}), list(run.meta.get("history", [])),
             run.signals.get("drive_final"), run.signals.get("response_final"))
