@@ -233,15 +233,15 @@ class RigStream:
             start = ref[n_ok]
         else:                                  # the next sample is the next segment's first
             start = self._reference_block(g, 1)[0] if g < self.n else ref[-1]
-        ramp = rig._ramp_reference(start[:, :3], self.abort)
+        ramp, ramp_s = rig._ramp_reference(start[:, :3], self.abort)
         out = _outputs(ramp.shape[0], rig.imperfections is not None)
         info2 = np.zeros(3)
         status2 = run(ramp, out, info2, False)
         m = ramp.shape[0] if status2 == ph.STATUS_OK else int(info2[2])
-        self.extra = dict(self.extra or {}, abort=rig._abort_meta(self.abort, info, g))
+        self.extra = dict(self.extra or {}, abort=rig._abort_meta(self.abort, info, g, ramp_s))
         yield RigSegment(g, record(out, m), ramp[:m, :, 0].T)
         stop()
-        raise rig._abort_error(self.abort, info, g, status2, info2)
+        raise rig._abort_error(self.abort, info, g, status2, info2, ramp_s)
 
 
 def _outputs(m: int, realistic: bool) -> np.ndarray:

@@ -27,11 +27,15 @@ from plant.parameters import ParameterError
 
 from ._errors import RigAbortError
 
-__all__ = ["AbortLevels", "RigAbortError", "ABORT_RAMP_S", "ABORT_HOLD_S", "format_level",
+__all__ = ["AbortLevels", "RigAbortError", "ABORT_RAMP_S", "ABORT_HOLD_S", "MAX_ABORT_RAMP_S", "format_level",
            "rig_channel", "parse_abort_level"]
 
 ABORT_RAMP_S = 0.2    # s: ramp-down from the command at the abort to rest (a "fraction of a second")
 ABORT_HOLD_S = 0.5    # s: held at rest after the ramp and recorded (the bus settles on the plates)
+#: s: the longest ramp-down (and hold) accepted.  A rig ramps down in a second or two; a longer ramp
+#: only coasts on the velocity at the abort (its quintic's excursion grows with the ramp's length)
+#: and costs memory (the ramp is simulated at the 5 kHz control rate).
+MAX_ABORT_RAMP_S = 5.0
 
 _SCALE = {"m/s^2": (1.0, "m/s^2"), "m": (1e3, "mm"), "Pa": (1e-6, "MPa"), "N": (1e-3, "kN"),
           "A": (1e3, "mA"), "m/s": (1.0, "m/s"), "rad/s^2": (1.0, "rad/s^2")}
@@ -80,8 +84,10 @@ class AbortLevels:
         the channel, > 0): the run aborts when ``|value| > level``.
     servo_error : level on ``|x_d - x_p|`` (m, > 0), one for all actuators or four (FL, FR, RR,
         RL); None: not checked.
-    ramp_s : ramp-down time (s, > 0) from the command at the abort to rest.
-    hold_s : time at rest recorded after the ramp (s, >= 0).
+    ramp_s : ramp-down time (s, > 0 and <= :data:`MAX_ABORT_RAMP_S`) from the command at the
+        abort to rest; the rig shortens it when the full ramp would take a command beyond the
+        stroke (:meth:`innerloop.Rig._ramp_reference`).
+    hold_s : time at rest recorded after the ramp (s, >= 0 and <= :data:`MAX_ABORT_RAMP_S`).
 
     Raises :class:`plant.parameters.ParameterError` naming the bad value.
     """
@@ -113,8 +119,9 @@ class AbortLevels:
             put("servo_error", tuple(se.tolist()))
         for name, low in (("ramp_s", 0.0), ("hold_s", None)):
             v = float(getattr(self, name))
-            if not math.isfinite(v) or (v <= 0 if low is not None else v < 0):
-                raise ParameterError(f"abort {name} = {v:g} s must be {'> 0' if low is not None else '>= 0'}")
+            if not math.isfinite(v) or (v <= 0 if low is not None else v < 0) or v > MAX_ABORT_RAMP_S:
+                raise ParameterError(f"abort {name} = {v:g} s must be {'> 0' if low is not None else '>= 0'} "
+                                     f"and <= {MAX_ABORT_RAMP_S:g} s")
             put(name, v)
 
     def __bool__(self) -> bool:

@@ -394,30 +394,64 @@ class Rig:
         if abort and isinstance(self.controller, OpenLoop):
             raise SignalError("abort levels need a closed loop (NLC or PID), not the open-loop valve")
 
-    def _ramp_reference(self, start: np.ndarray, abort: "AbortLevels") -> np.ndarray:
-        """The command after an abort (time-major, (m, 4, 4)): from the drive's position,
-        velocity and acceleration ``start`` (4, 3) at the first sample not played to rest in
-        ``abort.ramp_s``, then ``abort.hold_s`` at rest."""
+    def _ramp_reference(self, start: np.ndarray, abort: "AbortLevels") -> tuple[np.ndarray, float]:
+        """The command after an abort (time-major, (m, 4, 4)) and its ramp time (s): from the
+        drive's position, velocity and acceleration ``start`` (4, 3) at the first sample not
+        played to rest in ``abort.ramp_s``, then at rest to ``abort.ramp_s + abort.hold_s``.
+
+        The ramp respects the stroke: its command stays within the drive's position limit
+        (``stroke_fraction`` x half stroke, data/rig.toml ``[drive_limits]``) or within ``|x0|``
+        when the abort came beyond it.  A quintic from a moving state overshoots by about
+        0.2 x v0 x ramp time, so when the full ramp would leave that band it is shortened (to
+        the longest that stays inside, found by bisection; never below 2 ms) and held at rest
+        for longer: the record's length is the same."""
         from plant.drive import ramp_to_rest
+        from plant.parameters import default_rig_settings
 
         n = int(round((abort.ramp_s + abort.hold_s) * self.fs)) + 1
-        return np.ascontiguousarray(ramp_to_rest(start, abort.ramp_s, self.fs, n))
+        x = np.asarray(start, float)
+        limit = np.maximum(default_rig_settings().drive_limits.stroke_fraction * self._act.half_stroke,
+                           np.abs(x[:, 0]))
 
-    def _abort_meta(self, abort: "AbortLevels", info: np.ndarray, n_ok: int) -> dict[str, Any]:
+        def ramp(T: float) -> tuple[np.ndarray, bool]:
+            r = ramp_to_rest(x, T, self.fs, n)
+            return r, bool(np.all(np.max(np.abs(r[:, :, 0]), axis=0) <= limit))
+
+        T = abort.ramp_s
+        r, ok = ramp(T)
+        if not ok:
+            lo, hi = min(T, 2e-3), T            # the longest ramp within the limit, to 1 %
+            r_lo, ok_lo = ramp(lo)
+            if ok_lo:
+                while hi - lo > 0.01 * lo:
+                    mid = 0.5 * (lo + hi)
+                    r_mid, ok_mid = ramp(mid)
+                    if ok_mid:
+                        lo, r_lo = mid, r_mid
+                    else:
+                        hi = mid
+            T, r = lo, r_lo
+        return np.ascontiguousarray(r), float(T)
+
+    def _abort_meta(self, abort: "AbortLevels", info: np.ndarray, n_ok: int,
+                    ramp_s: float | None = None) -> dict[str, Any]:
         """``meta["abort"]`` of a run that left level ``info[0]`` (value ``info[1]``) at sample
-        ``n_ok - 1`` of the run and was ramped down from sample ``n_ok``."""
+        ``n_ok - 1`` of the run and was ramped down from sample ``n_ok`` (in ``ramp_s``, when
+        :meth:`_ramp_reference` shortened ``abort.ramp_s``: then ``ramp_s_used``)."""
         label, _, _, level, unit = abort.entries()[int(info[0])]
+        extra = {} if ramp_s is None or ramp_s == abort.ramp_s else {"ramp_s_used": float(ramp_s)}
         return {"channel": label, "value": float(info[1]), "level": level, "unit": unit,
                 "time_s": (n_ok - 1) / self.fs, "sample": n_ok - 1, "ramp_start_sample": n_ok,
-                **abort.to_dict()}
+                **abort.to_dict(), **extra}
 
     def _abort_error(self, abort: "AbortLevels", info: np.ndarray, n_ok: int, status2: int,
-                     info2: np.ndarray) -> RigLimitError:
-        """The error of a run aborted at ``n_ok`` (:meth:`_abort_meta`) whose ramp-down ended
-        with ``status2`` (``info2`` its kernel info, samples counted from the ramp's start): a
-        :class:`RigAbortError`, or the :class:`RigLimitError` of a limit left during the
-        ramp-down.  ``partial`` is None: the caller that keeps the record sets it."""
-        a = self._abort_meta(abort, info, n_ok)
+                     info2: np.ndarray, ramp_s: float | None = None) -> RigLimitError:
+        """The error of a run aborted at ``n_ok`` (:meth:`_abort_meta`) whose ramp-down (of
+        ``ramp_s``, default ``abort.ramp_s``) ended with ``status2`` (``info2`` its kernel info,
+        samples counted from the ramp's start): a :class:`RigAbortError`, or the
+        :class:`RigLimitError` of a limit left during the ramp-down.  ``partial`` is None: the
+        caller that keeps the record sets it."""
+        a = self._abort_meta(abort, info, n_ok, ramp_s)
         label, value, level, unit, t = a["channel"], a["value"], a["level"], a["unit"], a["time_s"]
         if status2 != ph.STATUS_OK:
             info2 = info2.copy()
@@ -427,7 +461,10 @@ class Rig:
                                  None, err.kind, err.corner, err.time)
         corner = label.rsplit("_", 1)[1] if label.startswith("servo_error_") else \
             next((c for c in CORNERS if f"_{c}_" in label), "")
-        msg = abort.message(label, value, level, unit, t, f"; ramped down to rest in {abort.ramp_s:g} s")
+        used = abort.ramp_s if ramp_s is None else ramp_s
+        how = f"{used:.3g} s (the {abort.ramp_s:g} s ramp shortened to stay within the stroke)" \
+            if used != abort.ramp_s else f"{abort.ramp_s:g} s"
+        msg = abort.message(label, value, level, unit, t, f"; ramped down to rest in {how}")
         return RigAbortError(msg, None, channel=label, value=value, level=level, time=t, unit=unit,
                              corner=corner)
 

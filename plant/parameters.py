@@ -25,7 +25,7 @@ from .errors import ToolkitError
 
 __all__ = [
     "ParameterError", "BusParameters", "ActuatorParameters", "RigSettings", "DriveLimits",
-    "load_bus", "load_actuator", "load_rig_settings", "data_dir", "default_bus",
+    "load_bus", "load_actuator", "load_rig_settings", "read_toml", "data_dir", "default_bus",
     "default_actuator", "default_rig_settings", "file_hash", "BusPacked", "ActuatorPacked",
     "pack_bus", "pack_actuator", "scaled_bus", "scaled_actuator", "ACTUATOR_MODEL_FACTORS",
     "equivalent_damping", "blended_damper", "blended_spring", "DAMPER_REFERENCE_RMS_VELOCITY",
@@ -117,14 +117,39 @@ def _is_number(v: Any) -> bool:
 Spec = dict[str, dict[str, tuple[str, Callable[[Any], str | None]]]]
 
 
+def read_toml(path: Path, error: type[Exception], missing: str) -> dict[str, Any]:
+    """The TOML table of ``path``, or ``error`` with one line: missing (``missing``), a folder, not
+    a regular file (a device, a FIFO: :func:`plant.files.special_file_problem`), more than
+    :data:`plant.files.MAX_TOML_BYTES`, not UTF-8 text, not valid TOML."""
+    from .files import MAX_TOML_BYTES, read_bounded, special_file_problem
+
+    problem = special_file_problem(path)
+    if problem:
+        raise error(f"{path}: {problem}")
+    try:
+        raw = read_bounded(path, MAX_TOML_BYTES)
+    except FileNotFoundError:
+        raise error(f"{path}: {missing}") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a directory, not a file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if raw is None:
+        raise error(f"{path}: more than {MAX_TOML_BYTES / 1e6:g} MB; a TOML file of the toolkit is "
+                    f"far smaller")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a text file (not UTF-8)") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML ({exc})") from None
+
+
 def _read(path: Path, spec: Spec) -> dict[str, dict[str, Any]]:
     """Read ``path`` and check it against ``spec``; returns {section: {key: value}}."""
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: no such parameter file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    raw = read_toml(path, ParameterError, "no such parameter file")
     out: dict[str, dict[str, Any]] = {}
     unknown_sections = set(raw) - set(spec) - {"meta"}
     if unknown_sections:
@@ -457,8 +482,8 @@ def load_rig_settings(path: str | os.PathLike | None = None) -> RigSettings:
 
 def _meta_name(path: Path) -> str:
     try:
-        return str(tomllib.loads(path.read_text()).get("meta", {}).get("name", path.stem))
-    except (OSError, tomllib.TOMLDecodeError):
+        return str(read_toml(path, ParameterError, "no such file").get("meta", {}).get("name", path.stem))
+    except ParameterError:
         return path.stem
 
 

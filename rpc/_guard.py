@@ -30,7 +30,7 @@ __all__ = ["SIM_RATE_HZ", "BYTES_PER_SIM_SECOND", "MEMORY_FRACTION", "available_
            "format_bytes", "simulation_bytes", "check_memory", "check_sim_seconds",
            "ROAD_TARGET_BASE_BYTES", "ROAD_TARGET_BYTES_PER_SIM_SECOND", "road_target_bytes",
            "check_road_target_seconds", "ITERATION_BASE_BYTES", "ITERATION_BYTES_PER_SECOND",
-           "iteration_bytes", "check_iteration_seconds",
+           "iteration_bytes", "check_iteration_seconds", "check_target_seconds",
            "refuse_same_file", "check_writable_folder"]
 
 SIM_RATE_HZ = 5000.0                       # the rig's control rate (data/rig.toml [simulation])
@@ -133,6 +133,14 @@ def check_iteration_seconds(seconds: float, what: str, hint: str = "") -> None:
     """:func:`check_memory` for iterating a target of ``seconds`` (:func:`iteration_bytes`)."""
     s = _finite_seconds(seconds, what, "the target's length")
     check_memory(iteration_bytes(s), f"{what} (drives played in segments)", hint)
+
+
+def check_target_seconds(seconds: float) -> None:
+    """:func:`check_iteration_seconds` for a target of ``seconds``: the one refusal of a target
+    too long to iterate, made from the file's header before it is read
+    (:func:`rpc.targets.read_target`) and on the record itself (``prepare_target``)."""
+    s = _finite_seconds(seconds, "a target", "the target's length")
+    check_iteration_seconds(s, f"a {s:.6g} s target", "cut the target into shorter sections")
 
 
 def _same(a: str | os.PathLike, b: str | os.PathLike) -> bool:

@@ -11,7 +11,9 @@ ISO 8608 profile scaled to IRI 170 in/mile, at 55 mph):
   runs a shorter interval, ``reference_seconds``);
 - the peak resident memory of the process.
 
-Each timing is the best of ``repeats`` runs after one compile/warm-up run.
+Each timing is the best of ``repeats`` runs after one compile/warm-up run; ``repeats`` is at most
+:data:`MAX_REPEATS` (each repeat replays every timed stage, so a count beyond it only makes the
+benchmark run for hours).
 """
 
 from __future__ import annotations
@@ -25,7 +27,10 @@ import numpy as np
 from plant.errors import InputError
 from plant.imperfections import DEFAULT_RIG
 
-__all__ = ["BenchResult", "run_bench", "bench_drive"]
+__all__ = ["BenchResult", "run_bench", "bench_drive", "MAX_REPEATS"]
+
+#: Most timed runs per stage (``rpc bench --repeats``): the best of 100 is as good as a best gets.
+MAX_REPEATS = 100
 
 
 @dataclass(frozen=True)
@@ -75,8 +80,11 @@ def _best(fn: Callable[[], Any], repeats: int) -> float:
 
 def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats: int = 3,
               rig: str = DEFAULT_RIG, progress: Callable[[str], None] | None = None) -> BenchResult:
-    """Run the benchmark (see module docstring).  ``progress`` receives one line per stage."""
-    from innerloop import NLC, PID, AbortLevels, Rig, RigLimitError, make_rig
+    """Run the benchmark (see module docstring).  ``progress`` receives one line per stage;
+    ``repeats`` is an integer in 1 .. :data:`MAX_REPEATS` (else :class:`InputError`)."""
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= MAX_REPEATS:
+        raise InputError(f"repeats = {repeats!r}: must be an integer in 1 .. {MAX_REPEATS}")
+    from innerloop import NLC, AbortLevels, Rig, RigLimitError, make_rig
     from plant.channels import SPINDLE_CHANNELS
     from innerloop.reference import simulate_reference
     from innerloop.references import reference_time_major

@@ -109,7 +109,7 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
             target = name
         else:
             if not isinstance(target, Target):
-                target = read_target(target)
+                target = read_target(target, check_length=False)    # not iterated here
             if target.wheel_inputs is None:
                 raise IdentificationError(f"{target.path}: no 'wheel_inputs' group; an rpc road target "
                                           "is needed to shape the excitation")

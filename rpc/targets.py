@@ -99,7 +99,7 @@ class Target:
 RoadTarget = Target
 
 
-def read_target(path: str | os.PathLike) -> Target:
+def read_target(path: str | os.PathLike, *, check_length: bool = True) -> Target:
     """Read a target file once: its responses, its wheel inputs if any, its metadata.
 
     An HDF5 file's ``responses`` group (an ``rpc road`` target), or its only signal group, are
@@ -110,6 +110,10 @@ def read_target(path: str | os.PathLike) -> Target:
     ----------
     path : str or os.PathLike
         The target file: HDF5 (``.h5``, ``.hdf5``), RPC III or CSV, chosen by its suffix.
+    check_length : bool, keyword-only
+        Refuse a target too long to iterate (:func:`rpc._guard.check_target_seconds`, the
+        refusal ``prepare_target`` makes on the record) from the file's header, before its data
+        is read (default True; False for a reader that does not iterate it).
 
     Returns
     -------
@@ -122,6 +126,8 @@ def read_target(path: str | os.PathLike) -> Target:
     rpc.io.FileFormatError
         A file that cannot be read, with the file named (a :class:`~plant.errors.ToolkitError`);
         among them :class:`rpc.io.SchemaError` for wheel inputs that are not road heights in m.
+    plant.errors.InputError
+        With ``check_length``: a target too long to iterate in this machine's memory.
 
     Examples
     --------
@@ -130,10 +136,14 @@ def read_target(path: str | os.PathLike) -> Target:
     >>> target.name, target.wheel_inputs is None         # doctest: +SKIP
     ('road_response.h5', False)
     """
-    from .io import read_timehistory_any
+    from ._guard import check_target_seconds
+    from .io import FORMAT_BY_EXTENSION, read_timehistory_any, record_extent
     from .io.hdf5 import read_signal_file
 
     p = Path(path)
+    extent = record_extent(p) if check_length and p.suffix.lower() in FORMAT_BY_EXTENSION else None
+    if extent is not None:                 # a target too long to iterate: refused from its header
+        check_target_seconds(extent[1] / extent[2])
     if p.suffix.lower() in (".h5", ".hdf5"):
         try:
             groups, meta = read_signal_file(p)

@@ -12,6 +12,7 @@ import sys
 import click
 
 from .. import __version__
+from ..bench import MAX_REPEATS
 from ._common import ToolkitGroup, fail as _fail, rig_option
 from ._data import convert_cmd, validate_cmd
 from plant.units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
@@ -38,8 +39,8 @@ def main() -> None:
               help="Simulated seconds of the road drive.")
 @click.option("--reference-seconds", default=0.2, show_default=True, type=click.FloatRange(min=0.01),
               help="Simulated seconds for the slow solve_ivp reference implementation.")
-@click.option("--repeats", default=3, show_default=True, type=click.IntRange(min=1),
-              help="Timings are the best of this many runs.")
+@click.option("--repeats", default=3, show_default=True, type=click.IntRange(min=1, max=MAX_REPEATS),
+              help=f"Timings are the best of this many runs (1 to {MAX_REPEATS}).")
 @rig_option
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
 def bench_cmd(duration: float, reference_seconds: float, repeats: int, rig_name: str, as_json: bool) -> None:

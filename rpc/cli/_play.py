@@ -2,7 +2,8 @@
 
 The stand-in for a lab's rig controller in the file-exchange workflow (docs/lab.md), and a check
 of a drive before a lab run.  Exit codes: 0 played, 1 bad input (a drive over the limits, wrong
-channels; one line, nothing written), 3 the output exists and ``--force`` was not given, 6 the
+channels, a drive too long for the memory (refused from its header, before it is read); one line,
+nothing written), 3 the output exists and ``--force`` was not given, 6 the
 rig stopped at an abort level (the record up to it and the ramp-down is written).
 """
 
@@ -45,12 +46,16 @@ __all__ = ["play_cmd"]
 def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, abort_servo_error, force,
              as_json) -> None:
     """Play DRIVE (RPC III, HDF5 or CSV; the four drive_*_pos channels in m) on the simulated rig
-    and write every measured response channel (the road target's names and units) to OUTPUT."""
+    and write every measured response channel (the road target's names and units) to OUTPUT.
+
+    The rig plays the drive whole at 5 kHz (about 6 MB of memory per simulated second): a drive
+    needing more than half the available memory (about 28 minutes on a 22 GB machine) is
+    refused from its header, before it is read."""
     rig = rig_name
     from plant.parameters import file_hash
 
-    from ..lab.play import play_on_simulated_rig
-    from ..io import format_of, read_timehistory_any, write_timehistory_any
+    from ..lab.play import check_play_seconds, play_on_simulated_rig
+    from ..io import format_of, read_timehistory_any, record_extent, write_timehistory_any
 
     fmt = format_of(output)                    # an unknown suffix: one line, before playing
     if os.path.exists(output) and not force:
@@ -70,6 +75,9 @@ def play_cmd(drive, output, controller, rig_name, seed, frf_path, abort_level, a
             _fail(f"{frf_path}: no such file")
         from ..io import read_frf
         frf = read_frf(frf_path)
+    extent = record_extent(drive)           # a drive too long for the memory: refused from its header
+    if extent is not None:
+        check_play_seconds(extent[1] / extent[2])
     d = read_timehistory_any(drive)
     pre = None
     if frf is not None:

@@ -7,6 +7,8 @@ from typing import Any, Callable
 
 import click
 
+from innerloop.abort import MAX_ABORT_RAMP_S
+
 __all__ = ["safety_options", "safety_from_options"]
 
 
@@ -29,8 +31,9 @@ def safety_options(f: Callable) -> Callable:
                           "on a channel exceeds this times the target's peak, or the channel's "
                           "abort level ('off': no refusal on the factor)."),
         click.option("--abort-ramp", default="0.2s", show_default=True,
-                     help="Ramp-down from the command at an abort to rest (position, velocity "
-                          "and acceleration to zero)."),
+                     help=f"Ramp-down from the command at an abort to rest (position, velocity "
+                          f"and acceleration to zero), > 0 and at most {MAX_ABORT_RAMP_S:g} s; "
+                          f"shortened when the full ramp would leave the stroke."),
     ]
     for o in reversed(opts):
         f = o(f)

@@ -22,6 +22,7 @@ Public API::
     # any format, by extension (rpc.io.formats)
     read_timehistory_any(path, *, group=None, default_unit=None)
     write_timehistory_any(path, th, *, force=False, group=None, **rpc3_options)
+    record_extent(path, *, group=None) -> (channels, samples, fs) | None, from the header alone
     # signal checks shared by all readers and writers
     check_signal(th, path, what=None);  stack_channels(path, channels, names)
 
@@ -40,7 +41,7 @@ from .errors import (
     SignalDataError,
     UnsupportedFormatError,
 )
-from .formats import FORMAT_BY_EXTENSION, format_of, read_timehistory_any, write_timehistory_any
+from .formats import FORMAT_BY_EXTENSION, format_of, read_timehistory_any, record_extent, write_timehistory_any
 from .hdf5 import (
     FORMAT_VERSION,
     FRFData,
@@ -77,5 +78,5 @@ __all__ = [
     "read_profile", "write_profile", "MIN_PROFILE_SAMPLES",
     # dispatch and checks
     "FORMAT_BY_EXTENSION", "format_of", "read_timehistory_any", "write_timehistory_any",
-    "check_signal", "stack_channels",
+    "record_extent", "check_signal", "stack_channels",
 ]

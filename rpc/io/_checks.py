@@ -20,7 +20,35 @@ import numpy as np
 from plant.signals import SignalError, TimeHistory
 from .errors import PathLike, SignalDataError
 
-__all__ = ["check_signal", "stack_channels", "make_timehistory"]
+__all__ = ["check_signal", "stack_channels", "make_timehistory", "refuse_special_file",
+           "check_read_memory", "READ_BYTES_PER_VALUE"]
+
+#: Bytes a reader holds per value of a record while it reads it: the float64 record, the file's
+#: own values (int16 or float32 for RPC III, the parsed numbers for CSV) and the checks'
+#: temporaries (finite masks, the time column's grid), with margin.
+READ_BYTES_PER_VALUE = 32
+
+
+def refuse_special_file(path: PathLike, error: Any) -> None:
+    """Raise ``error(path, problem)`` when ``path`` (links resolved) is a device, a FIFO or a
+    socket (:func:`plant.files.special_file_problem`): read whole, those never end."""
+    from plant.files import special_file_problem
+
+    problem = special_file_problem(path)
+    if problem:
+        raise error(path, problem)
+
+
+def check_read_memory(path: PathLike, n_values: float, description: str) -> None:
+    """Refuse, before its data is read, a file whose ``n_values`` values (``description``, e.g.
+    ``"4 channels x 36864000 samples"``) would not fit in memory: :data:`READ_BYTES_PER_VALUE`
+    per value against :func:`rpc._guard.check_memory`, one line naming the file and its size."""
+    import os
+
+    from .._guard import check_memory
+
+    check_memory(READ_BYTES_PER_VALUE * float(n_values), f"{os.fspath(path)}: reading {description}",
+                 "cut the record into shorter files")
 
 
 def signal_problems(data: np.ndarray, names: Sequence[str], units: Sequence[str],

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import csv as _csv
 import io
+import itertools
 import os
 from pathlib import Path
 from typing import Any, Sequence
@@ -36,7 +37,7 @@ import numpy as np
 
 from plant.signals import TimeHistory
 from ._atomic import atomic_output
-from ._checks import check_signal, make_timehistory
+from ._checks import check_read_memory, check_signal, make_timehistory, refuse_special_file
 from .errors import CSVError, PathLike
 
 __all__ = ["TIME_TOLERANCE", "read_csv", "write_csv"]
@@ -63,7 +64,7 @@ def _grid_deviation(t: np.ndarray, fs: float) -> float:
     return float(np.max(np.abs(t - (t[0] + np.arange(t.size) / fs))))
 
 
-def _infer_fs(path: PathLike, t: np.ndarray, time_text: list[str], lines: list[int]) -> float:
+def _infer_fs(path: PathLike, t: np.ndarray, places: int, lines: Any) -> float:
     """Sample rate in Hz from a uniformly sampled time column (see module docstring)."""
     n = t.size
     if n < 2:
@@ -90,7 +91,6 @@ def _infer_fs(path: PathLike, t: np.ndarray, time_text: list[str], lines: list[i
     # Take the simplest rate (fewest decimals in Hz) whose grid reproduces the times as
     # printed: within half a unit of their last printed decimal, or 4 ulps.
     fs_est = 1.0 / dt
-    places = max(_decimal_places(s) for s in time_text)
     resolution = max(0.5 * 10.0 ** (-places), 4 * np.finfo(float).eps * float(np.max(np.abs(t))))
     for decimals in range(0, 10):
         candidate = round(fs_est, decimals)
@@ -99,51 +99,63 @@ def _infer_fs(path: PathLike, t: np.ndarray, time_text: list[str], lines: list[i
     return float(fs_est)
 
 
-def read_csv(path: PathLike, *, default_unit: str | None = None) -> TimeHistory:
-    """Read a CSV time history (format in the module docstring).
+_CHUNK_BYTES = 1 << 22          # the file is scanned, and its rows parsed, this much at a time
+_BOM = b"\xef\xbb\xbf"
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Input file.
-    default_unit : str, optional, keyword-only
-        Unit for channels whose unit cell is ``[]``; without it they are refused.
 
-    Returns
-    -------
-    TimeHistory
-        ``data`` (n_channels, n_samples) float64, ``fs`` in Hz inferred from
-        the time column, ``t0`` its first value in s; ``meta["source_format"]="csv"``.
+def _scan(path: PathLike, p: Path) -> tuple[int, bool]:
+    """One bounded pass over the bytes: refuse what is not UTF-8 (the byte named, counted after a
+    BOM, as a whole-file decode counts it) and count the lines as universal newlines see them
+    (``\n``, ``\r\n``, a lone ``\r``).  Returns (lines, whether any text is not blank)."""
+    import codecs
 
-    Raises
-    ------
-    CSVError
-        Missing header lines, bad unit cells, ragged rows, non-numeric or
-        empty cells, non-uniform or non-increasing time.
-    SignalDataError
-        Zero length, NaN/Inf values, duplicate names.
-    """
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
-    if p.is_dir():
-        raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise CSVError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    if not text.strip():
-        raise CSVError(path, "empty file")
-    rows: list[tuple[int, list[str]]] = []
-    for lineno, row in enumerate(_csv.reader(io.StringIO(text)), start=1):
-        if not row or all(not c.strip() for c in row):
+    dec = codecs.getincrementaldecoder("utf-8")()
+    lines, text, offset, last = 0, False, 0, b""
+    with open(p, "rb") as fh:
+        chunk = fh.read(_CHUNK_BYTES)
+        if chunk.startswith(_BOM):
+            chunk = chunk[len(_BOM):]
+        while chunk:
+            base = offset - len(dec.getstate()[0])
+            try:
+                part = dec.decode(chunk)
+            except UnicodeDecodeError as exc:
+                raise CSVError(path, f"not UTF-8 text ({exc.reason} at byte {base + exc.start})") from None
+            text = text or bool(part.strip())
+            pair = last + chunk[:1]
+            lines += chunk.count(b"\n") + chunk.count(b"\r") - chunk.count(b"\r\n") - (pair == b"\r\n")
+            last, offset = chunk[-1:], offset + len(chunk)
+            chunk = fh.read(_CHUNK_BYTES)
+        try:
+            dec.decode(b"", final=True)
+        except UnicodeDecodeError as exc:
+            base = offset - len(dec.getstate()[0])
+            raise CSVError(path, f"not UTF-8 text ({exc.reason} at byte {base + exc.start})") from None
+    if last and last not in (b"\n", b"\r"):
+        lines += 1                      # a last line without its newline
+    return lines, text
+
+
+def _skipped(row: list[str]) -> bool:
+    """A blank row, a row of empty cells or a comment row (first cell starting with ``#``)."""
+    return not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#")
+
+
+def _header(path: PathLike, records: Any, default_unit: str | None
+            ) -> tuple[list[str], list[str], list[str], list[str], int, int]:
+    """The column names and units from the first two rows that are not skipped: (names of the
+    columns, channel names, channel units, channels given ``default_unit``, row number of the
+    units, number of columns)."""
+    head: list[tuple[int, list[str]]] = []
+    for lineno, row in records:
+        if _skipped(row):
             continue
-        if row[0].lstrip().startswith("#"):
-            continue
-        rows.append((lineno, [c.strip() for c in row]))
-    if len(rows) < 2:
+        head.append((lineno, [c.strip() for c in row]))
+        if len(head) == 2:
+            break
+    if len(head) < 2:
         raise CSVError(path, "expected a line of column names and a line of [units]")
-    (_, names_row), (units_line, units_row) = rows[0], rows[1]
+    (_, names_row), (units_line, units_row) = head
     n_col = len(names_row)
     if n_col < 2:
         raise CSVError(path, f"{n_col} column: need a time column and at least one channel", "line 1")
@@ -168,30 +180,194 @@ def read_csv(path: PathLike, *, default_unit: str | None = None) -> TimeHistory:
                                f"units (pass default_unit= / --default-unit)", f"line {units_line}")
             ch_units[i] = default_unit
             defaulted.append(names[i])
-    body = rows[2:]
-    if not body:
-        raise CSVError(path, "no data rows (zero-length signal)")
-    values = np.empty((len(body), n_col))
-    lines = []
-    for r, (lineno, row) in enumerate(body):
-        if len(row) != n_col:
-            raise CSVError(path, f"{len(row)} values, expected {n_col}", f"line {lineno}")
+    return names_row, names, ch_units, defaulted, units_line, n_col
+
+
+class _Body:
+    """The data rows, parsed into preallocated arrays: ``t`` (n,), ``data`` (n_channels, n), the
+    row number of each sample and the most decimal places a time was printed with.  Rows are
+    parsed a chunk at a time: a chunk of plain rows (no quote, ``n_col - 1`` commas each, every
+    cell a number) in one ``float`` map; any other chunk row by row, as :mod:`csv` reads it, which
+    gives the same numbers (``float`` of the same cell text) and names the first bad cell."""
+
+    def __init__(self, path: PathLike, names_row: list[str], capacity: int) -> None:
+        self.path, self.names_row, self.n_col = path, names_row, len(names_row)
+        self.n, self.places = 0, 0
+        self.values, self.lines = np.empty((self.n_col, 0)), np.empty(0, dtype=np.int64)
+        self._alloc(max(capacity, 1))
+
+    def _alloc(self, capacity: int) -> None:
+        values, lines = np.empty((self.n_col, capacity)), np.empty(capacity, dtype=np.int64)
+        if self.n:
+            values[:, :self.n], lines[:self.n] = self.values[:, :self.n], self.lines[:self.n]
+        self.values, self.lines = values, lines
+
+    def _room(self, m: int) -> None:
+        if self.n + m > self.values.shape[1]:
+            self._alloc(max(self.n + m, int(1.5 * self.values.shape[1])))
+
+    def plain(self, first: int, batch: list[str]) -> bool:
+        """Parse ``batch`` (lines, row numbers from ``first``) if it is plain; False if not."""
+        k = self.n_col - 1
+        if any(line.count(",") != k for line in batch):
+            return False
+        cells = ",".join(line.rstrip("\n") for line in batch).split(",")
+        try:
+            vals = np.fromiter(map(float, cells), dtype=float, count=len(cells))
+        except ValueError:
+            return False
+        m = len(batch)
+        self._room(m)
+        self.values[:, self.n:self.n + m] = vals.reshape(m, self.n_col).T
+        self.lines[self.n:self.n + m] = np.arange(first, first + m)
+        self.places = max(self.places, max(map(_decimal_places, cells[::self.n_col])))
+        self.n += m
+        return True
+
+    def row(self, lineno: int, row: list[str]) -> None:
+        """Parse one row as the reader reads it (skipped rows skipped)."""
+        if _skipped(row):
+            return
+        row = [c.strip() for c in row]
+        if len(row) != self.n_col:
+            raise CSVError(self.path, f"{len(row)} values, expected {self.n_col}", f"line {lineno}")
+        self._room(1)
         for c, cell in enumerate(row):
             try:
-                values[r, c] = float(cell)
+                self.values[c, self.n] = float(cell)
             except ValueError:
                 what = "empty value" if not cell else f"{cell!r} is not a number"
-                raise CSVError(path, f"column {names_row[c]!r}: {what}", f"line {lineno}") from None
-        lines.append(lineno)
-    t = values[:, 0]
+                raise CSVError(self.path, f"column {self.names_row[c]!r}: {what}", f"line {lineno}") from None
+        self.lines[self.n] = lineno
+        self.places = max(self.places, _decimal_places(row[0]))
+        self.n += 1
+
+
+def _rows(path: PathLike, lines: Any, first: int) -> Any:
+    """(row number, cells) of :mod:`csv` over ``lines``, numbered from ``first``; a line csv
+    cannot read (a NUL byte) is refused naming it."""
+    reader = _csv.reader(lines)
+    lineno = first - 1
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except _csv.Error as exc:
+            raise CSVError(path, f"unreadable row ({exc})", f"line {lineno + 1}") from None
+        lineno += 1
+        yield lineno, row
+
+
+def _layout(path: PathLike, p: Path, fh: Any, default_unit: str | None) -> tuple[Any, ...]:
+    """The header and what follows it: (header of :func:`_header`, the row iterator after the units
+    line, the upper bound of the data rows)."""
+    n_lines, text = _scan(path, p)
+    if not text:
+        raise CSVError(path, "empty file")
+    head_lines: list[str] = []
+
+    def tracked() -> Any:
+        for line in fh:
+            head_lines.append(line)
+            yield line
+    records = _rows(path, tracked(), 1)
+    header = _header(path, records, default_unit)
+    return header, max(n_lines - len(head_lines), 0)
+
+
+def csv_extent(path: PathLike) -> tuple[int, int, float] | None:
+    """(channels, samples at most, sample rate in Hz) of a CSV time history from its header, its
+    first two data rows and its line count, without parsing the data: None when they do not say
+    (then :func:`read_csv` refuses the file in its own words)."""
+    p = Path(path)
+    try:
+        refuse_special_file(path, CSVError)
+        with open(p, encoding="utf-8-sig", newline=None) as fh:
+            (names_row, names, *_), n_rows = _layout(path, p, fh, "1")
+            times = []
+            for _, row in _rows(path, fh, 1):
+                if not _skipped(row):
+                    times.append(float(row[0]))
+                    if len(times) == 2:
+                        break
+    except (ValueError, OSError, IndexError):
+        return None
+    if len(times) < 2 or not times[1] > times[0]:
+        return None
+    return len(names), n_rows, 1.0 / (times[1] - times[0])
+
+
+def read_csv(path: PathLike, *, default_unit: str | None = None) -> TimeHistory:
+    """Read a CSV time history (format in the module docstring).
+
+    The file is read in a bounded way: one pass checks that it is UTF-8 text and counts its
+    lines, which bounds the samples; a record too large for the memory is refused then, before
+    its data is parsed (:func:`rpc.io._checks.check_read_memory`); the rows are parsed a chunk at
+    a time into arrays of that size (about the file's size in memory, not a list per cell).  A
+    device, a FIFO or a socket (a link to ``/dev/zero``) is refused before it is read.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Input file.
+    default_unit : str, optional, keyword-only
+        Unit for channels whose unit cell is ``[]``; without it they are refused.
+
+    Returns
+    -------
+    TimeHistory
+        ``data`` (n_channels, n_samples) float64, ``fs`` in Hz inferred from
+        the time column, ``t0`` its first value in s; ``meta["source_format"]="csv"``.
+
+    Raises
+    ------
+    CSVError
+        Missing header lines, bad unit cells, ragged rows, non-numeric or
+        empty cells, non-uniform or non-increasing time; not a regular file.
+    SignalDataError
+        Zero length, NaN/Inf values, duplicate names.
+    plant.errors.InputError
+        A record too large for the memory (from the line count, before the data is parsed).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
+    if p.is_dir():
+        raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
+    refuse_special_file(path, CSVError)
+    with open(p, encoding="utf-8-sig", newline=None) as fh:
+        (names_row, names, ch_units, defaulted, units_line, n_col), n_rows = _layout(path, p, fh,
+                                                                                    default_unit)
+        check_read_memory(path, n_rows * n_col, f"{n_col - 1} channels x up to {n_rows} samples")
+        body = _Body(path, names_row, n_rows)
+        first = units_line + 1
+        while True:
+            batch = fh.readlines(_CHUNK_BYTES)
+            if not batch:
+                break
+            if '"' in "".join(batch):     # quoted cells (rows may span lines): csv from here on
+                for lineno, row in _rows(path, itertools.chain(batch, fh), first):
+                    body.row(lineno, row)
+                break
+            if not body.plain(first, batch):
+                for lineno, row in _rows(path, batch, first):
+                    body.row(lineno, row)
+            first += len(batch)
+    if not body.n:
+        raise CSVError(path, "no data rows (zero-length signal)")
+    n = body.n
+    values = body.values if n == body.values.shape[1] else body.values[:, :n]
+    t = values[0]
+    lines = body.lines[:n]
     if not np.all(np.isfinite(t)):
         k = int(np.argmax(~np.isfinite(t)))
         raise CSVError(path, f"time {float(t[k])!r} is not finite", f"line {lines[k]}")
-    fs = _infer_fs(path, t, [row[0] for _, row in body], lines)
+    fs = _infer_fs(path, t, body.places, lines)
     meta: dict[str, Any] = {"source_format": "csv"}
     if defaulted:
         meta["csv_units_defaulted"] = defaulted
-    return make_timehistory(path, values[:, 1:].T.copy(), fs, names, ch_units, float(t[0]), meta)
+    return make_timehistory(path, np.ascontiguousarray(values[1:]), fs, names, ch_units, float(t[0]), meta)
 
 
 def write_csv(path: PathLike, th: TimeHistory, *, force: bool = False,

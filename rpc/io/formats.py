@@ -20,12 +20,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from plant.signals import TimeHistory
-from .csv import read_csv, write_csv
+from .csv import csv_extent, read_csv, write_csv
 from .errors import PathLike, UnsupportedFormatError
-from .hdf5 import read_timehistory, write_signals
-from .rpc3 import read_rpc3, write_rpc3
+from .hdf5 import hdf5_extent, read_timehistory, write_signals
+from .rpc3 import read_rpc3, rpc3_extent, write_rpc3
 
-__all__ = ["FORMAT_BY_EXTENSION", "format_of", "read_timehistory_any", "write_timehistory_any"]
+__all__ = ["FORMAT_BY_EXTENSION", "format_of", "read_timehistory_any", "write_timehistory_any",
+           "record_extent"]
 
 Format = Literal["hdf5", "rpc3", "csv"]
 
@@ -52,6 +53,19 @@ def format_of(path: PathLike) -> Format:
         known = " ".join(sorted(FORMAT_BY_EXTENSION))
         raise UnsupportedFormatError(
             path, f"unknown file extension {suffix or '(none)'!r}; known: {known}") from None
+
+
+def record_extent(path: PathLike, *, group: str | None = None) -> tuple[int, int, float] | None:
+    """(channels, samples, sample rate in Hz) of the time history :func:`read_timehistory_any`
+    would read, from the file's header alone (RPC III: ``CHANNELS``, ``FRAMES`` x
+    ``PTS_PER_FRAME``, ``DELTA_T``; HDF5: the dataset's shape and ``fs``; CSV: the line count, an
+    upper bound, and the first two time stamps), without reading its data: a command checks a
+    record's length against its memory before loading it.  None when the file does not say (the
+    reader then refuses it in its own words); an unknown extension raises as :func:`format_of`."""
+    fmt = format_of(path)
+    if fmt == "hdf5":
+        return hdf5_extent(path, group)
+    return rpc3_extent(path) if fmt == "rpc3" else csv_extent(path)
 
 
 def read_timehistory_any(path: PathLike, *, group: str | None = None,

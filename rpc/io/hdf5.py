@@ -52,7 +52,7 @@ from .. import __version__
 from identification import FrequencyResponse
 from plant.signals import TimeHistory
 from ._atomic import atomic_output
-from ._checks import check_signal, make_timehistory
+from ._checks import check_read_memory, check_signal, make_timehistory, refuse_special_file
 from .errors import FileFormatError, PathLike, SchemaError
 
 __all__ = [
@@ -556,6 +556,7 @@ def _open(path: PathLike) -> h5py.File:
         raise FileNotFoundError(f"{os.fspath(path)}: no such file")
     if p.is_dir():
         raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
+    refuse_special_file(path, SchemaError)
     if p.stat().st_size == 0:
         raise SchemaError(path, "empty file (0 bytes)")
     try:
@@ -718,9 +719,60 @@ def read_signals(path: PathLike) -> dict[str, TimeHistory]:
     return read_signal_file(path)[0]
 
 
+def _signal_shapes(f: h5py.File) -> dict[str, tuple[int, ...]]:
+    """Group name -> shape of its ``data`` dataset, for the signal groups of an open file (root
+    groups, or ``/signals``'s), read from the file's metadata without any data."""
+    parent = f["signals"] if isinstance(f.get("signals"), h5py.Group) and \
+        _attr_str(f.attrs.get("content")) == "iteration_run" else f
+    out = {}
+    for name, g in parent.items():
+        ds = g.get("data") if isinstance(g, h5py.Group) else None
+        if isinstance(ds, h5py.Dataset):
+            out[name] = tuple(int(k) for k in ds.shape)
+    return out
+
+
+def hdf5_extent(path: PathLike, group: str | None = None) -> tuple[int, int, float] | None:
+    """(channels, samples, sample rate in Hz) of the time history :func:`read_timehistory`
+    (``group``) would return, from the file's metadata without reading or checking its data;
+    None when the file does not say (then the reader refuses it in its own words)."""
+    try:
+        with _open(path) as f:
+            shapes = _signal_shapes(f)
+            if group is None:
+                group = next(iter(shapes)) if len(shapes) == 1 else "responses"
+            shape = shapes.get(group)
+            if shape is None or len(shape) != 2:
+                return None
+            parent = f["signals"] if _attr_str(f.attrs.get("content")) == "iteration_run" else f
+            fs = _attr_float(parent[group].attrs.get("fs"))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if fs is None or not (fs > 0 and math.isfinite(fs)) or min(shape) < 1:
+        return None
+    return shape[0], shape[1], fs
+
+
+def _check_signal_memory(path: PathLike) -> None:
+    """Refuse, before the file is validated (which reads every value) or read, signal groups
+    that would not fit in memory (:func:`rpc.io._checks.check_read_memory`)."""
+    with _open(path) as f:
+        shapes = {k: v for k, v in _signal_shapes(f).items() if len(v) == 2}
+    if not shapes:
+        return
+    total = sum(a * b for a, b in shapes.values())
+    if len(shapes) == 1:
+        (name, (a, b)), = shapes.items()
+        check_read_memory(path, total, f"/{name}, {a} channels x {b} samples")
+    else:
+        check_read_memory(path, total, f"{len(shapes)} signal groups, {total} values")
+
+
 def read_signal_file(path: PathLike) -> tuple[dict[str, TimeHistory], dict[str, Any]]:
     """As :func:`read_signals`, with the file-level metadata (root ``meta_json``, ``{}`` when
-    none): one validated read of a target file gives its signals and its description."""
+    none): one validated read of a target file gives its signals and its description.  Signal
+    groups too large for the memory are refused from their shapes, before any data is read."""
+    _check_signal_memory(path)
     f, content = _open_checked(path, ("time_history", "iteration_run"))
     with f:
         parent = f if content == "time_history" else f["signals"]

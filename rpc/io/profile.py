@@ -40,6 +40,7 @@ from typing import Literal
 
 import numpy as np
 
+from plant.files import read_bounded
 from plant.road import RoadError, RoadProfile
 
 from ._atomic import atomic_output, refuse_existing
@@ -47,6 +48,9 @@ from .errors import FileFormatError
 
 __all__ = ["read_profile", "write_profile", "MIN_PROFILE_SAMPLES", "ProfileFormatError"]
 
+#: Bytes the reader holds per byte of a text profile (the text, its lines, the numbers; measured
+#: 11 on a 22 MB three-column file): a file needing more than half the memory is refused unread.
+PROFILE_READ_BYTES_PER_BYTE = 16
 #: Fewest samples a profile file must hold.
 MIN_PROFILE_SAMPLES: int = 3
 #: Relative tolerance on the sample spacing of a file (|step - dx| <= tol * dx).
@@ -264,15 +268,25 @@ def read_profile(path: str | os.PathLike[str], *,
     Raises
     ------
     ProfileFormatError
-        One line naming the file and the problem: unreadable, non-numeric,
+        One line naming the file and the problem: not a regular file (a device, a FIFO),
+        unreadable, non-numeric,
         wrong column count, NaN/Inf, non-increasing or non-uniform distance,
         fewer than 3 samples, unsupported ERD variant.
     """
     p = Path(path)
+    from ._checks import refuse_special_file
+    from .._guard import check_memory
+
+    refuse_special_file(p, ProfileFormatError)       # /dev/urandom has no end: never read
     try:
-        raw = p.read_bytes()
+        size = p.stat().st_size
+        check_memory(PROFILE_READ_BYTES_PER_BYTE * size, f"{p}: reading a {size / 1e6:.3g} MB profile",
+                     "cut the profile into shorter files")
+        raw = read_bounded(p, size)
     except OSError as exc:
         raise _fail(p, f"cannot read file ({exc.strerror or exc})") from None
+    if raw is None:
+        raise _fail(p, "the file grew while it was read")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:

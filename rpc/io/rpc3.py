@@ -38,7 +38,7 @@ import numpy as np
 from .. import __version__
 from plant.signals import TimeHistory
 from ._atomic import atomic_output
-from ._checks import check_signal, make_timehistory
+from ._checks import check_read_memory, check_signal, make_timehistory, refuse_special_file
 from .errors import PathLike, RPC3Error
 
 __all__ = [
@@ -187,6 +187,7 @@ def read_rpc3_header(path: PathLike) -> dict[str, str]:
         raise FileNotFoundError(f"{os.fspath(path)}: no such file")
     if p.is_dir():
         raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
+    refuse_special_file(path, RPC3Error)
     size = p.stat().st_size
     if size == 0:
         raise RPC3Error(path, "empty file (0 bytes)")
@@ -357,6 +358,8 @@ def read_rpc3(path: PathLike, *, default_unit: str | None = None) -> TimeHistory
                         f"header ({n_ch} channels x {n_groups} groups x {ppg} points x {item} "
                         f"bytes), {available} found{hint}")
 
+    n_valid = _n_valid(frames, ppf, half)
+    check_read_memory(path, n_ch * n_valid, f"{n_ch} channels x {n_valid} samples")   # before the data
     dtype = np.dtype(_BYTE_ORDER[fmt] + _DTYPES[data_type])
     count = (padded if layout == "padded" else compact) // item
     raw = np.fromfile(path, dtype=dtype, count=count, offset=offset)
@@ -365,7 +368,6 @@ def read_rpc3(path: PathLike, *, default_unit: str | None = None) -> TimeHistory
     if layout == "compact":
         tail = raw[(n_groups - 1) * ppg * n_ch:].reshape(n_ch, last_frames * ppf)
         blocks = np.concatenate([blocks, tail], axis=1)
-    n_valid = frames * ppf - (ppf // 2 if half else 0)
     n_samples = n_valid
     if "RPCTK_NUM_SAMPLES" in h:
         n_samples = _int(path, h, "RPCTK_NUM_SAMPLES")
@@ -387,6 +389,30 @@ def read_rpc3(path: PathLike, *, default_unit: str | None = None) -> TimeHistory
     if defaulted_names:
         meta["rpc3_names_defaulted"] = defaulted_names
     return make_timehistory(path, data, _fs_from_delta_t(h["DELTA_T"], dt), names, units, t0, meta)
+
+
+def _n_valid(frames: int, ppf: int, half: int) -> int:
+    """Points per channel that ``FRAMES`` (``HALF_FRAMES``) of ``PTS_PER_FRAME`` describe."""
+    return frames * ppf - (ppf // 2 if half else 0)
+
+
+def rpc3_extent(path: PathLike) -> tuple[int, int, float] | None:
+    """(channels, samples, sample rate in Hz) of an RPC III file from its header alone, without
+    reading its data: what :func:`read_rpc3` would return, or None when the header does not say
+    (then :func:`read_rpc3` refuses the file in its own words)."""
+    try:
+        h = dict(HEADER_DEFAULTS)
+        h.update(read_rpc3_header(path))
+        n_ch, frames = _int(path, h, "CHANNELS"), _int(path, h, "FRAMES")
+        ppf, half, dt = _int(path, h, "PTS_PER_FRAME"), _int(path, h, "HALF_FRAMES"), _float(path, h, "DELTA_T")
+        n = _n_valid(frames, ppf, half)
+        if "RPCTK_NUM_SAMPLES" in h:
+            n = min(n, _int(path, h, "RPCTK_NUM_SAMPLES"))
+    except (KeyError, ValueError, OSError):
+        return None
+    if n_ch < 1 or n < 1 or not dt > 0:
+        return None
+    return n_ch, n, _fs_from_delta_t(h["DELTA_T"], dt)
 
 
 # ---------------------------------------------------------------------------

@@ -33,12 +33,11 @@ True
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
-from plant.parameters import ParameterError, data_dir
+from plant.parameters import ParameterError, data_dir, read_toml
 
 __all__ = ["LawSettings", "DEFAULT", "DIVISION_FLOOR", "load_law_settings"]
 
@@ -146,11 +145,7 @@ def load_law_settings(path: str | Path | None = None) -> LawSettings:
     """The settings in ``path`` (default ``data/law.toml``): one table per field with ``value``
     and ``reason``; a missing or unknown field, or a table without its reason, is refused."""
     path = Path(path) if path is not None else data_dir() / LAW_FILE
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ParameterError(f"{path}: cannot read the law settings ({exc})") from None
+    raw = read_toml(path, ParameterError, "no such law settings file")   # a device, > 4 MB: refused
     names = [f.name for f in fields(LawSettings) if f.name != "reasons"]
     unknown, missing = sorted(set(raw) - set(names)), [n for n in names if n not in raw]
     if unknown or missing:

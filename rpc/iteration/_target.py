@@ -39,10 +39,9 @@ def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None) -
         raise IterationError(f"target sample rate {sel.fs:g} Hz is below {MIN_FS:g} Hz")
     if sel.duration < MIN_DURATION:
         raise IterationError(f"target is {sel.duration:.2f} s long; at least {MIN_DURATION:g} s needed")
-    from .._guard import check_iteration_seconds
+    from .._guard import check_target_seconds
 
-    check_iteration_seconds(sel.duration, f"a {sel.duration:.6g} s target",
-                            "cut the target into shorter sections")
+    check_target_seconds(sel.duration)
     if sel.fs != FS:
         try:
             sel = resample_history(sel, FS)

@@ -14,9 +14,25 @@ from plant.signals import TimeHistory
 
 from .responses import ExternalError
 
-__all__ = ["RIGS", "play_on_simulated_rig"]
+__all__ = ["RIGS", "play_on_simulated_rig", "check_play_seconds"]
 
 RIGS = ("ideal", "realistic")     # data/realistic.toml (docs/realistic.md)
+#: ``rpc play``'s memory per simulated second, in units of :data:`rpc._guard.BYTES_PER_SIM_SECOND`
+#: (the record at 5 kHz, then the responses resampled to the drive's rate; measured 6 MB/s).
+PLAY_MEMORY_FACTOR = 2.0
+
+
+def check_play_seconds(seconds: float) -> None:
+    """Refuse, before the drive is read or played, a drive of ``seconds`` the simulated rig
+    cannot hold: it plays the drive whole, keeps every state of every 5 kHz control sample and
+    resamples the responses (:func:`rpc._guard.check_sim_seconds` with twice the simulation's
+    cost, 6.4 MB per second; measured 0.29 GB at 10 s, 0.59 GB at 60 s, about 6 MB per second;
+    about 28 minutes fit in half of 22 GB)."""
+    from .._guard import check_sim_seconds
+
+    check_sim_seconds(seconds, f"a {float(seconds):.6g} s drive played on the simulated rig",
+                      "cut the drive into shorter sections (the simulated rig plays a drive whole)",
+                      factor=PLAY_MEMORY_FACTOR)
 
 
 def play_on_simulated_rig(drive: TimeHistory, *, controller: str = "nlc", rig: str = DEFAULT_RIG,
@@ -28,7 +44,8 @@ def play_on_simulated_rig(drive: TimeHistory, *, controller: str = "nlc", rig: s
     (:data:`plant.channels.PLATE_CHANNELS`) at the drive's rate and length, and a summary (limits,
     valve current).  ``rig``: only ``"ideal"`` today (the model as identified, deterministic);
     ``seed`` is recorded.  A drive over the limits (:func:`rpc.iteration.check_drive`) is refused
-    unless ``check_limits=False``.  ``abort`` (:class:`innerloop.AbortLevels`): the rig watches
+    unless ``check_limits=False``, and so is a drive too long for the memory
+    (:func:`check_play_seconds`).  ``abort`` (:class:`innerloop.AbortLevels`): the rig watches
     them; when one is left the response returned is the record up to it and the ramp-down to
     rest (longer or shorter than the drive) and ``info["aborted"]`` says channel, value, level
     and time."""
@@ -50,6 +67,7 @@ def play_on_simulated_rig(drive: TimeHistory, *, controller: str = "nlc", rig: s
     bad = [f"{n} in {u!r}" for n, u in zip(d.names, d.units) if u.strip() != "m"]
     if bad:
         raise ExternalError(f"drive channels must be in m: {', '.join(bad)}")
+    check_play_seconds(d.duration)
     try:
         ctrl = rig_controller(controller, rig)       # the inner loop as this rig tunes it
     except ValueError as exc:

@@ -9,7 +9,6 @@ import itertools
 import json
 import math
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -18,6 +17,7 @@ import numpy as np
 
 from plant.imperfections import DEFAULT_RIG, RIG_NAMES
 from plant.errors import ToolkitError, one_line
+from plant.parameters import read_toml
 from plant.units import IN_PER_MILE_PER_M_PER_KM
 
 from ...iteration import IterationError, IterationSettings
@@ -103,16 +103,9 @@ def point_key(point: dict[str, Any]) -> str:
 def load_study(path: str | os.PathLike) -> StudySpec:
     """Read and check a study file (TOML); raises :class:`StudyError` with one line."""
     p = Path(path)
-    try:
-        raw = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise StudyError(f"{path}: no such study file") from None
-    except IsADirectoryError:
-        raise StudyError(f"{path}: is a directory, not a study file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{path}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise StudyError(f"{path}: not a text file") from None
+    if p.is_dir():
+        raise StudyError(f"{path}: is a directory, not a study file")
+    raw = read_toml(p, StudyError, "no such study file")   # a device, a FIFO, > 4 MB: refused
     return parse_study(raw, source=str(path), default_name=p.stem)
 
 
@@ -260,6 +253,7 @@ def _block_points(src: str, where: str, tables: Callable[[str], list[dict[str, A
                             check=lambda x: 0 < x <= 20, what="factors in (0, 20]")
             kdps = _num_list(src, "controller pid", "kdp_scale", c.get("kdp_scale", [1.0]),
                              check=lambda x: 0 <= x <= 20, what="factors in [0, 20]")
+            _check_count(src, where, len(kps) * len(kdps))      # before the product is made
             ctrl_points += [{"type": "pid", "kp_scale": a, "kdp_scale": d} for a in kps for d in kdps]
         else:
             if "poles" in c:
@@ -356,6 +350,8 @@ def _block_points(src: str, where: str, tables: Callable[[str], list[dict[str, A
             raise StudyError(f"{_where(src, 'mismatch')} nlc_model: {exc}") from None
         mismatches.append({"spool_dynamics": spool, "nlc_model": {k: float(x) for k, x in sorted(model.items())}})
 
+    _check_count(src, where, _grid_size(ctrl_points, len(vehicles) * len(roads) * len(speeds), mismatches,
+                                        imperf))
     points: list[dict[str, Any]] = []
     pid_seen: dict[str, bool] = {}
     for cp, veh, rd, (lab, v), mm, lv in itertools.product(ctrl_points, vehicles, roads, speeds, mismatches,
@@ -384,6 +380,39 @@ def _block_points(src: str, where: str, tables: Callable[[str], list[dict[str, A
         dup = next(p["label"] for p in points if keys.count(p["key"]) > 1)
         raise StudyError(f"{src or 'study'}: {where}grid point {dup!r} appears more than once")
     return points
+
+
+def _check_count(src: str, where: str, n: int) -> None:
+    """Refuse a grid of ``n`` points above :data:`MAX_POINTS`, counted before it is expanded."""
+    if n > MAX_POINTS:
+        raise StudyError(f"{src or 'study'}: {where}{n} grid points; at most {MAX_POINTS}")
+
+
+def _grid_size(ctrl_points: list[dict[str, Any]], n_cross: int, mismatches: list[dict[str, Any]],
+               imperf: list[dict[str, Any]]) -> int:
+    """The points :func:`_block_points` expands, counted from the axes without making them: every
+    NLC point x ``n_cross`` (vehicles x roads x speeds) x mismatches x imperfection levels, every
+    PID point x ``n_cross`` x the (mismatch, levels) pairs a PID point keeps (those without
+    ``nlc_model``, once each).  The count is exact unless an axis repeats an entry (then the grid
+    is refused as a repeated point, or the repeats merged, after the expansion)."""
+    n_nlc = sum(1 for c in ctrl_points if c["type"] != "pid")
+    n_pid = len(ctrl_points) - n_nlc
+    total = n_nlc * n_cross * len(mismatches) * len(imperf)
+    if total > MAX_POINTS or not (n_pid and n_cross):
+        return total
+    kept, seen = 0, {}
+    for mm, lv in itertools.product(mismatches, imperf):      # the expansion's PID rule, once
+        if mm["nlc_model"]:
+            continue
+        stripped = "nlc_model" in lv
+        tag = json.dumps([mm, {k: x for k, x in lv.items() if k != "nlc_model"}], sort_keys=True)
+        if tag in seen and (stripped or seen[tag]):
+            continue
+        seen[tag] = seen.get(tag, False) or stripped
+        kept += 1
+        if total + n_pid * n_cross * kept > MAX_POINTS:
+            break
+    return total + n_pid * n_cross * kept
 
 
 def _profile_road(src: str, rd: dict[str, Any], length: float) -> dict[str, Any]:
