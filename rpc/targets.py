@@ -32,7 +32,7 @@ from plant.signals import StreamResampler, TimeHistory
 from .io.profile import read_profile
 
 __all__ = ["Target", "RoadTarget", "TARGET_CHANNELS", "read_target", "make_road_target",
-           "write_road_target", "default_target_path", "default_target"]
+           "write_road_target", "check_target_output", "default_target_path", "default_target"]
 
 TARGET_CHANNELS = (tuple(f"spindle_{c}_acc" for c in CORNERS) + tuple(f"body_{c}_acc" for c in CORNERS)
                    + ("body_bounce_acc", "body_pitch_acc", "body_roll_acc"))
@@ -99,7 +99,7 @@ class Target:
 RoadTarget = Target
 
 
-def read_target(path: str | os.PathLike) -> Target:
+def read_target(path: str | os.PathLike, *, check_length: bool = True) -> Target:
     """Read a target file once: its responses, its wheel inputs if any, its metadata.
 
     An HDF5 file's ``responses`` group (an ``rpc road`` target), or its only signal group, are
@@ -110,6 +110,10 @@ def read_target(path: str | os.PathLike) -> Target:
     ----------
     path : str or os.PathLike
         The target file: HDF5 (``.h5``, ``.hdf5``), RPC III or CSV, chosen by its suffix.
+    check_length : bool, keyword-only
+        Refuse a target too long to iterate (:func:`rpc._guard.check_target_seconds`, the
+        refusal ``prepare_target`` makes on the record) from the file's header, before its data
+        is read (default True; False for a reader that does not iterate it).
 
     Returns
     -------
@@ -122,6 +126,8 @@ def read_target(path: str | os.PathLike) -> Target:
     rpc.io.FileFormatError
         A file that cannot be read, with the file named (a :class:`~plant.errors.ToolkitError`);
         among them :class:`rpc.io.SchemaError` for wheel inputs that are not road heights in m.
+    plant.errors.InputError
+        With ``check_length``: a target too long to iterate in this machine's memory.
 
     Examples
     --------
@@ -130,10 +136,14 @@ def read_target(path: str | os.PathLike) -> Target:
     >>> target.name, target.wheel_inputs is None         # doctest: +SKIP
     ('road_response.h5', False)
     """
-    from .io import read_timehistory_any
+    from ._guard import check_target_seconds
+    from .io import FORMAT_BY_EXTENSION, read_timehistory_any, record_extent
     from .io.hdf5 import read_signal_file
 
     p = Path(path)
+    extent = record_extent(p) if check_length and p.suffix.lower() in FORMAT_BY_EXTENSION else None
+    if extent is not None:                 # a target too long to iterate: refused from its header
+        check_target_seconds(extent[1] / extent[2])
     if p.suffix.lower() in (".h5", ".hdf5"):
         try:
             groups, meta = read_signal_file(p)
@@ -317,10 +327,26 @@ def _simulate_target(sim_in: TimeHistory, bus: BusParameters, fs: float,
     return responses, liftoff, fs_sim
 
 
+def check_target_output(path: str | os.PathLike) -> None:
+    """Refuse (:class:`plant.errors.InputError`, one line) a target file name whose suffix is not
+    HDF5's (``.h5``, ``.hdf5``): a road target holds the responses, the wheel inputs and the
+    road's metadata, which only HDF5 keeps; ``rpc convert`` makes an RPC III or CSV copy of its
+    responses."""
+    from plant.errors import InputError
+
+    p = os.fspath(path)
+    if Path(p).suffix.lower() not in (".h5", ".hdf5"):
+        raise InputError(f"{p}: a road target is written as HDF5 (.h5 or .hdf5: the responses, the "
+                         f"wheel inputs and the road); for an RPC III or CSV copy of its responses "
+                         f"write TARGET.h5, then run 'rpc convert TARGET.h5 {Path(p).name}'")
+
+
 def write_road_target(path: str | os.PathLike, target: Target, *, force: bool = False) -> Path:
-    """Write ``target`` to an HDF5 file (atomically; refuses to overwrite unless ``force``)."""
+    """Write ``target`` to an HDF5 file (atomically; refuses to overwrite unless ``force``; a name
+    that is not ``.h5``/``.hdf5`` is refused, :func:`check_target_output`)."""
     from .io import write_signals
 
+    check_target_output(path)
     return write_signals(path, {"responses": target.responses, "wheel_inputs": target.wheel_inputs},
                          meta=target.meta, force=force)
 

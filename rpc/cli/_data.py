@@ -33,9 +33,12 @@ EXIT_EXISTS = 3
 
 def _fail(message: str, code: int = EXIT_INVALID, as_json: bool = False,
           payload: dict[str, Any] | None = None) -> NoReturn:
+    from ._common import json_printed
+
     line = " ".join(str(message).split())
     if as_json:
-        click.echo(json.dumps({**(payload or {}), "ok": False, "error": line}))
+        click.echo(json.dumps({**(payload or {}), "ok": False, "error": line, "exit_code": code}))
+        json_printed()                # the one JSON document: the rpc group adds none
     click.echo(f"error: {line}", err=True)
     raise SystemExit(code)
 
@@ -74,7 +77,8 @@ def validate_cmd(file: str, show_all: bool, default_unit: str | None, as_json: b
     """Check FILE (HDF5, RPC III or CSV, chosen by extension) and summarise it.
 
     Prints "FILE: valid (...)" and exits 0, or prints one error line on
-    stderr and exits 1.
+    stderr and exits 1.  A run file's content is checked against its stored
+    SHA-256 (one of an earlier version without it is valid, "no SHA-256").
     """
     payload: dict[str, Any] = {"file": file}
 
@@ -106,6 +110,9 @@ def validate_cmd(file: str, show_all: bool, default_unit: str | None, as_json: b
                     detail += ": " + "; ".join(parts)
                 if info["content"] == "iteration_run":
                     detail = f"{len(arrays)} arrays, " + detail
+                    detail += ("; SHA-256 checked" if info.get("sha256") else
+                               "; no SHA-256 (a run file of an earlier version: its content cannot "
+                               "be checked)")
             return {"format": "hdf5", "content": info["content"], "detail": detail,
                     "objects": objs, "format_version": info["format_version"]}
         if fmt == "rpc3":

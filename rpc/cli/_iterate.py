@@ -17,7 +17,7 @@ from dataclasses import replace
 import click
 import numpy as np
 
-from ._common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, rig_option
+from ._common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, json_printed, rig_option
 from ._safety import safety_from_options, safety_options
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
@@ -47,7 +47,9 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--method", default="classic", show_default=True, type=click.Choice(["classic", "improved"]),
               help="Classic RPC law or the improved one (a model fitted from every played pair, "
                    "full steps, back-off, the predicted error recorded).")
-@click.option("--resume", is_flag=True, help="Continue the run saved in OUTPUT.")
+@click.option("--resume", is_flag=True,
+              help="Continue the run saved in OUTPUT (refused if its content does not match its "
+                   "SHA-256; the rig continues with the oil and noise run where they were).")
 @click.option("--external", "external", default=None, type=click.Path(file_okay=False, path_type=str),
               help="Iterate a lab's rig through files in this folder: each call writes the next "
                    "DIR/drive_NNN.drv and exits 5 naming DIR/response_NNN.rsp (.h5/.csv accepted) "
@@ -71,7 +73,8 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "128 s; the classic law ignores it.")
 @click.option("--drive", "drive_path", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Also write the final drive to FILE (RPC III .drv/.rsp, HDF5 .h5 or CSV by "
-                   "suffix), its limits and at-rest check in the file's metadata.")
+                   "suffix), its limits and at-rest check in the file's metadata (never the run "
+                   "file, the target or the FRF, also through a link: refused).")
 @safety_options
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
@@ -109,7 +112,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             _fail(f"--drive {drive_path}: {exc}")
         if os.path.abspath(drive_path) == os.path.abspath(output):
             _fail(f"--drive {drive_path} is the run file")
-        refuse_same_file(drive_path, {"target": target, "FRF": frf_path})
+        refuse_same_file(drive_path, {"target": target, "FRF": frf_path, "run": output})   # links too
         if os.path.exists(drive_path) and not force:
             _fail(f"{drive_path}: file exists; refusing to overwrite (use --force)", 3)
         if external is not None:
@@ -240,6 +243,7 @@ def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> N
                                                                               EXIT_NOT_CONVERGED)
     if as_json:
         click.echo(json.dumps(summary, indent=2))
+        json_printed()                # the one JSON document of the call (exit 5 included)
         if step.status == "waiting":
             click.echo(step.message, err=True)
         sys.exit(code)

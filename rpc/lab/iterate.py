@@ -5,14 +5,19 @@ with the same engine as the simulated loop (:class:`rpc.iteration.IterationEngin
 number and every file played and received with its SHA-256) lives in the run file.
 
 Every refusal raises :class:`~rpc.lab.responses.ExternalError` (one line in the ``rpc`` group)
-before anything is written, so the run file stays as it was.  See docs/lab.md.
+before anything is written, so the run file stays as it was.  A call's files and its run file
+are one transaction: a failure while they are written (a full disk, Ctrl-C) removes the drive
+and sidecar the call wrote, so the folder stays as the saved run file describes it.  See
+docs/lab.md.
 """
 
 from __future__ import annotations
 
+import os
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -82,6 +87,16 @@ def _scan_responses(directory: Path) -> dict[int, list[Path]]:
     return out
 
 
+def _refuse_run_file_in_place_of_a_response(state_path: Path, directory: Path) -> None:
+    """The run file may not be (or link to) a name of the folder's responses
+    (``DIR/response_NNN.h5``): it would replace the lab's recording, or be read as one."""
+    real_dir = os.path.realpath(directory)
+    for p in {state_path, Path(os.path.realpath(state_path))}:
+        if _RESPONSE_RE.match(p.name) and os.path.realpath(p.parent) == real_dir:
+            raise ExternalError(f"{state_path}: the run file is named as a response of {directory} "
+                                f"({p.name}); give the run file another name (e.g. run.h5)")
+
+
 def iterate_external(target: TimeHistory, settings: Any = None, *, directory: str | Path,
                      state_path: str | Path, frf: Any = None, progress: Progress | None = None,
                      half_stroke: float | None = None, restart: bool = False) -> ExternalStep:
@@ -99,6 +114,7 @@ def iterate_external(target: TimeHistory, settings: Any = None, *, directory: st
 
     cfg = settings if settings is not None else IterationSettings()
     directory, state_path = Path(directory), Path(state_path)
+    _refuse_run_file_in_place_of_a_response(state_path, directory)
     act = default_actuator()
     hs = act.half_stroke if half_stroke is None else float(half_stroke)
     # the improved law's physical model, when the lab's response files hold the plate positions
@@ -133,7 +149,9 @@ class _ExternalRun:
             raise ExternalError("a fresh external run needs the FRF (--frf FILE): identify the lab's "
                                 "rig first with 'rpc identify --external DIR'")
         d = self.directory
+        # every file a run writes (drives, the final drive, their safety sidecars) or reads
         stale = sorted([p.name for p in d.glob("drive_*.drv")]
+                       + [p.name for p in d.glob("drive_*.safety.json")]
                        + [p.name for ps in _scan_responses(d).values() for p in ps]) if d.is_dir() else []
         if stale:
             raise ExternalExistsError(f"{d} already holds {', '.join(stale[:3])}"
@@ -216,12 +234,14 @@ class _ExternalRun:
             e.stopped(planned.refusal + " (not written)")
             self.save(True, None)
             return self.finish("stopped")
-        p = self.write_drive(k, planned.u, planned.chk)
-        e.message = f"waiting: play {p} on the rig and record {self.record_of(k)}, then run this command again"
-        self.save(False, k)
+        written: list[Path] = []
+        with _undo_on_failure(written):
+            p = self.write_drive(k, planned.u, planned.chk, written)
+            e.message = f"waiting: play {p} on the rig and record {self.record_of(k)}, then run this command again"
+            self.save(False, k)
         return self.finish("waiting", p, self.record_of(k))
 
-    def write_drive(self, k: int, u: np.ndarray, chk: dict[str, Any]) -> Path:
+    def write_drive(self, k: int, u: np.ndarray, chk: dict[str, Any], written: list[Path]) -> Path:
         from .drivefile import safety_header, safety_record, write_safety_sidecar
         from ..io import write_timehistory_any
         from ..iteration._step import drive_history
@@ -232,7 +252,8 @@ class _ExternalRun:
                             units=dict(zip(run.chans, run.target.units)))
         p = Path(write_timehistory_any(d / drive_name(k), drive_history(run, u), force=True,
                                        extra_header=safety_header(rec, side.name)))
-        write_safety_sidecar(side, rec, force=True)
+        written.append(p)
+        written.append(write_safety_sidecar(side, rec, force=True))
         self.files.append({"iteration": k, "role": "drive", "file": p.name, "sha256": file_hash(p),
                            "written_utc": _utc()})
         self.files.append({"iteration": k, "role": "safety", "file": side.name, "sha256": file_hash(side),
@@ -332,11 +353,30 @@ class _ExternalRun:
         from .drivefile import drive_check_record, write_drive_file
 
         e = self.engine
-        final = write_drive_file(self.directory / FINAL_DRIVE, e.drive_th,
-                                 drive_check_record(e.drive_th, self.hs, e.cfg.limits, iteration=k,
-                                                    taper_s=e.cfg.taper_s,
-                                                    error_window_s=e.run.error_window_s), force=True)
-        self.files.append({"iteration": k, "role": "final_drive", "file": final.name,
-                           "sha256": file_hash(final), "written_utc": _utc()})
-        self.save(True, None)
+        written: list[Path] = []
+        with _undo_on_failure(written):
+            final = write_drive_file(self.directory / FINAL_DRIVE, e.drive_th,
+                                     drive_check_record(e.drive_th, self.hs, e.cfg.limits, iteration=k,
+                                                        taper_s=e.cfg.taper_s,
+                                                        error_window_s=e.run.error_window_s), force=True)
+            written.append(final)
+            self.files.append({"iteration": k, "role": "final_drive", "file": final.name,
+                               "sha256": file_hash(final), "written_utc": _utc()})
+            self.save(True, None)
         return self.finish("converged", final=final)
+
+
+@contextmanager
+def _undo_on_failure(written: list[Path]) -> Iterator[None]:
+    """One call's files are a transaction with the run file: when anything fails before the run
+    file is saved (a full disk, Ctrl-C), the files this call wrote (``written``: the drive, its
+    safety sidecar, the final drive) are removed, so that the folder and the run file agree and
+    the next call, once the cause is fixed, starts from the saved state as if this call had not
+    run (the command line's message says nothing was left behind)."""
+    try:
+        yield
+    except BaseException:
+        for p in written:
+            with suppress(FileNotFoundError):
+                p.unlink()
+        raise
