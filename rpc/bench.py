@@ -84,6 +84,11 @@ def run_bench(duration: float = 30.0, *, reference_seconds: float = 0.2, repeats
     ``repeats`` is an integer in 1 .. :data:`MAX_REPEATS` (else :class:`InputError`)."""
     if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= MAX_REPEATS:
         raise InputError(f"repeats = {repeats!r}: must be an integer in 1 .. {MAX_REPEATS}")
+    if not (0 < float(reference_seconds) <= float(duration)):
+        # the reference runs on the bench drive: a longer span is the drive's, and its time per
+        # simulated second would be divided by seconds that were never simulated ("0x")
+        raise InputError(f"reference seconds {float(reference_seconds):g} s: must be > 0 and at most "
+                         f"the {float(duration):g} s bench drive it runs on (--duration)")
     from innerloop import NLC, AbortLevels, Rig, RigLimitError, make_rig
     from plant.channels import SPINDLE_CHANNELS
     from innerloop.reference import simulate_reference

@@ -36,13 +36,19 @@ __all__ = ["RigIdentification", "ExcitationPlan", "identify_rig", "identify_from
            "check_drive_limits", "rest_check", "write_identification", "plot_files",
            "check_identification_outputs", "linearity_table",
            "format_linearity_table", "parse_band", "DEFAULT_BAND", "DEFAULT_LEVEL_RMS",
-           "STROKE_MARGIN", "VELOCITY_LIMIT", "CURRENT_MARGIN", "HF_EMPHASIS"]
+           "STROKE_MARGIN", "VELOCITY_LIMIT", "CURRENT_MARGIN", "HF_EMPHASIS", "MIN_FRF_LINES",
+           "check_frf_lines"]
 
 DEFAULT_BAND = (0.5, 50.0)
 DEFAULT_FS = 1024.0
 DEFAULT_LEVEL_RMS = 2e-3          # m per drive, in band, when there is no target
 DEFAULT_RANDOM_DURATION = 60.0    # s
 DEFAULT_PERIOD = 4.0              # s, one multisine period (0.25 Hz resolution)
+#: The fewest frequency lines an identification band must hold.  The iteration interpolates the
+#: FRF between its lines onto its own record's grid and inverts it line by line: a band of fewer
+#: lines describes no rig (one resonance of the rig, its half-power width a few lines at the
+#: default 0.25 Hz, needs several lines either side), only a handful of numbers.
+MIN_FRF_LINES = 8
 #: a target-shaped excitation's amplitude x (f / f0)^slope above f0 (see :func:`plan_excitation`)
 HF_EMPHASIS = (20.0, 1.5)         # (f0 Hz, slope)
 HF_FLOOR = True                   # above f0 the emphasised amplitude is at least its value at f0
@@ -118,6 +124,12 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
             target = target.path if target.path is not None else name
         if wi.n_channels != 4:
             raise IdentificationError(f"{target}: /wheel_inputs has {wi.n_channels} channels, need 4")
+        from .targets import signal_problems
+
+        no_signal, _ = signal_problems(wi)          # the targets' rule: a road, not a constant
+        if no_signal:
+            raise IdentificationError(f"{target}: /wheel_inputs have no usable signal in "
+                                      + "; ".join(no_signal) + ": no road to shape the excitation")
         if wi.fs != fs:
             wi = resample_history(wi, fs)
         nper = min(int(4 * fs), wi.n_samples)
@@ -165,12 +177,33 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
     return ExcitationPlan(np.asarray(rms, float), spectrum, source)
 
 
+def check_frf_lines(band: tuple[float, float], df: float, what: str = "the identification") -> None:
+    """Refuse a band holding fewer than :data:`MIN_FRF_LINES` lines ``k df`` (inclusive), with
+    the line spacing and the widest band edge needed in the message."""
+    lo, hi = float(band[0]), float(band[1])
+    n = int(math.floor(hi / df + 1e-9) - math.ceil(lo / df - 1e-9) + 1) if df > 0 else 0
+    if n < MIN_FRF_LINES:
+        raise IdentificationError(f"band {lo:g}-{hi:g} Hz holds {max(n, 0)} frequency line(s) of "
+                                  f"{what} (lines every {df:.3g} Hz); at least {MIN_FRF_LINES} are "
+                                  f"needed for an FRF: widen the band to at least "
+                                  f"{(MIN_FRF_LINES - 1) * df:.3g} Hz")
+
+
+def _welch_nperseg(fs: float, f_lo: float, n_samples: int) -> int:
+    """Welch segments of a random record: 4 lines per low band edge (0.5 Hz -> 8 s, 0.125 Hz
+    lines), at most a quarter of the record."""
+    nperseg = int(2 ** math.ceil(math.log2(4.0 * fs / f_lo)))
+    return min(nperseg, n_samples // 4)
+
+
 def _make_excitation(kind: str, plan: ExcitationPlan, band, fs, seed, *, duration=None,
                      period=None, n_realisations=4, n_periods=2, n_transient=1) -> Excitation:
     names, units = drive_channels(), ("m",) * 4
     if kind == "random":
         duration = DEFAULT_RANDOM_DURATION if duration is None else float(duration)
         n = int(round(duration * fs))
+        nper = _welch_nperseg(fs, band[0], n)
+        check_frf_lines(band, fs / nper if nper > 0 else float("inf"), "the random record's spectrum")
         # excite an octave below and a third above the analysis band, so that its edges are not
         # the noise's own band edges (where the Welch lines see half the power and the leakage of
         # Hann windows from outside)
@@ -183,6 +216,7 @@ def _make_excitation(kind: str, plan: ExcitationPlan, band, fs, seed, *, duratio
         if n_period * band[0] / fs < 1:
             raise IdentificationError(f"period {period:g} s is too short for the band's low end "
                                       f"{band[0]:g} Hz (need period >= {1 / band[0]:g} s)")
+        check_frf_lines(band, fs / n_period, f"a {period:g} s multisine period")
         return multisine(n_period, fs, names, units, band=band, rms=plan.rms, spectrum=plan.spectrum,
                          n_realisations=n_realisations, n_periods=n_periods, n_transient=n_transient,
                          fade=0.5, seed=seed)
@@ -586,14 +620,14 @@ def identify_from_records(drive: TimeHistory, response: TimeHistory, design: Any
     else:
         out = response
     if design is not None:
+        check_frf_lines(band, fs / design.n_period, "the multisine period")
         frf = estimate_bla(drive, out, design)
         frf_meta = dict(frf.meta)
         df = fs / design.n_period
         excitation = "multisine"
     else:
-        # segments long enough for 4 lines per low band edge (0.5 Hz -> 8 s, 0.125 Hz lines)
-        nperseg = int(2 ** math.ceil(math.log2(4.0 * fs / band[0])))
-        nperseg = min(nperseg, out.n_samples // 4)
+        nperseg = _welch_nperseg(fs, band[0], out.n_samples)
+        check_frf_lines(band, fs / nperseg if nperseg > 0 else float("inf"), "the record's spectrum")
         frf = estimate_frf(drive, out, estimator=estimator, nperseg=nperseg)
         frf_meta = dict(frf.meta)
         df = float(frf_meta.get("df_Hz", fs / frf_meta.get("nperseg", 1)))

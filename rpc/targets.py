@@ -32,6 +32,8 @@ from plant.signals import StreamResampler, TimeHistory
 from .io.profile import read_profile
 
 __all__ = ["Target", "RoadTarget", "TARGET_CHANNELS", "read_target", "make_road_target",
+           "signal_floor", "signal_problems", "BAND_MIN_FRACTION", "NO_SIGNAL_RELATIVE",
+           "LIFTOFF_WARN_FRACTION", "road_target_warnings",
            "write_road_target", "check_target_output", "default_target_path", "default_target"]
 
 TARGET_CHANNELS = (tuple(f"spindle_{c}_acc" for c in CORNERS) + tuple(f"body_{c}_acc" for c in CORNERS)
@@ -184,6 +186,77 @@ def check_wheel_inputs(wheels: TimeHistory, path: str | os.PathLike = "") -> Non
                                 f"tyre stays within {MAX_WHEEL_INPUT_M:g} m{hint}", "/wheel_inputs")
 
 
+#: A channel's rms in a band below this fraction of its whole rms (mean removed; 0.1 %, -60 dB in
+#: power) holds no energy there: the band is leakage and rounding, not the channel's signal.
+BAND_MIN_FRACTION = 1e-3
+#: A channel whose rms about its mean is at most this fraction of its peak |value| is a constant
+#: (DC only, or its rounding): no signal, whatever its unit.
+NO_SIGNAL_RELATIVE = 1e-12
+
+
+def signal_floor(unit: str) -> float | None:
+    """The smallest rms a channel in ``unit`` can be measured with, or None for a unit without one.
+
+    The resolution of the lab's transducers the realistic rig models (``data/realistic.toml``):
+    the accelerometers' broadband noise (m/s^2; rad/s^2 per metre of lever arm, the bus's body
+    accelerometers being metres apart), the position transducers' (m) and the pressure
+    transducers' (Pa).  A target channel below it cannot be told from the sensor's noise."""
+    from plant.imperfections import default_imperfections
+
+    u = str(unit).replace(" ", "")
+    imp = default_imperfections()
+    if u in ("m/s^2", "m/s2", "m/s**2", "rad/s^2", "rad/s2", "rad/s**2"):
+        return float(imp.accelerometer_noise_rms)
+    if u == "m":
+        return float(imp.lvdt_noise_rms)
+    if u == "Pa":
+        return float(imp.pressure_noise_rms)
+    return None
+
+
+def signal_problems(history: TimeHistory, band: tuple[float, float] | None = None) -> tuple[list[str], list[str]]:
+    """The channels of ``history`` without usable signal, and those without energy in ``band``.
+
+    A channel has **no signal** when its rms about its mean is below its unit's
+    :func:`signal_floor` (the transducer's resolution), or at most :data:`NO_SIGNAL_RELATIVE` of
+    its peak |value| (a constant: all zeros, DC only).  It has **no energy in the band** when its
+    rms inside ``band`` (the share of its Hann-windowed spectrum there, mean removed) is below
+    :data:`BAND_MIN_FRACTION` of its whole rms or below the floor.  A band holding no line of
+    the record's spectrum is left to the band's own check (too few lines).
+
+    Returns two lists of one phrase per channel, naming it and its figures (empty: all hold).
+    """
+    no_signal: list[str] = []
+    no_band: list[str] = []
+    noted: set[str] = set()
+    data = np.asarray(history.data, float)
+    n = data.shape[1] if data.ndim == 2 else 0
+    window = np.hanning(n) if n > 1 else np.ones(max(n, 1))
+    f = np.fft.rfftfreq(n, 1.0 / history.fs) if n else np.zeros(0)
+    in_band = None if band is None else (f >= band[0]) & (f <= band[1])
+    for name, unit, row in zip(history.names, history.units, data):
+        x = row - row.mean() if n else row
+        rms = float(np.sqrt(np.mean(x * x))) if n else 0.0
+        peak = float(np.max(np.abs(row))) if n else 0.0
+        floor = signal_floor(unit)
+        if rms == 0.0 or rms <= NO_SIGNAL_RELATIVE * peak or (floor is not None and rms < floor):
+            below = floor is not None and rms > NO_SIGNAL_RELATIVE * peak and unit not in noted
+            if below:
+                noted.add(unit)         # the resolution said once per unit
+            no_signal.append(f"{name} {rms:.3g} {unit} rms about its mean"
+                             + (f" (a transducer resolves {floor:.2g} {unit})" if below else ""))
+            continue
+        if in_band is None or not in_band.any():
+            continue
+        p = np.abs(np.fft.rfft(x * window)) ** 2
+        total = float(p.sum())
+        frac = float(np.sqrt(p[in_band].sum() / total)) if total > 0 else 0.0
+        band_rms = frac * rms
+        if frac < BAND_MIN_FRACTION or (floor is not None and band_rms < floor):
+            no_band.append(f"{name} {band_rms:.3g} {unit} rms there ({100 * frac:.3g} % of its rms)")
+    return no_signal, no_band
+
+
 def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfile | None = None,
                      profile_file: str | os.PathLike | None = None, iri_m_per_km: float | None = None,
                      length_m: float = 500.0, seed: int | None = None, fs: float = 1024.0,
@@ -299,6 +372,34 @@ def make_road_target(*, speed_mps: float = DEFAULT_SPEED_MPS, profile: RoadProfi
         "anti_alias": "scipy resample_poly, Kaiser window beta 8, from the simulation rate",
     }
     return Target(responses, inputs, meta)
+
+
+#: A tyre off the road more than this share of the drive (5 %) makes the target a bus jumping
+#: over the road, not riding on it: a road test no lab would drive, and a target whose every
+#: landing is an impact the tyre model and the rig's plates (which cannot pull a tyre down)
+#: reproduce poorly.  ``rpc road`` warns above it (the file is still written).
+LIFTOFF_WARN_FRACTION = 0.05
+
+
+def road_target_warnings(target: Target) -> list[str]:
+    """What is doubtful about a road target made by :func:`make_road_target`: each tyre that
+    lost contact with the road more than :data:`LIFTOFF_WARN_FRACTION` of the time (from
+    ``meta["liftoff_time_s"]``), in one phrase with the road's IRI.  Empty when nothing is."""
+    meta = target.meta
+    lift = meta.get("liftoff_time_s")
+    length, speed = meta.get("profile_length_m"), meta.get("speed_mps")
+    if not lift or not length or not speed:
+        return []
+    drive_s = float(length) / float(speed)
+    frac = [float(t) / drive_s for t in lift]
+    bad = [f"{c} {100 * f:.0f} %" for c, f in zip(CORNERS, frac) if f > LIFTOFF_WARN_FRACTION]
+    if not bad:
+        return []
+    iri = meta.get("iri_in_per_mile") or {}
+    road = (f" (IRI {max(iri.values()):.0f} in/mi)" if iri else "")
+    return [f"the tyres leave the road{road}: off the ground {', '.join(bad)} of the time (more than "
+            f"{100 * LIFTOFF_WARN_FRACTION:g} %): the target is the bus jumping over the road, "
+            f"not riding on it (a smoother road or a lower speed?)"]
 
 
 def _simulate_target(sim_in: TimeHistory, bus: BusParameters, fs: float,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import re
 import sys
@@ -29,6 +30,7 @@ from .pipeline import TOLERANCES, band_limit, drive_vs_road, iterations_to, run_
 from plant.signals import TimeHistory
 from plant.errors import ToolkitError
 from plant.imperfections import DEFAULT_RIG, RIG_NAMES
+from plant.units import parse_speed
 
 __all__ = ["CompareError", "CompareResult", "run_compare", "speed_label", "speed_target",
            "DEFAULT_MAX_ITER", "DEFAULT_FLOOR_TOL",
@@ -68,18 +70,6 @@ def speed_target(speed_mps: float, label: str, cache_dir: str | os.PathLike | No
         path.parent.mkdir(parents=True, exist_ok=True)
         write_road_target(path, make_road_target(speed_mps=speed_mps))
     return path
-
-
-def _target_label(path: str) -> str:
-    """A file's speed as a label (``"72kmh"``) from its metadata, else ``"target"``."""
-    try:
-        import h5py
-
-        with h5py.File(path, "r") as f:
-            v = float(json.loads(f.attrs["meta_json"])["speed_mps"])
-        return f"{v * 3.6:.0f}kmh"
-    except Exception:  # noqa: BLE001 - any file without a speed
-        return "target"
 
 
 # -- one task: identify once, every method -----------------------------------------------------
@@ -177,15 +167,46 @@ def die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="rpc-parent-watch", daemon=True).start()
 
 
-def check_target(path: str | os.PathLike, band: tuple[float, float] = (0.5, 50.0)) -> None:
+#: A ``--speeds`` label agrees with a target's recorded speed within this fraction (1 %: 88 km/h
+#: for a 55 mph road, 88.5 km/h, is the same speed rounded; 35 mph is another road response).
+SPEED_LABEL_TOLERANCE = 0.01
+
+
+def check_target(path: str | os.PathLike, band: tuple[float, float] = (0.5, 50.0)) -> float | None:
     """Read and check a target file in this (the parent) process, before any worker starts:
-    its format, the iteration's checks (channels, units, rate, length, memory) and the band."""
+    its format, the iteration's checks (channels, units, rate, length, memory, signal) and the
+    band.  Returns the speed the target was driven at (m/s, its metadata), None if unrecorded."""
     from ..iteration import prepare_target
     from ..iteration._settings import check_band_lines
     from ..targets import read_target
 
-    yt = prepare_target(read_target(path).responses)
+    tg = read_target(path)
+    yt = prepare_target(tg.responses, band=band)
     check_band_lines(band, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
+    v = tg.speed_mps
+    return v if v is not None and math.isfinite(v) and v > 0 else None
+
+
+def target_speed_label(path: str, recorded_mps: float | None, given: str | None,
+                       say: Callable[[str], None] = lambda m: None) -> str:
+    """The label of a target's runs: ``given`` (the ``--speeds`` text) when the target records
+    no speed (said to be unchecked) or records the same one (:data:`SPEED_LABEL_TOLERANCE`), else
+    the recorded speed (``"89kmh"``) or ``"target"``.  A ``given`` speed other than the recorded
+    one is refused: the runs would be labelled with a speed that was not driven."""
+    if given is None:
+        return f"{recorded_mps * 3.6:.0f}kmh" if recorded_mps is not None else "target"
+    try:
+        v = parse_speed(given)
+    except ValueError as exc:
+        raise CompareError(f"speed {given!r}: {exc}") from None
+    if recorded_mps is None:
+        say(f"warning: {path} records no speed; its runs are labelled {given} as given, unchecked")
+    elif abs(v - recorded_mps) > SPEED_LABEL_TOLERANCE * recorded_mps:
+        raise CompareError(f"--speeds {given}: {path} was driven at {recorded_mps * 3.6:.1f} km/h "
+                           f"({recorded_mps / 0.44704:.1f} mph), not {v * 3.6:.1f} km/h; leave "
+                           f"--speeds out (the runs are labelled with the target's speed) or give that "
+                           f"speed")
+    return speed_label(given)
 
 
 def _warm_kernels(rig: str = DEFAULT_RIG) -> None:
@@ -307,7 +328,6 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
     >>> [(r["controller"], r["method"], r["iterations_to_2pct"]) for r in res.results]  # doctest: +SKIP
     [('nlc', 'classic', ...), ('nlc', 'improved', ...), ('pid', 'classic', ...), ('pid', 'improved', ...)]
     """
-    from plant.units import parse_speed
 
     say = progress or (lambda m: None)
     t0 = time.perf_counter()
@@ -338,8 +358,9 @@ def run_compare(*, controllers: Sequence[str] = ("nlc", "pid"),
             raise CompareError("--target is one road at one speed; give at most one --speeds label")
         if not os.path.exists(target):
             raise CompareError(f"{target}: no such file")
-        check_target(target, band)
-        targets.append((speed_label(speeds[0]) if speeds else _target_label(str(target)), str(target)))
+        recorded = check_target(target, band)
+        targets.append((target_speed_label(str(target), recorded, speeds[0] if speeds else None, say),
+                        str(target)))
     else:
         for s in speeds:
             try:

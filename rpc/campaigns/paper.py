@@ -459,6 +459,20 @@ class PaperResult:
         }, drop_private=True)
 
 
+PARTS = ("tuning", "interaction", "road", "sensitivity")
+
+
+def check_parts(parts: Sequence[str]) -> list[str]:
+    """The parts to run: known and at least one (an empty list would write an empty report)."""
+    parts = list(parts)
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        raise InputError(f"unknown part(s) {sorted(unknown)}; choose {', '.join(PARTS)}")
+    if not parts:
+        raise InputError(f"no part given (--parts); choose at least one of {', '.join(PARTS)}")
+    return parts
+
+
 def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 500.0,
               parts: Sequence[str] = ("tuning", "interaction", "road", "sensitivity"),
               step_duration: float = 1.0, limit_steps: int = 8, rig: str = DEFAULT_RIG,
@@ -471,9 +485,7 @@ def run_paper(*, speeds: Sequence[str] = ("35mph", "55mph"), length_m: float = 5
     from plant.units import parse_speed
 
     t0 = time.perf_counter()
-    unknown = set(parts) - {"tuning", "interaction", "road", "sensitivity"}
-    if unknown:
-        raise InputError(f"unknown part(s) {sorted(unknown)}; choose tuning, interaction, road, sensitivity")
+    check_parts(parts)
     if not speeds and ("road" in parts or "sensitivity" in parts):
         raise InputError("need at least one speed")
     for s in speeds:

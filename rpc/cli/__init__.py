@@ -38,7 +38,8 @@ def main() -> None:
 @click.option("--duration", default=30.0, show_default=True, type=click.FloatRange(min=1.0),
               help="Simulated seconds of the road drive.")
 @click.option("--reference-seconds", default=0.2, show_default=True, type=click.FloatRange(min=0.01),
-              help="Simulated seconds for the slow solve_ivp reference implementation.")
+              help="Simulated seconds for the slow solve_ivp reference implementation (at most "
+                   "--duration: it runs on the same drive).")
 @click.option("--repeats", default=3, show_default=True, type=click.IntRange(min=1, max=MAX_REPEATS),
               help=f"Timings are the best of this many runs (1 to {MAX_REPEATS}).")
 @rig_option
@@ -92,8 +93,9 @@ def _parsed(parser):
               help="Vehicle speed: 55mph, 88km/h or 24.6m/s.")
 @click.option("--length", default="500m", show_default=True, metavar="LENGTH",
               callback=_parsed(parse_length),
-              help="Length of the generated road.")
-@click.option("--seed", default=None, type=click.IntRange(min=0), help="Seed of the generated road (default: the toolkit's).")
+              help="Length of the generated road (not with --profile: the whole profile is driven).")
+@click.option("--seed", default=None, type=click.IntRange(min=0),
+              help="Seed of the generated road (default: the toolkit's; not with --profile).")
 @click.option("--fs", default=1024, show_default=True, type=click.Choice(["256", "512", "1024", "2048"]),
               help="Sample rate of the target file (Hz).")
 @click.option("-o", "--output", default="road_response.h5", show_default=True,
@@ -110,6 +112,13 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
 
     if iri is not None and profile is not None:
         _fail("give --iri or --profile, not both")
+    if profile is not None:
+        src = click.get_current_context().get_parameter_source
+        given = [o for o, p in (("--length", "length"), ("--seed", "seed"))
+                 if src(p) == click.core.ParameterSource.COMMANDLINE]
+        if given:
+            _fail(f"{' and '.join(given)} describe{'s' if len(given) == 1 else ''} the generated road; "
+                  f"with --profile the whole profile is driven (cut the profile file to change its length)")
     from .._guard import refuse_same_file
 
     refuse_same_file(output, {"profile": profile})
@@ -122,6 +131,10 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, force, as_json) -> N
     target = make_road_target(speed_mps=speed, profile_file=profile, iri_m_per_km=iri,
                               length_m=length, seed=seed, fs=float(fs))
     path = write_road_target(output, target, force=force)
+    from ..targets import road_target_warnings
+
+    for w in road_target_warnings(target):
+        click.echo(f"rpc road: warning: {w}", err=True)
     r = target.responses
     summary = {"output": str(path), "iri_m_per_km": target.iri_m_per_km, "fs_hz": r.fs,
                "duration_s": r.duration, "channels": list(r.names),

@@ -46,7 +46,8 @@ def _list(text: str) -> list[str]:
 @click.option("--max-iter", default=10, show_default=True, type=click.IntRange(min=1),
               help="Drives played at most per run.")
 @click.option("--floor-tol", default="0.5%", show_default=True,
-              help="Each run stops below this (it continues past 2 % to find the error floor).")
+              help="Each run stops below this (it continues past 2 % to find the error floor; "
+                   "at most 20 %).")
 @click.option("--jobs", default=2, show_default=True, type=click.IntRange(min=1),
               help="Worker processes (one task per controller and speed).")
 @click.option("-o", "--output", "out_dir", default="compare_out", show_default=True,

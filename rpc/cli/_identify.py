@@ -26,7 +26,10 @@ __all__ = ["identify_cmd"]
               help="Road-response target (HDF5); its wheel_inputs shape the excitation's spectrum and level.")
 @click.option("--excitation", default="multisine", show_default=True,
               type=click.Choice(["multisine", "random"]), help="Random-phase multisines (BLA) or random noise (Welch).")
-@click.option("--band", default="0.5-50Hz", show_default=True, help="Frequency band, LOW-HIGH in Hz.")
+@click.option("--band", default="0.5-50Hz", show_default=True,
+              help="Frequency band, LOW-HIGH in Hz, holding at least 8 frequency lines of the "
+                   "excitation (multisine: lines 1/period apart, 0.25 Hz by default, so at least "
+                   "1.75 Hz wide).")
 @click.option("--level", default="auto", show_default=True,
               help="'auto' (from the target, else 2 mm) or the rms per drive in m, e.g. 0.001.")
 @click.option("--duration", default=None, type=float,

@@ -39,7 +39,7 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
                    "model of the rig and halves them when the error grows).")
 @click.option("--tol", default="2%", show_default=True,
               help="Converged when every channel's rms error is below this, in % (the % is "
-                   "required; 0 < tol < 100).")
+                   "required; 0 < tol <= 20: a drive further off is no replication).")
 @click.option("--max-iter", default=10, show_default=True, type=click.IntRange(min=1),
               help="Drives played at most (the first guess u0 is iteration 1).")
 @click.option("--band", default="0.5-50Hz", show_default=True, help="Control band, LOW-HIGH in Hz.")
@@ -135,7 +135,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         _fail(f"{frf_path}: no such file")
     tpath = target or str(default_target())
     tg = read_target(tpath)                         # the one read of the target file
-    yt = prepare_target(tg.responses, settings.channels)   # refuse a bad target before any identification
+    yt = prepare_target(tg.responses, settings.channels, band_hz)   # refuse a bad target before any identification
     check_band_lines(band_hz, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
     frf = None
     if frf_path is not None:
@@ -202,7 +202,9 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         if summary.get("drive_file"):
             c = summary["drive_check"]
             click.echo(f"wrote {summary['drive_file']} (limits {'ok' if c['limits_ok'] else 'OVER'}, "
-                       f"{'at rest' if c['at_rest'] else 'NOT at rest'} at both ends)")
+                       f"{'at rest' if c['at_rest'] else 'NOT at rest'} at both ends"
+                       + ("" if res.converged else "; NOT converged: the best drive played, not a "
+                          "replication of the target") + ")")
         if summary["output"] and not res.message.startswith("nothing left to do"):
             click.echo(f"wrote {output}")
     if res.abort:

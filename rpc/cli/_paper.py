@@ -24,7 +24,8 @@ __all__ = ["paper_cmd"]
 @click.option("--length", default="500m", show_default=True, metavar="LENGTH",
               help="Length of the default road (the paper's 500 m).")
 @click.option("--parts", default="tuning,interaction,road,sensitivity", show_default=True,
-              help="Parts to run, comma-separated.")
+              help="Parts to run, comma-separated (at least one of tuning, interaction, road, "
+                   "sensitivity).")
 @click.option("-o", "--output", "out_dir", default="paper_out", show_default=True,
               type=click.Path(file_okay=False, path_type=str), help="Report folder.")
 @rig_option
@@ -46,6 +47,9 @@ def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
         length_m = parse_length(length)
     except ValueError as exc:
         _fail(f"--length {length!r}: {exc}")
+    from ..campaigns.paper import check_parts
+
+    part_list = check_parts([p.strip() for p in parts.split(",") if p.strip()])  # before any folder
     report = os.path.join(out_dir, "report.md")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
@@ -69,7 +73,7 @@ def paper_cmd(speeds, length, parts, out_dir, rig_name, force, as_json) -> None:
     # built in a sibling folder (created now: an unwritable place fails before any work) and put
     # in place at the end; an interrupted or failed run leaves DIR as it was
     with StagedFolder(out_dir, progress=say) as stage:
-        res = run_paper(speeds=sp, length_m=length_m, rig=rig_name, parts=[p.strip() for p in parts.split(",") if p.strip()],
+        res = run_paper(speeds=sp, length_m=length_m, rig=rig_name, parts=part_list,
                         progress=say)
         from ..campaigns._paper_report import write_paper_report
 

@@ -22,14 +22,14 @@ def safety_options(f: Callable) -> Callable:
                           "repeat for more.  Replaces the factor's level on that channel."),
         click.option("--abort-factor", default="2", show_default=True,
                      help="Default abort level of each response channel: this times the target's "
-                          "peak ('off': none)."),
+                          "peak, > 1 ('off', the only way: none)."),
         click.option("--abort-servo-error", default=None, show_default="30mm",
                      help="Abort level on the servo error |x_d - x_p| of every actuator ('off': "
                           "not checked)."),
         click.option("--preplay-factor", default="1.5", show_default=True,
                      help="Refuse a drive before it plays when its predicted peak (FRF x drive) "
                           "on a channel exceeds this times the target's peak, or the channel's "
-                          "abort level ('off': no refusal on the factor)."),
+                          "abort level; > 1 ('off', the only way: no refusal on the factor)."),
         click.option("--abort-ramp", default="0.2s", show_default=True,
                      help=f"Ramp-down from the command at an abort to rest (position, velocity "
                           f"and acceleration to zero), > 0 and at most {MAX_ABORT_RAMP_S:g} s; "
@@ -41,15 +41,24 @@ def safety_options(f: Callable) -> Callable:
 
 
 def _factor(text: str, option: str) -> float | None:
-    from ..iteration import IterationError
+    """A factor option: 'off' (the check switched off) or a number, checked by
+    :class:`rpc.iteration.PlaySafety` (> 1).  A number never switches a check off: ``0`` is
+    refused like ``0.0``."""
+    from ..iteration import IterationError, PlaySafety
 
     t = str(text).strip().lower()
-    if t in ("off", "none", "0"):
+    if t == "off":              # the one way to switch a factor's check off
         return None
     try:
-        return float(t)
+        v = float(t)
     except ValueError:
         raise IterationError(f"{option} {text!r}: a number > 1 or 'off'") from None
+    try:        # the one rule of a factor (PlaySafety's), named by the option
+        PlaySafety(**{option.lstrip("-").replace("-", "_"): v})
+    except IterationError:
+        raise IterationError(f"{option} {text!r}: must be a number > 1; 'off' switches the "
+                             f"check off") from None
+    return v
 
 
 def safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_factor, abort_ramp) -> Any:

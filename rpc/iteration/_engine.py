@@ -114,7 +114,7 @@ class IterationEngine:
                 law_cfg: LawSettings = DEFAULT) -> "IterationEngine":
         """The engine for ``target`` (prepared here: :func:`prepare_target`) under ``cfg``; the
         limits are ``rig``'s (:func:`rpc.iteration._step.setup_run`)."""
-        yt = prepare_target(target, cfg.channels)
+        yt = prepare_target(target, cfg.channels, cfg.band)
         run = setup_run(yt, cfg, controller, half_stroke, rated_current, rig)
         run.law_cfg = law_cfg
         check_band_lines(cfg.band, run.f)

@@ -13,7 +13,7 @@ from plant.channels import SPINDLE_CHANNELS
 from plant.errors import ToolkitError
 from plant.parameters import ParameterError, default_rig_settings
 
-__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "FS", "LIMITS", "COMMAND_KEYS", "full_limits", "METHODS", "response_channels",
+__all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "MAX_TOL_PCT", "FS", "LIMITS", "COMMAND_KEYS", "full_limits", "METHODS", "response_channels",
            "PlaySafety", "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M"]
 
 FS = 1024.0                       # Hz: the rate the iteration works at
@@ -111,6 +111,11 @@ class PlaySafety:
 
 
 MAX_TAPER_S = 10.0          # s: the longest lead-in/lead-out taper
+#: %: the loosest convergence tolerance.  A lab calls a drive converged when its responses are a
+#: few % rms off the target (2-10 % on a road simulator); a drive 20 % off still reproduces the
+#: target's shape and level, one further off is no replication of it, so "converged" is not said
+#: above this (the iteration's --tol, compare's --floor-tol, a study's floor_tol_pct).
+MAX_TOL_PCT = 20.0
 MIN_BAND_LINES = 3          # a control band with fewer lines of the record cannot be iterated
 
 
@@ -142,7 +147,8 @@ class IterationSettings:
     gain : in (0, 2).  Classic: ``u_{k+1} = u_k + gain * beta_line * H+ e_k`` with
         ``beta_line = 1`` on every in-band line the FRF covers.  Improved: not used (full steps
         on its model, see :class:`rpc.iteration.ImprovedLaw`).
-    tol_pct : > 0; converged when every channel's in-band rms error (% of target rms) is <= this
+    tol_pct : > 0 and <= :data:`MAX_TOL_PCT` (20 %); converged when every channel's in-band rms
+        error (% of target rms) is <= this
     max_iter : >= 1 drives played at most (u0 is iteration 1)
     band : (low, high) Hz, 0 < low < high < FS/2
     channels : response channels (default the four spindle accelerations), unique
@@ -196,6 +202,10 @@ class IterationSettings:
         put("gain", float(self.gain))
         if not (0 < self.tol_pct < 100) or not math.isfinite(self.tol_pct):
             raise IterationError(f"tolerance {self.tol_pct:g} % must be finite, > 0 and < 100 %")
+        if self.tol_pct > MAX_TOL_PCT:
+            raise IterationError(f"tolerance {self.tol_pct:g} % is above {MAX_TOL_PCT:g} %: a drive "
+                                 f"whose responses are that far off the target is no replication of "
+                                 f"it, so it cannot be called converged (labs converge at 2-10 %)")
         put("tol_pct", float(self.tol_pct))
         if self.max_iter < 1:
             raise IterationError("max_iter must be >= 1")

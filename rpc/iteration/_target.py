@@ -42,9 +42,13 @@ def unit_problems(names: Sequence[str], units: Sequence[str]) -> list[tuple[str,
     return [(n, u) for n, u in zip(names, units) if _is_acceleration(n) and _norm_unit(u) != "m/s^2"]
 
 
-def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None) -> TimeHistory:
+def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None,
+                   band: tuple[float, float] | None = None) -> TimeHistory:
     """Check a target and bring it to :data:`FS`: finite, fs >= 256 Hz (resampled otherwise),
-    >= 2 s, known channels, spindle channels in m/s^2.  Raises :class:`IterationError`."""
+    >= 2 s, known channels, spindle channels in m/s^2, every channel with a signal (its rms
+    about its mean above its transducer's resolution, not a constant) and, given the control
+    ``band``, with energy in it (:func:`rpc.targets.signal_problems`).  Raises
+    :class:`IterationError` naming the channels."""
     if not isinstance(target, TimeHistory):
         raise IterationError(f"target must be a TimeHistory, got {type(target).__name__}")
     chans = response_channels(channels)
@@ -59,6 +63,18 @@ def prepare_target(target: TimeHistory, channels: Sequence[str] | None = None) -
     bad_units = unit_problems(sel.names, sel.units)
     if bad_units:
         raise IterationError(f"channel {bad_units[0][0]} is in {bad_units[0][1]!r}; expected m/s^2")
+    from ..targets import BAND_MIN_FRACTION, signal_problems
+
+    no_signal, no_band = signal_problems(sel, band)
+    if no_signal:
+        raise IterationError("target has no usable signal in " + "; ".join(no_signal)
+                             + ": nothing to iterate towards (a dead channel, a constant or a "
+                               "wrong unit scale?)")
+    if no_band:
+        raise IterationError(f"target has no energy in the band {band[0]:g}-{band[1]:g} Hz: "
+                             + "; ".join(no_band) + f" (at least {100 * BAND_MIN_FRACTION:g} % and "
+                             "a transducer's resolution are needed): choose a band where the "
+                             "target has energy (--band)")
     if sel.fs < MIN_FS:
         raise IterationError(f"target sample rate {sel.fs:g} Hz is below {MIN_FS:g} Hz")
     if sel.duration < MIN_DURATION:
