@@ -22,14 +22,15 @@ def safety_options(f: Callable) -> Callable:
                           "repeat for more.  Replaces the factor's level on that channel."),
         click.option("--abort-factor", default="2", show_default=True,
                      help="Default abort level of each response channel: this times the target's "
-                          "peak, > 1 ('off', the only way: none)."),
+                          "peak, > 1; 'off' (the only way) sets none."),
         click.option("--abort-servo-error", default=None, show_default="30mm",
                      help="Abort level on the servo error |x_d - x_p| of every actuator ('off': "
                           "not checked)."),
         click.option("--preplay-factor", default="1.5", show_default=True,
                      help="Refuse a drive before it plays when its predicted peak (FRF x drive) "
                           "on a channel exceeds this times the target's peak, or the channel's "
-                          "abort level; > 1 ('off', the only way: no refusal on the factor)."),
+                          "abort level; > 1; 'off' (the only way) switches the refusal on the "
+                          "factor off."),
         click.option("--abort-ramp", default="0.2s", show_default=True,
                      help=f"Ramp-down from the command at an abort to rest (position, velocity "
                           f"and acceleration to zero), > 0 and at most {MAX_ABORT_RAMP_S:g} s; "
