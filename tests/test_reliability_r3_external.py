@@ -148,14 +148,17 @@ def test_identify_external_refuses_excitation_without_record(tmp_path, ident_lab
 # -- 2. drive_final.drv after convergence ------------------------------------------------------
 @pytest.fixture(scope="module")
 def converged_run(tmp_path_factory, road, frfs) -> Path:
-    """An external PID run converged at drive 1 (--tol 30 %: drive 1 is at ~23 %)."""
+    """An external PID run converged at the loosest tolerance, 20 % (MAX_TOL_PCT; drive 1 is at
+    ~23 %, so a drive or two more are played)."""
     base = tmp_path_factory.mktemp("converged")
     lab, run = base / "lab", base / "run.h5"
-    args = ("iterate", "--target", road, "--frf", frfs["pid"], "--external", lab, "--tol", "30%", "-o", run)
-    assert rpc(*args).exit_code == 5
-    assert rpc("play", "--rig", "ideal", lab / "drive_001.drv", "-o", lab / "response_001.rsp",
-               "--controller", "pid").exit_code == 0
-    res = rpc(*args)
+    args = ("iterate", "--target", road, "--frf", frfs["pid"], "--external", lab, "--tol", "20%", "-o", run)
+    for k in range(1, 5):
+        res = rpc(*args)
+        if res.exit_code != 5:
+            break
+        assert rpc("play", "--rig", "ideal", lab / f"drive_{k:03d}.drv", "-o", lab / f"response_{k:03d}.rsp",
+                   "--controller", "pid").exit_code == 0
     assert res.exit_code == 0 and (lab / "drive_final.drv").exists(), res.output
     return base
 
@@ -163,7 +166,7 @@ def converged_run(tmp_path_factory, road, frfs) -> Path:
 @pytest.mark.parametrize("how", ["deleted", "edited"])
 def test_converged_run_checks_final_drive(tmp_path, converged_run, road, frfs, how):
     w = Path(shutil.copytree(converged_run, tmp_path / "w"))
-    args = ("iterate", "--target", road, "--frf", frfs["pid"], "--external", w / "lab", "--tol", "30%",
+    args = ("iterate", "--target", road, "--frf", frfs["pid"], "--external", w / "lab", "--tol", "20%",
             "-o", w / "run.h5")
     res = rpc(*args)
     assert res.exit_code == 0 and "converged" in res.stdout and "final drive" in res.stdout   # as written
