@@ -125,6 +125,8 @@ def _read(path: Path, spec: Spec) -> dict[str, dict[str, Any]]:
         raise ParameterError(f"{path}: no such parameter file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise ParameterError(f"{path}: not a text file (a TOML parameter file is UTF-8 text)") from None
     out: dict[str, dict[str, Any]] = {}
     unknown_sections = set(raw) - set(spec) - {"meta"}
     if unknown_sections:

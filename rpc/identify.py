@@ -336,7 +336,9 @@ class RigIdentification:
         m = (f.freq >= self.band[0]) & (f.freq <= self.band[1])
         num = f.n_realisations * f.noise_var[:, :, m].sum(axis=(1, 2))
         den = (np.abs(f.H[:, :, m]) ** 2).sum(axis=(1, 2))
-        return {n: float(10 * np.log10(max(a, 1e-300) / b)) for n, a, b in zip(f.output_names, num, den)}
+        # an output with no FRF power (a response of zeros) has no level relative to it: None
+        return {n: float(10 * np.log10(max(a, 1e-300) / b)) if b > 0 else None
+                for n, a, b in zip(f.output_names, num, den)}
 
     def summary(self, output: str | None = None, plots: Sequence[str] = ()) -> dict[str, Any]:
         """The JSON summary (names scripts rely on: output, controller, band_hz,

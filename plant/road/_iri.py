@@ -52,6 +52,9 @@ GOLDEN_CAR: Mapping[str, float] = MappingProxyType(
 IRI_SPEED_MPS: float = 80.0 / 3.6
 _SMOOTHING_BASE_M = 0.25
 _INIT_BASE_M = 11.0
+#: the shortest segment ``iri(segment_length_m=...)`` accepts, in profile samples (a shorter one,
+#: down to zero samples, has no interval mid-point to average, or too few to mean anything)
+MIN_SEGMENT_SAMPLES = 4
 
 
 def _golden_car_matrices() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -194,7 +197,8 @@ def iri(elevation: np.ndarray, dx: float, *, start_m: float = 0.0,
     start_m : float, optional
         Distance of the first sample in m (labels segment limits only).
     segment_length_m : float or None, optional
-        Segment length in m; must be a whole number of samples (within 1e-6).
+        Segment length in m; must be a whole number of samples (within 1e-6), at least
+        :data:`MIN_SEGMENT_SAMPLES` (4) of them.
         None (default): whole length only.
     prefilter : bool, optional
         Apply the 250 mm moving average (default True, as the standard asks).
@@ -210,7 +214,7 @@ def iri(elevation: np.ndarray, dx: float, *, start_m: float = 0.0,
     ValueError
         Non-finite elevations, non-positive dx, a profile shorter than the
         11 m initialisation base, or a segment length that is not a whole
-        number of samples.
+        number of samples or is shorter than :data:`MIN_SEGMENT_SAMPLES`.
     """
     y = np.asarray(elevation, dtype=float)
     if y.ndim != 1:
@@ -246,6 +250,10 @@ def iri(elevation: np.ndarray, dx: float, *, start_m: float = 0.0,
         if not np.isfinite(seg) or seg <= 0:
             raise RoadError(f"segment_length_m={segment_length_m!r} must be positive")
         m = seg / dx
+        if m < MIN_SEGMENT_SAMPLES - 1e-6:
+            raise RoadError(f"segment_length_m={seg:g} m is shorter than {MIN_SEGMENT_SAMPLES} "
+                            f"profile samples (dx = {dx:g} m): give at least "
+                            f"{MIN_SEGMENT_SAMPLES * dx:g} m")
         if abs(m - round(m)) > 1e-6 * max(1.0, m):
             raise RoadError(f"segment_length_m={seg:g} m is not a whole number of samples "
                              f"(dx = {dx:g} m)")

@@ -70,7 +70,8 @@ def _figures(res: CompareResult, out: Path) -> dict[str, list[str]]:
             ax.set_xlabel("iteration (drives played)")
             ax.grid(True, which="both", alpha=0.3)
         axes[0][0].set_ylabel("rms error, % of target rms")
-        axes[0][0].legend(fontsize=7)
+        if axes[0][0].get_legend_handles_labels()[0]:
+            axes[0][0].legend(fontsize=7)
         p = out / f"error_{key}.png"
         fig.tight_layout(); fig.savefig(p, dpi=80); plt.close(fig)
         names.append(p.name)
@@ -110,7 +111,12 @@ def _figures(res: CompareResult, out: Path) -> dict[str, list[str]]:
             ax.plot(np.arange(2, len(cr) + 2), cr, "o-", ms=3,
                     label=f"{r['controller']} {r['speed']} {r['method']}")
     ax.set_xlabel("iteration k"); ax.set_ylabel("worst error(k) / worst error(k-1)")
-    ax.axhline(1, color="k", lw=0.8); ax.grid(True, alpha=0.3); ax.legend(fontsize=7)
+    ax.axhline(1, color="k", lw=0.8); ax.grid(True, alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    else:       # one drive per run (--max-iter 1): no contraction to plot
+        ax.text(0.5, 0.5, "no run played two drives: no contraction", transform=ax.transAxes,
+                ha="center", va="center", fontsize=9)
     p = out / "contraction.png"
     fig.tight_layout(); fig.savefig(p, dpi=80); plt.close(fig)
     figs["_all"] = [p.name]

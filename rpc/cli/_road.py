@@ -67,8 +67,9 @@ def _summary(profile, segment_m: float | None) -> dict:
 @click.command("iri")
 @click.argument("profile", type=click.Path(dir_okay=False, path_type=str))
 @click.option("--segment", "segment_m", callback=_length, default=None, metavar="LENGTH",
-              help="Segment length with unit, e.g. 100m or 0.1km (segments start at the "
-                   "first sample; a trailing partial segment is not reported).")
+              help="Segment length with unit, e.g. 100m or 0.1km: a whole number of profile "
+                   "samples, at least 4 (segments start at the first sample; a trailing "
+                   "partial segment is not reported).")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 def iri_cmd(profile: str, segment_m: float | None, as_json: bool) -> None:
     """Print the IRI (ASTM E1926) of PROFILE, a column-text or ERD v2 file.

@@ -43,7 +43,10 @@ def _report_aside(write_report, res, out_dir: str, command: str):
               type=click.Path(file_okay=False, path_type=str),
               help="Folder of the results table (results.h5) and the report; a rerun resumes it.")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
-              help="An existing Dask scheduler (tcp://host:port); default a local cluster.")
+              help="An existing Dask scheduler (tcp://HOST:PORT, or tls://HOST:PORT with the "
+                   "client's certificate in Dask's configuration: docs/study.md); default a "
+                   "local cluster on 127.0.0.1 with no HTTP server and TLS with a certificate "
+                   "made for the run.")
 @click.option("--workers", default=None, type=click.IntRange(min=1),
               help="Worker processes of the local cluster (default: this machine's cores).")
 @click.option("--force", is_flag=True, help="Discard the existing results table and run every point.")
@@ -55,6 +58,10 @@ def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
 
     if scheduler is not None and workers is not None:
         _fail("--workers sizes the local cluster; it cannot be used with --scheduler")
+    if scheduler is not None:
+        from ..campaigns.study._cluster import check_scheduler_address
+
+        scheduler = check_scheduler_address(scheduler)   # before DIR is made
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
     from .._guard import check_writable_folder

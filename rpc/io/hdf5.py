@@ -36,6 +36,7 @@ and refuse it with the first problem found.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -286,6 +287,61 @@ def _write_signal_group(parent: h5py.Group, name: str, th: TimeHistory, meta_jso
     _write_strings(g, "units", th.units)
     g.attrs["meta_json"] = meta_json
     g.create_dataset("data", data=np.ascontiguousarray(th.data, dtype=np.float64))
+
+
+#: an HDF5 file up to this size is built in memory and written to disk in one plain write
+#: (:func:`_writing`); a larger one is written in place after a check of the free space
+IN_MEMORY_BYTES = 64 * 2**20
+
+
+@contextlib.contextmanager
+def _writing(tmp: Path, nbytes: float):
+    """A new HDF5 file ``tmp`` (about ``nbytes`` of data) to write into; closed here, whatever
+    happens.
+
+    A full disk must end in one clean error: when HDF5 itself meets it (a dataset write, or the
+    flush of its caches at the close), the file and the objects HDF5 still holds stay open, each
+    prints an "Exception ignored ... Traceback" when it is garbage-collected, and the library
+    may crash the interpreter at exit.  So the file is built in memory (HDF5's core driver,
+    nothing on disk) and its image written with one plain write, whose failure is an ordinary
+    :class:`OSError` naming the file (the bytes are those HDF5 writes to disk: same library,
+    same layout).  A file above :data:`IN_MEMORY_BYTES` is written in place, once the folder
+    is seen to have room for it.
+    """
+    if nbytes > IN_MEMORY_BYTES:
+        _check_room(tmp, nbytes)
+        with h5py.File(tmp, "w", track_order=True) as f:
+            yield f
+        return
+    f = h5py.File(os.fspath(tmp), "w", track_order=True, driver="core", backing_store=False)
+    try:
+        yield f
+        f.flush()
+        image = f.id.get_file_image()
+    finally:
+        f.close()
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(image)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), os.fspath(tmp)) from None
+
+
+def _check_room(tmp: Path, nbytes: float) -> None:
+    """Refuse (ENOSPC, naming ``tmp``) when its folder has less than ``nbytes`` free."""
+    import errno
+
+    try:
+        st = os.statvfs(Path(tmp).parent)
+    except (OSError, AttributeError):
+        return
+    if st.f_bavail * st.f_frsize < nbytes:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(tmp))
+
+
+def _nbytes(*arrays: Any) -> float:
+    """The bytes of the arrays a writer stores (float64 and complex128 as written)."""
+    return float(sum(np.asarray(a).size * max(8, np.asarray(a).dtype.itemsize) for a in arrays))
 
 
 def _finish(tmp: Path, path: PathLike) -> None:
@@ -687,7 +743,7 @@ def write_signals(path: PathLike, signals: Mapping[str, TimeHistory], *,
         prepared.append((name, th, _dump_meta(path, th.meta, f"/{name}")))
     root_meta = _dump_meta(path, meta, "/")
     with atomic_output(path, force=force) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
+        with _writing(tmp, _nbytes(*(th.data for _, th, _ in prepared))) as f:
             _write_root(f, "time_history", root_meta)
             for name, th, mj in prepared:
                 _write_signal_group(f, name, th, mj)
@@ -816,7 +872,7 @@ def write_frf(path: PathLike, frf: FrequencyResponse | Mapping[str, Any] | None 
         if any(not s.strip() for s in getattr(frf, label)):
             raise SchemaError(path, f"{label} has an empty entry", "/frf")
     with atomic_output(path, force=force) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
+        with _writing(tmp, _nbytes(frf.freq, frf.H, *extras.values())) as f:
             _write_root(f, "frf", "{}")
             g = f.create_group("frf")
             g.attrs["kind"] = "frf"
@@ -899,8 +955,9 @@ def write_run(path: PathLike, arrays: Mapping[str, Any] | None = None,
         check_signal(th, path, f"/signals/{name}")
         prepared_signals.append((name, th, _dump_meta(path, th.meta, f"/signals/{name}")))
     root_meta = _dump_meta(path, meta, "/")
+    nbytes = _nbytes(*prepared_arrays.values(), *(th.data for _, th, _ in prepared_signals))
     with atomic_output(path, force=force) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
+        with _writing(tmp, nbytes) as f:
             _write_root(f, "iteration_run", root_meta)
             ga = f.create_group("arrays", track_order=True)
             for name, arr in prepared_arrays.items():

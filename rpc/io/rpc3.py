@@ -375,7 +375,12 @@ def read_rpc3(path: PathLike, *, default_unit: str | None = None) -> TimeHistory
     t0 = _float(path, h, "RPCTK_T0") if "RPCTK_T0" in h else 0.0
     data = blocks[:, :n_samples].astype(np.float64)
     if data_type == "SHORT_INTEGER":
-        data *= np.asarray(scales)[:, None]
+        with np.errstate(over="ignore"):          # an overflow is refused below, by name
+            data *= np.asarray(scales)[:, None]
+        for c in range(n_ch):
+            if not np.isfinite(data[c]).all():    # the counts are finite: the SCALE overflowed
+                raise RPC3Error(path, f"SCALE.CHAN_{c + 1}={h[f'SCALE.CHAN_{c + 1}']} makes channel "
+                                f"{names[c]!r} non-finite (counts x SCALE overflow float64)", "header")
     meta: dict[str, Any] = {
         "source_format": "rpc3",
         "rpc3_header": raw_header,

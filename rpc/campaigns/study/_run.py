@@ -101,9 +101,12 @@ def run_study(spec: StudySpec, out_dir: str | os.PathLike, *, scheduler: str | N
     Parameters
     ----------
     out_dir : folder of the results table (created).
-    scheduler : address of an existing Dask scheduler (``tcp://host:port``); default a
-        ``LocalCluster`` of ``n_workers`` (default ``os.cpu_count()``) single-threaded worker
-        processes, closed at the end.
+    scheduler : address of an existing Dask scheduler (``tcp://host:port`` or
+        ``tls://host:port``, the client's TLS set in Dask's configuration: docs/study.md); a
+        malformed one is refused before anything is made.  Default a local cluster of
+        ``n_workers`` (default ``os.cpu_count()``) single-threaded worker processes on
+        127.0.0.1, with no HTTP server and TLS with a certificate made for this run
+        (:func:`rpc.campaigns.study._cluster.start_local_cluster`), closed at the end.
     client : an existing ``distributed.Client`` (overrides ``scheduler``; left open).
     retries : reruns of a task whose worker died or that raised unexpectedly.
     force : start a new table (the existing rows are discarded); otherwise finished points (their
@@ -115,6 +118,10 @@ def run_study(spec: StudySpec, out_dir: str | os.PathLike, *, scheduler: str | N
     """
     say = progress or (lambda m: None)
     t0 = time.perf_counter()
+    if scheduler is not None and client is None:
+        from ._cluster import check_scheduler_address
+
+        scheduler = check_scheduler_address(scheduler)     # before the folder is made
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise StudyError(f"{out}: exists and is not a folder")
@@ -133,21 +140,21 @@ def run_study(spec: StudySpec, out_dir: str | os.PathLike, *, scheduler: str | N
     if todo:
         own_cluster = None
         if client is None:
-            from distributed import Client, LocalCluster
+            from distributed import Client
 
             if scheduler is None:
+                from ._cluster import start_local_cluster
+
                 say("loading the rig kernels ...")
                 warm_kernels()
-                import logging
-
                 n = int(n_workers or os.cpu_count() or 1)
                 n = max(1, min(n, len(todo)))
                 say(f"starting a local Dask cluster of {n} worker process(es) ...")
                 # the worker processes leave Ctrl-C to this one (which stops the cluster): they
-                # start with SIGINT ignored, so an interrupt prints no traceback per worker
+                # start with SIGINT ignored, so an interrupt prints no traceback per worker.  No
+                # HTTP server, TLS with this run's own certificate (rpc.campaigns.study._cluster)
                 with _sigint_ignored():
-                    own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                               dashboard_address=None, silence_logs=logging.CRITICAL)
+                    own_cluster = start_local_cluster(n)
                 client = Client(own_cluster)
             else:
                 say(f"connecting to the Dask scheduler at {scheduler} ...")
