@@ -276,38 +276,66 @@ def _answers_http(port: int) -> bool:
             return False
 
 
+def _dask_identity(address: str, security) -> dict | None:
+    """What a Dask server at ``address`` answers to ``identity`` (any Dask server runs it,
+    and a client that gets it can send any other message), or None when it refuses the
+    connection; 15 s at most."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def ask():
+        args = security.get_connection_args("client") if security is not None else {}
+        comm = await connect(address, timeout=5, **args)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            await comm.close()
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(ask(), 15))
+    except Exception:  # noqa: BLE001 - refused or closed: Dask's comm errors vary
+        return None
+    return reply if isinstance(reply, dict) else None
+
+
 @pytest.mark.slow
-def test_study_local_cluster_has_no_http_server_and_refuses_strangers():
-    """The local cluster ``rpc study`` starts: no process of it listens for HTTP (Dask's
-    dashboard server, whose /json/identity.json gave the scheduler's address away), it listens
-    on 127.0.0.1 only, and neither a plain tcp:// client nor a tls:// client with another
-    certificate can connect to any of its ports; the study's own client submits work."""
-    from distributed import Client
+def test_study_local_cluster_has_no_http_server_and_refuses_strangers(tmp_path, monkeypatch):
+    """The local cluster ``rpc study`` starts (run_study with one worker, its points replaced by
+    these checks): no process of it listens for HTTP (Dask's dashboard server, whose
+    /json/identity.json gave the scheduler's address to another local process), and neither a
+    plain tcp:// client nor a tls:// client with another certificate can connect to any of its
+    ports; the study's own client submits work."""
     from distributed.security import Security
 
-    from rpc.campaigns.study._cluster import start_local_cluster
+    import rpc.campaigns.study._run as run
+    from rpc.campaigns.study import load_study
 
     before = set(_listening_ports())
-    cluster = start_local_cluster(1)
-    try:
-        with Client(cluster) as own:
-            assert own.submit(pow, 2, 5).result(timeout=60) == 32
-        assert cluster.scheduler_address.startswith("tls://127.0.0.1:")
+    seen = {}
+
+    def inspect(client, todo, *a, **k):
+        seen["own"] = client.submit(pow, 2, 5).result(timeout=60)
+        seen["address"] = client.scheduler.address
         ports = [p for p in _listening_ports() if p not in before]
-        assert len(ports) >= 3, ports          # scheduler, nanny, worker
-        assert 8787 not in ports
-        assert not [p for p in ports if _answers_http(p)]
+        seen["ports"] = ports
+        seen["http"] = [p for p in ports if _answers_http(p)]
         stranger = Security.temporary()
-        for port in ports:
-            for address, security in ((f"tcp://127.0.0.1:{port}", None),
-                                      (f"tls://127.0.0.1:{port}", stranger)):
-                with pytest.raises(Exception) as info:   # noqa: PT011 - Dask's comm errors vary
-                    c = Client(address, timeout=5, security=security)
-                    c.close()
-                assert "Timed out" in str(info.value) or "closed" in str(info.value).lower() \
-                    or "certificate" in str(info.value).lower() or "TLS" in str(info.value), info.value
-    finally:
-        cluster.close()
+        seen["accepted"] = [address for port in ports
+                            for address, security in ((f"tcp://127.0.0.1:{port}", None),
+                                                      (f"tls://127.0.0.1:{port}", stranger))
+                            if _dask_identity(address, security) is not None]
+        return [], []
+    monkeypatch.setattr(run, "warm_kernels", lambda: None)
+    monkeypatch.setattr(run, "check_worker_versions", lambda client: "x")
+    monkeypatch.setattr(run, "_run_on", inspect)
+    run.run_study(load_study(EXAMPLE_STUDY), tmp_path / "out", n_workers=1)
+    assert seen["own"] == 32
+    assert len(seen["ports"]) >= 3, seen          # scheduler, nanny, worker
+    assert 8787 not in seen["ports"] and not seen["http"], seen
+    assert not seen["accepted"], seen
+    assert seen["address"].startswith("tls://127.0.0.1:"), seen
 
 
 def test_run_study_starts_the_secured_cluster(tmp_path, monkeypatch):
