@@ -231,6 +231,20 @@ def test_study_malformed_scheduler_is_one_line_and_makes_nothing(tmp_path, addre
     assert not out.exists() and not (tmp_path / "study_out.lock").exists()
 
 
+def test_study_unreachable_scheduler_leaves_no_empty_folder(tmp_path):
+    """A well-formed address where no scheduler listens: one line after the connect timeout,
+    and the output folder this command made is not left behind empty."""
+    with socket.socket() as s:            # a free port, closed again: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "study_out"
+    res = CliRunner().invoke(_main(), ["study", str(EXAMPLE_STUDY), "--scheduler", f"tcp://127.0.0.1:{port}",
+                                       "-o", str(out)])
+    assert res.exit_code == 1, res.output
+    assert "cannot connect to the Dask scheduler" in res.output
+    assert not out.exists()
+
+
 def test_scheduler_address_accepted_forms():
     from rpc.campaigns.study._cluster import check_scheduler_address
 

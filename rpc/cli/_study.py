@@ -70,10 +70,19 @@ def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
     say = lambda m: click.echo(f"rpc study: {m}", err=True)  # noqa: E731
     # toolkit errors (a malformed study file, an impossible value) are one line in the group
     sp = load_study(spec)
+    made = not os.path.exists(out_dir)
     check_writable_folder(out_dir)     # before any point is run
     acquire_output_lock(out_dir)       # a second writer of DIR is refused until this command ends
     say(f"{sp.name}: {len(sp.points)} grid point(s)")
-    res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
+    try:
+        res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
+    except BaseException:
+        if made:     # a run that failed before its first point (an unreachable scheduler) leaves
+            try:     # no empty DIR behind (rmdir removes only an empty folder)
+                os.rmdir(out_dir)
+            except OSError:
+                pass
+        raise
     command = "rpc study" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 1 and sys.argv[1] == "study" else "rpc study"
     rpath = _report_aside(write_study_report, res, out_dir, command)
