@@ -43,7 +43,10 @@ def _report_aside(write_report, res, out_dir: str, command: str):
               type=click.Path(file_okay=False, path_type=str),
               help="Folder of the results table (results.h5) and the report; a rerun resumes it.")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
-              help="An existing Dask scheduler (tcp://host:port); default a local cluster.")
+              help="An existing Dask scheduler (tcp://HOST:PORT, or tls://HOST:PORT with the "
+                   "client's certificate in Dask's configuration: docs/study.md); default a "
+                   "local cluster on 127.0.0.1 with no HTTP server and TLS with a certificate "
+                   "made for the run.")
 @click.option("--workers", default=None, type=click.IntRange(min=1),
               help="Worker processes of the local cluster (default: this machine's cores).")
 @click.option("--force", is_flag=True, help="Discard the existing results table and run every point.")
@@ -55,6 +58,10 @@ def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
 
     if scheduler is not None and workers is not None:
         _fail("--workers sizes the local cluster; it cannot be used with --scheduler")
+    if scheduler is not None:
+        from ..campaigns.study._cluster import check_scheduler_address
+
+        scheduler = check_scheduler_address(scheduler)   # before DIR is made
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         _fail(f"{out_dir}: exists and is not a folder")
     from .._guard import check_writable_folder
@@ -63,10 +70,19 @@ def study_cmd(spec, out_dir, scheduler, workers, force, as_json) -> None:
     say = lambda m: click.echo(f"rpc study: {m}", err=True)  # noqa: E731
     # toolkit errors (a malformed study file, an impossible value) are one line in the group
     sp = load_study(spec)
+    made = not os.path.exists(out_dir)
     check_writable_folder(out_dir)     # before any point is run
     acquire_output_lock(out_dir)       # a second writer of DIR is refused until this command ends
     say(f"{sp.name}: {len(sp.points)} grid point(s)")
-    res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
+    try:
+        res = run_study(sp, out_dir, scheduler=scheduler, n_workers=workers, force=force, progress=say)
+    except BaseException:
+        if made:     # a run that failed before its first point (an unreachable scheduler) leaves
+            try:     # no empty DIR behind (rmdir removes only an empty folder)
+                os.rmdir(out_dir)
+            except OSError:
+                pass
+        raise
     command = "rpc study" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 1 and sys.argv[1] == "study" else "rpc study"
     rpath = _report_aside(write_study_report, res, out_dir, command)
