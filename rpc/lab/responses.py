@@ -79,8 +79,8 @@ def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_sam
                   optional: Sequence[str] = (), units: Sequence[str] | None = None) -> TimeHistory:
     """A recorded response, checked against the drive it answers: the ``channels`` present, in
     the right units (acceleration channels in m/s^2, a unit ``g`` refused by name, not converted;
-    with ``units``, each channel in the unit given, e.g. the target's), none of them flat (every
-    sample the same: a dead DAQ channel), the same length in time; another rate (>= 256 Hz, as
+    with ``units``, each channel in the unit given, e.g. the target's), none of them without
+    signal (:func:`rpc.targets.signal_problems`: a dead DAQ channel), the same length in time; another rate (>= 256 Hz, as
     for targets) is resampled to ``fs`` with the toolkit's anti-alias FIR.  Returns the chosen
     channels, and those of ``optional`` the file holds, at ``fs``, ``n_samples`` long."""
     from ..io import read_timehistory_any
@@ -104,11 +104,12 @@ def read_response(path: str | Path, *, channels: Sequence[str], fs: float, n_sam
                  if not same_unit(u, w)]
         if other:
             raise ExternalError(f"{path}: {'; '.join(other)}")
-    flat = [(c, f"{row[0]:g} {u}".strip()) for c, u, row in zip(sel.names, sel.units, sel.data)
-            if row.size and np.all(row == row[0])]
+    from ..targets import signal_problems     # the one no-signal rule (targets and responses)
+
+    flat, _ = signal_problems(sel)
     if flat:
-        raise ExternalError(f"{path}: no signal in {_grouped(flat, '{cs} (every sample {x})')}: a dead "
-                            "DAQ channel? record the response again")
+        raise ExternalError(f"{path}: no signal in {'; '.join(flat)}: a dead DAQ channel? record the "
+                            "response again")
     want_s = n_samples / fs
     if th.fs != fs:
         n_at = want_s * th.fs
