@@ -391,3 +391,22 @@ def test_json_waiting_call_is_one_document(tmp_path):
     res = _run(["identify", "--external", "lab", "-o", "lab/p.h5", "--json"], tmp_path)
     assert res.exit_code == 5, res.output + res.stderr
     assert json.loads(res.stdout)["status"] == "waiting"
+
+
+def test_convert_disk_full_is_the_common_one_line(tmp_path, monkeypatch):
+    """``rpc convert`` on a full disk says what every command says (the public name, no temporary
+    file's name, no errno text), and leaves nothing behind."""
+    import rpc.io.formats
+
+    src = tmp_path / "in.csv"
+    th = TimeHistory(np.zeros((1, 64)) + np.arange(64.0), 256.0, ["spindle_FL_acc"], ["m/s^2"])
+    rpc.io.write_csv(src, th)
+    before = _snapshot(tmp_path)
+
+    def full(path, *a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(tmp_path / ".out.h5.ab12cd34.tmp"))
+    monkeypatch.setattr(rpc.io.formats, "write_timehistory_any", full)
+    res = _run(["convert", src, tmp_path / "out.h5"], tmp_path)
+    _assert_one_line(res, 1, "no space left on device")
+    assert ".tmp" not in res.output and "Errno" not in res.output, res.output
+    assert _snapshot(tmp_path) == before

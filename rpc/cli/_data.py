@@ -49,8 +49,11 @@ def _guard(func: Callable[[], dict[str, Any]], as_json: bool, payload: dict[str,
         return func()
     except _errors.OutputExistsError as exc:
         _fail(str(exc), EXIT_EXISTS, as_json, payload)
-    except (_errors.FileFormatError, SignalError, ValueError, TypeError, OSError) as exc:
+    except (_errors.FileFormatError, SignalError, ValueError, TypeError) as exc:
         _fail(str(exc), EXIT_INVALID, as_json, payload)
+    except OSError as exc:              # disk full, permissions: the public name, one line
+        from ._common import _os_message
+        _fail(_os_message(exc), EXIT_INVALID, as_json, payload)
     except Exception as exc:  # a bug must still not print a traceback at the user
         _fail(f"internal error ({type(exc).__name__}: {exc})", EXIT_INVALID, as_json, payload)
 
