@@ -298,3 +298,15 @@ def test_road_refuses_length_or_seed_beside_profile(files, tmp_path):
         _assert_refused(res, text, "whole profile")
         assert sorted(os.listdir(tmp_path)) == []
     assert _snapshot(files["dir"]) == before
+
+
+@pytest.mark.parametrize("value", ["none", "0mm", "0"])
+def test_servo_error_off_is_the_one_way_to_switch_it_off(value):
+    """As for the factors: ``off`` switches the servo-error check off, ``none`` or a zero is
+    refused in one line that names the option and the way."""
+    from rpc.cli._safety import safety_from_options
+    from rpc.iteration import IterationError
+
+    with pytest.raises(IterationError, match=r"--abort-servo-error .*'off'"):
+        safety_from_options((), "2", value, "1.5", "0.2s")
+    assert safety_from_options((), "2", "off", "1.5", "0.2s").servo_error_m is None

@@ -24,8 +24,8 @@ def safety_options(f: Callable) -> Callable:
                      help="Default abort level of each response channel: this times the target's "
                           "peak, > 1; 'off' (the only way) sets none."),
         click.option("--abort-servo-error", default=None, show_default="30mm",
-                     help="Abort level on the servo error |x_d - x_p| of every actuator ('off': "
-                          "not checked)."),
+                     help="Abort level on the servo error |x_d - x_p| of every actuator, a length "
+                          "> 0; 'off' (the only way) sets none."),
         click.option("--preplay-factor", default="1.5", show_default=True,
                      help="Refuse a drive before it plays when its predicted peak (FRF x drive) "
                           "on a channel exceeds this times the target's peak, or the channel's "
@@ -72,10 +72,13 @@ def safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_fa
     levels = dict(parse_abort_level(a) for a in abort_level)
     if abort_servo_error is None:
         servo = SERVO_ERROR_M
-    elif str(abort_servo_error).strip().lower() in ("off", "none"):
+    elif str(abort_servo_error).strip().lower() == "off":   # the one way, as for the factors
         servo = None
     else:
-        servo = parse_level(abort_servo_error, "m", "--abort-servo-error")
+        try:
+            servo = parse_level(abort_servo_error, "m", "--abort-servo-error")
+        except ValueError as exc:
+            raise IterationError(f"{exc}; 'off' (the only way) switches the check off") from None
     ramp = str(abort_ramp).strip().lower()
     ramp = ramp[:-1].strip() if ramp.endswith("s") else ramp
     try:

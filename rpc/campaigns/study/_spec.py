@@ -132,7 +132,7 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
     if not (isinstance(s["max_iter"], int) and not isinstance(s["max_iter"], bool)):
         raise StudyError(f"{_where(src, 'study')} max_iter = {s['max_iter']!r}: must be an integer in [1, 50]")
     if not _is_num(s["floor_tol_pct"]):
-        raise StudyError(f"{_where(src, 'study')} floor_tol_pct = {s['floor_tol_pct']!r}: must be in (0, 100) %")
+        raise StudyError(f"{_where(src, 'study')} floor_tol_pct = {s['floor_tol_pct']!r}: must be a number in (0, 20] %")
     b = s["band_hz"]
     if not (isinstance(b, list) and len(b) == 2 and all(_is_num(x) for x in b)):
         raise StudyError(f"{_where(src, 'study')} band_hz = {b!r}: need [low, high] Hz with 0 < low < high < 512")
@@ -146,8 +146,6 @@ def parse_study(raw: dict[str, Any], *, source: str = "", default_name: str = "s
             raise StudyError(f"{_where(src, 'study')} {key} = {value!r}: {exc}") from None
     if s["max_iter"] > 50:
         raise StudyError(f"{_where(src, 'study')} max_iter = {s['max_iter']!r}: must be an integer in [1, 50]")
-    if s["floor_tol_pct"] >= 100:
-        raise StudyError(f"{_where(src, 'study')} floor_tol_pct = {s['floor_tol_pct']!r}: must be in (0, 100) %")
     r = s["ident_realisations"]
     if not (isinstance(r, int) and not isinstance(r, bool) and 2 <= r <= 32):
         raise StudyError(f"{_where(src, 'study')} ident_realisations = {r!r}: must be an integer in [2, 32] "
