@@ -9,7 +9,6 @@ full), the pickling of every toolkit error, and property-based tests of the pars
 from __future__ import annotations
 
 import errno
-import hashlib
 import json
 import os
 import pickle
@@ -17,11 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from rpc.cli import main
-
-RUNNER = CliRunner()
 
 
 # -- fixtures: small real inputs ------------------------------------------------------------------
@@ -74,34 +68,6 @@ def files(tmp_path_factory, short_road_target) -> dict[str, Path]:
     out["study_iri"].write_text('[study]\nname = "iri"\n[[controller]]\ntype = "pid"\n'
                                 '[[road]]\niri = "1e6m/km"\n')
     return out
-
-
-def _snapshot(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _run(args, cwd: Path, env=None):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return RUNNER.invoke(main, [str(a) for a in args], env=env)
-    finally:
-        os.chdir(old)
-
-
-def _error_lines(res) -> list[str]:
-    return [ln for ln in res.stderr.splitlines() if "error:" in ln]
-
-
-def _assert_one_line(res, code: int, text: str) -> None:
-    out = res.output + (res.stderr or "")
-    assert res.exit_code == code, out
-    assert "Traceback" not in out, out
-    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
-    lines = _error_lines(res)
-    assert len(lines) == 1, out
-    assert text.lower() in lines[0].lower(), lines[0]
 
 
 # (id, args with {placeholders} for the fixture files, exit code, text of the one line)
@@ -170,28 +136,28 @@ CASES = [
 
 @pytest.mark.parametrize("case, args, code, text", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_one_line_nothing_changed(files, tmp_path, case, args, code, text):
-    before = _snapshot(files["dir"])
-    res = _run([a.format(**{k: str(v) for k, v in files.items()}) for a in args], tmp_path)
-    _assert_one_line(res, code, text)
-    assert _snapshot(files["dir"]) == before
+    before = snapshot(files["dir"])
+    res = run_in([a.format(**{k: str(v) for k, v in files.items()}) for a in args], tmp_path)
+    assert_one_line(res, code, text)
+    assert snapshot(files["dir"]) == before
     assert not list(tmp_path.iterdir()), list(tmp_path.iterdir())   # nothing written
 
 
 def test_json_error_object_on_stdout(files, tmp_path):
-    res = _run(["iterate", "--target", files["target"], "--tol", "150%", "-o", "o.h5", "--json"], tmp_path)
+    res = run_in(["iterate", "--target", files["target"], "--tol", "150%", "-o", "o.h5", "--json"], tmp_path)
     assert res.exit_code == 1
     obj = json.loads(res.stdout)
     assert obj["exit_code"] == 1 and "100 %" in obj["error"]
-    res = _run(["road", "--length", "1e9m", "--json"], tmp_path)
+    res = run_in(["road", "--length", "1e9m", "--json"], tmp_path)
     assert json.loads(res.stdout)["exit_code"] == 1
-    res = _run(["iri", str(files["profile_mm"]), "--json"], tmp_path)
+    res = run_in(["iri", str(files["profile_mm"]), "--json"], tmp_path)
     assert "mm read as m" in json.loads(res.stdout)["error"]
 
 
 def test_memory_refusal_names_both_numbers(files, tmp_path):
-    res = _run(["road", "--length", "60km", "-o", "r.h5"], tmp_path, env={"RPC_MEMORY_BYTES": "1e9"})
-    _assert_one_line(res, 1, "memory")
-    line = _error_lines(res)[0]
+    res = run_in(["road", "--length", "60km", "-o", "r.h5"], tmp_path, env={"RPC_MEMORY_BYTES": "1e9"})
+    assert_one_line(res, 1, "memory")
+    line = error_lines(res)[0]
     assert "GB" in line and "1 GB this machine has available" in line
 
 
@@ -199,7 +165,7 @@ def test_memory_refusal_names_both_numbers(files, tmp_path):
 @pytest.fixture(scope="module")
 def run_file(files, tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("run")
-    res = _run(["iterate", "--target", files["target"], "--max-iter", "2", "-o", "run.h5"], d)
+    res = run_in(["iterate", "--target", files["target"], "--max-iter", "2", "-o", "run.h5"], d)
     assert res.exit_code == 4, res.output
     return d / "run.h5"
 
@@ -207,9 +173,9 @@ def run_file(files, tmp_path_factory) -> Path:
 @pytest.mark.rig
 def test_resume_refuses_another_target_of_the_same_length(files, run_file):
     before = run_file.read_bytes()
-    res = _run(["iterate", "--target", files["target2"], "--max-iter", "3", "--resume", "-o", run_file],
+    res = run_in(["iterate", "--target", files["target2"], "--max-iter", "3", "--resume", "-o", run_file],
                run_file.parent)
-    _assert_one_line(res, 1, "another target")
+    assert_one_line(res, 1, "another target")
     assert run_file.read_bytes() == before
 
 
@@ -219,16 +185,16 @@ def test_resume_refuses_another_target_of_the_same_length(files, run_file):
 @pytest.mark.rig
 def test_resume_refuses_other_settings(files, run_file, extra, text):
     before = run_file.read_bytes()
-    res = _run(["iterate", "--target", files["target"], "--max-iter", "3", "--resume", "-o", run_file, *extra],
+    res = run_in(["iterate", "--target", files["target"], "--max-iter", "3", "--resume", "-o", run_file, *extra],
                run_file.parent)
-    _assert_one_line(res, 1, text)
+    assert_one_line(res, 1, text)
     assert run_file.read_bytes() == before
 
 
 @pytest.mark.rig
 def test_resume_with_nothing_left_changes_nothing(files, run_file):
     before = run_file.read_bytes()
-    res = _run(["iterate", "--target", files["target"], "--max-iter", "2", "--resume", "-o", run_file],
+    res = run_in(["iterate", "--target", files["target"], "--max-iter", "2", "--resume", "-o", run_file],
                run_file.parent)
     assert res.exit_code == 4, res.output
     assert "nothing left to do" in res.stdout
@@ -248,8 +214,8 @@ def test_second_writer_refused_at_once(files, tmp_path):
 
     out = tmp_path / "run.h5"
     with OutputLock(out):                      # another rpc iterate -o run.h5 is running
-        res = _run(["iterate", "--target", files["target"], "-o", out], tmp_path)
-        _assert_one_line(res, 1, "another rpc command")
+        res = run_in(["iterate", "--target", files["target"], "-o", out], tmp_path)
+        assert_one_line(res, 1, "another rpc command")
         assert not out.exists()
     assert not (tmp_path / "run.h5.lock").exists()
 
@@ -258,8 +224,8 @@ def test_compare_folder_locked(files, tmp_path):
     from rpc.io._lock import OutputLock
 
     with OutputLock(tmp_path / "cmp"):
-        res = _run(["compare", "--target", files["target"], "-o", "cmp"], tmp_path)
-    _assert_one_line(res, 1, "another rpc command")
+        res = run_in(["compare", "--target", files["target"], "-o", "cmp"], tmp_path)
+    assert_one_line(res, 1, "another rpc command")
 
 
 def test_lock_released_and_removed(tmp_path):
@@ -278,7 +244,7 @@ def _old_folder(tmp_path: Path) -> tuple[Path, dict[str, str]]:
     old.mkdir()
     (old / "report.md").write_text("old report\n")
     (old / "results.json").write_text("{}\n")
-    return old, _snapshot(old)
+    return old, snapshot(old)
 
 
 @pytest.mark.parametrize("fault, code, text", [
@@ -294,12 +260,12 @@ def test_compare_fault_leaves_old_folder(files, tmp_path, monkeypatch, fault, co
     def boom(*a, **k):
         raise fault
     monkeypatch.setattr(rpc.campaigns.compare, "run_compare", boom)
-    res = _run(["compare", "--target", files["target"], "-o", old, "--force"], tmp_path)
-    _assert_one_line(res, code, text)
-    assert _snapshot(old) == before
+    res = run_in(["compare", "--target", files["target"], "-o", old, "--force"], tmp_path)
+    assert_one_line(res, code, text)
+    assert snapshot(old) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]     # no staging folder, no lock
     if isinstance(fault, OSError):
-        assert ".tmp" not in _error_lines(res)[0]
+        assert ".tmp" not in error_lines(res)[0]
 
 
 @pytest.mark.rig
@@ -313,10 +279,10 @@ def test_compare_report_fault_leaves_old_folder(files, tmp_path, monkeypatch):
         (Path(out_dir) / "report.md").write_text("half")
         raise OSError(errno.ENOSPC, "No space left on device")
     monkeypatch.setattr(rpc.campaigns._compare_report, "write_compare_report", full)
-    res = _run(["compare", "--target", files["target"], "--controllers", "nlc", "--methods", "classic",
+    res = run_in(["compare", "--target", files["target"], "--controllers", "nlc", "--methods", "classic",
                 "--max-iter", "1", "--jobs", "1", "-o", old, "--force"], tmp_path)
-    _assert_one_line(res, 1, "no space left")
-    assert _snapshot(old) == before
+    assert_one_line(res, 1, "no space left")
+    assert snapshot(old) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
@@ -330,11 +296,11 @@ def test_iterate_ctrl_c_says_resume(files, tmp_path, monkeypatch):
         Path(state_path).write_bytes(b"saved")
         raise KeyboardInterrupt
     monkeypatch.setattr(rpc.iteration, "iterate", during_identification)
-    res = _run(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
-    _assert_one_line(res, 130, "nothing was saved")
+    res = run_in(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
+    assert_one_line(res, 130, "nothing was saved")
     monkeypatch.setattr(rpc.iteration, "iterate", after_an_iteration)
-    res = _run(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
-    _assert_one_line(res, 130, "add --resume")
+    res = run_in(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
+    assert_one_line(res, 130, "add --resume")
     assert not (tmp_path / "run.h5.lock").exists()
 
 
@@ -349,8 +315,8 @@ def test_paper_unwritable_folder_fails_before_work(tmp_path, monkeypatch):
             pytest.skip("running as root: permissions are not enforced")
         called = []
         monkeypatch.setattr(rpc.campaigns.paper, "run_paper", lambda **k: called.append(1))
-        res = _run(["paper", "--length", "100m", "-o", ro / "p"], tmp_path)
-        _assert_one_line(res, 1, "permission denied")
+        res = run_in(["paper", "--length", "100m", "-o", ro / "p"], tmp_path)
+        assert_one_line(res, 1, "permission denied")
         assert not called
     finally:
         ro.chmod(0o755)
@@ -366,8 +332,8 @@ def test_folder_under_a_file_fails_before_work(files, tmp_path, monkeypatch, cmd
     monkeypatch.setattr(rpc.campaigns.compare, "run_compare", lambda **k: called.append(1))
     (tmp_path / "afile").write_text("x")
     extra = ["--target", files["target"]] if cmd == "compare" else ["--length", "100m"]
-    res = _run([cmd, *extra, "-o", tmp_path / "afile" / "out"], tmp_path)
-    _assert_one_line(res, 1, "afile")
+    res = run_in([cmd, *extra, "-o", tmp_path / "afile" / "out"], tmp_path)
+    assert_one_line(res, 1, "afile")
     assert not called and (tmp_path / "afile").read_text() == "x"
 
 
@@ -377,8 +343,8 @@ def test_unexpected_error_is_one_line(files, tmp_path, monkeypatch):
     def bug(*a, **k):
         raise ZeroDivisionError("division by zero")
     monkeypatch.setattr(rpc.iteration, "iterate", bug)
-    res = _run(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
-    _assert_one_line(res, 1, "internal error: ZeroDivisionError")
+    res = run_in(["iterate", "--target", files["target"], "-o", "run.h5"], tmp_path)
+    assert_one_line(res, 1, "internal error: ZeroDivisionError")
 
 
 def test_road_metadata_names_the_actual_iri():
@@ -433,6 +399,7 @@ def test_point_error_with_unpicklable_cause():
 
 # -- property-based: parsers and readers ----------------------------------------------------------
 from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+from cli_checks import assert_one_line, error_lines, run_in, snapshot  # noqa: E402
 
 PROP = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 

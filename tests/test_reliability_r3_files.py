@@ -10,44 +10,16 @@ drive one external iteration call on a synthetic target and FRF (a few seconds).
 from __future__ import annotations
 
 import errno
-import hashlib
 import json
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 from plant.channels import SPINDLE_CHANNELS, drive_channels
 from plant.signals import TimeHistory
-from rpc.cli import main
-
-RUNNER = CliRunner()
-
-
-def _run(args, cwd: Path):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return RUNNER.invoke(main, [str(a) for a in args])
-    finally:
-        os.chdir(old)
-
-
-def _snapshot(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file() and not p.is_symlink()}
-
-
-def _assert_one_line(res, code: int, text: str) -> None:
-    out = res.output + (res.stderr or "")
-    assert res.exit_code == code, out
-    assert "Traceback" not in out, out
-    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
-    lines = [ln for ln in res.stderr.splitlines() if "error:" in ln]
-    assert len(lines) == 1, out
-    assert text.lower() in lines[0].lower(), lines[0]
+from cli_checks import assert_one_line, run_in, snapshot  # noqa: E402
 
 
 def _no_work(monkeypatch) -> None:
@@ -110,7 +82,7 @@ def play_files(tmp_path) -> dict[str, Path]:
 def test_play_output_is_an_input_refused_even_with_force(play_files, tmp_path, monkeypatch, which, label,
                                                          how):
     _no_work(monkeypatch)
-    before = _snapshot(play_files["dir"])
+    before = snapshot(play_files["dir"])
     out = play_files[which]
     if how == "symlink":
         out = tmp_path / ("link" + out.suffix)
@@ -118,9 +90,9 @@ def test_play_output_is_an_input_refused_even_with_force(play_files, tmp_path, m
     args = ["play", play_files["drive"], "-o", out, "--force", "--rig", "ideal"]
     if which == "frf":
         args += ["--frf", play_files["frf"]]
-    res = _run(args, tmp_path)
-    _assert_one_line(res, 1, f"the output is the {label} file")
-    assert _snapshot(play_files["dir"]) == before
+    res = run_in(args, tmp_path)
+    assert_one_line(res, 1, f"the output is the {label} file")
+    assert snapshot(play_files["dir"]) == before
 
 
 # -- 2. identify --external: the output is the lab's recording (or drive) --------------------------
@@ -142,7 +114,7 @@ def lab(tmp_path) -> Path:
 def test_identify_external_output_is_the_recording_refused(lab, tmp_path, monkeypatch, how):
     _no_work(monkeypatch)
     rec = lab / "excitation_response.h5"
-    before = _snapshot(lab)
+    before = snapshot(lab)
     out = rec
     if how == "symlink":
         out = tmp_path / "frf.h5"
@@ -152,19 +124,19 @@ def test_identify_external_output_is_the_recording_refused(lab, tmp_path, monkey
         os.link(rec, out)
     elif how == "not-yet-recorded":       # the first call: the lab will record it there
         rec.unlink()
-        before = _snapshot(lab)
-    res = _run(["identify", "--external", lab, "-o", out, "--force", "--no-plots"], tmp_path)
-    _assert_one_line(res, 1, "the output is the lab's recorded response file")
-    assert _snapshot(lab) == before
+        before = snapshot(lab)
+    res = run_in(["identify", "--external", lab, "-o", out, "--force", "--no-plots"], tmp_path)
+    assert_one_line(res, 1, "the output is the lab's recorded response file")
+    assert snapshot(lab) == before
 
 
 def test_identify_external_output_is_the_target_refused(lab, tmp_path, monkeypatch):
     _no_work(monkeypatch)
     tg = _target(tmp_path / "t.h5")
-    before = _snapshot(tmp_path)
-    res = _run(["identify", "--external", lab, "--target", tg, "-o", tg, "--force"], tmp_path)
-    _assert_one_line(res, 1, "the output is the target file")
-    assert _snapshot(tmp_path) == before
+    before = snapshot(tmp_path)
+    res = run_in(["identify", "--external", lab, "--target", tg, "-o", tg, "--force"], tmp_path)
+    assert_one_line(res, 1, "the output is the target file")
+    assert snapshot(tmp_path) == before
 
 
 # -- 3. files written beside -o follow -o's no-overwrite rule ------------------------------------------
@@ -173,30 +145,30 @@ def test_identify_refuses_an_existing_plot_before_any_work(tmp_path, monkeypatch
     _no_work(monkeypatch)
     (tmp_path / "id").mkdir()
     (tmp_path / "id" / plot).write_bytes(b"an earlier plot\n")
-    before = _snapshot(tmp_path)
-    res = _run(["identify", "--controller", "nlc", "--rig", "ideal", "-o", "id/p.h5"], tmp_path)
-    _assert_one_line(res, 3, f"id/{plot}: file exists; refusing to overwrite")
-    assert _snapshot(tmp_path) == before
+    before = snapshot(tmp_path)
+    res = run_in(["identify", "--controller", "nlc", "--rig", "ideal", "-o", "id/p.h5"], tmp_path)
+    assert_one_line(res, 3, f"id/{plot}: file exists; refusing to overwrite")
+    assert snapshot(tmp_path) == before
     # --no-plots writes none of them: nothing to refuse (the work starts, here it is stopped)
-    res = _run(["identify", "--controller", "nlc", "--rig", "ideal", "-o", "id/p.h5", "--no-plots"], tmp_path)
+    res = run_in(["identify", "--controller", "nlc", "--rig", "ideal", "-o", "id/p.h5", "--no-plots"], tmp_path)
     assert "work started" in res.stderr
 
 
 def test_identify_both_refuses_an_existing_plot_of_either(tmp_path, monkeypatch):
     _no_work(monkeypatch)
     (tmp_path / "p_pid_coherence.png").write_bytes(b"an earlier plot\n")
-    before = _snapshot(tmp_path)
-    res = _run(["identify", "--controller", "both", "--rig", "ideal", "-o", "p.h5"], tmp_path)
-    _assert_one_line(res, 3, "p_pid_coherence.png: file exists")
-    assert _snapshot(tmp_path) == before
+    before = snapshot(tmp_path)
+    res = run_in(["identify", "--controller", "both", "--rig", "ideal", "-o", "p.h5"], tmp_path)
+    assert_one_line(res, 3, "p_pid_coherence.png: file exists")
+    assert snapshot(tmp_path) == before
 
 
 def test_identify_external_refuses_an_existing_plot_before_writing_the_drive(tmp_path):
     (tmp_path / "p_frf.png").write_bytes(b"an earlier plot\n")
-    before = _snapshot(tmp_path)
-    res = _run(["identify", "--external", "lab", "-o", "p.h5"], tmp_path)
-    _assert_one_line(res, 3, "p_frf.png: file exists")
-    assert _snapshot(tmp_path) == before and not (tmp_path / "lab").exists()
+    before = snapshot(tmp_path)
+    res = run_in(["identify", "--external", "lab", "-o", "p.h5"], tmp_path)
+    assert_one_line(res, 3, "p_frf.png: file exists")
+    assert snapshot(tmp_path) == before and not (tmp_path / "lab").exists()
 
 
 def test_write_identification_refuses_an_existing_plot_and_writes_nothing(tmp_path):
@@ -219,12 +191,12 @@ def test_iterate_external_refuses_a_stale_safety_sidecar(tmp_path):
     tg, frf = _target(tmp_path / "t.h5"), _frf(tmp_path / "frf.h5")
     (tmp_path / "lab").mkdir()
     (tmp_path / "lab" / "drive_001.safety.json").write_text('{"an": "earlier run"}\n')
-    before = _snapshot(tmp_path)
+    before = snapshot(tmp_path)
     for force in ([], ["--force"]):
-        res = _run(["iterate", "--target", tg, "--frf", frf, "--external", "lab", "-o", "run.h5",
+        res = run_in(["iterate", "--target", tg, "--frf", frf, "--external", "lab", "-o", "run.h5",
                     "--taper", "0", "--band", "5-30Hz", *force], tmp_path)
-        _assert_one_line(res, 3, "already holds drive_001.safety.json")
-        assert _snapshot(tmp_path) == before
+        assert_one_line(res, 3, "already holds drive_001.safety.json")
+        assert snapshot(tmp_path) == before
 
 
 @pytest.mark.parametrize("how", ["response name", "link to a response"])
@@ -237,11 +209,11 @@ def test_iterate_external_run_file_is_not_a_response(tmp_path, how):
     if how == "link to a response":
         run = tmp_path / "run.h5"
         run.symlink_to(tmp_path / "lab" / "response_001.h5")     # the lab will record there
-    before = _snapshot(tmp_path)
-    res = _run(["iterate", "--target", tg, "--frf", frf, "--external", "lab", "-o", run,
+    before = snapshot(tmp_path)
+    res = run_in(["iterate", "--target", tg, "--frf", frf, "--external", "lab", "-o", run,
                 "--taper", "0", "--band", "5-30Hz"], tmp_path)
-    _assert_one_line(res, 1, "the run file is named as a response")
-    assert _snapshot(tmp_path) == before and not list((tmp_path / "lab").iterdir())
+    assert_one_line(res, 1, "the run file is named as a response")
+    assert snapshot(tmp_path) == before and not list((tmp_path / "lab").iterdir())
 
 
 def test_iterate_drive_file_is_not_the_run_file_through_a_link(tmp_path, monkeypatch):
@@ -252,8 +224,8 @@ def test_iterate_drive_file_is_not_the_run_file_through_a_link(tmp_path, monkeyp
     monkeypatch.setattr(rpc.iteration, "iterate", boom)
     tg = _target(tmp_path / "t.h5")
     (tmp_path / "link.h5").symlink_to(tmp_path / "run.h5")
-    res = _run(["iterate", "--target", tg, "-o", "run.h5", "--drive", "link.h5", "--rig", "ideal"], tmp_path)
-    _assert_one_line(res, 1, "the output is the run file")
+    res = run_in(["iterate", "--target", tg, "-o", "run.h5", "--drive", "link.h5", "--rig", "ideal"], tmp_path)
+    assert_one_line(res, 1, "the output is the run file")
 
 
 # -- 4. rpc road writes HDF5 only -------------------------------------------------------------------
@@ -264,8 +236,8 @@ def test_road_refuses_a_non_hdf5_name_before_simulating(tmp_path, monkeypatch, n
     def boom(*a, **k):
         raise AssertionError("the road was simulated before the refusal")
     monkeypatch.setattr(rpc.targets, "make_road_target", boom)
-    res = _run(["road", "--length", "100m", "-o", name], tmp_path)
-    _assert_one_line(res, 1, f"{name}: a road target is written as HDF5")
+    res = run_in(["road", "--length", "100m", "-o", name], tmp_path)
+    assert_one_line(res, 1, f"{name}: a road target is written as HDF5")
     assert "rpc convert" in res.stderr
     assert not list(tmp_path.iterdir())
 
@@ -286,7 +258,7 @@ def ext(tmp_path) -> dict[str, Path]:
 
 
 def _iterate_ext(ext, *extra):
-    return _run(["iterate", "--target", ext["target"], "--frf", ext["frf"], "--external", "lab",
+    return run_in(["iterate", "--target", ext["target"], "--frf", ext["frf"], "--external", "lab",
                  "-o", "run.h5", "--taper", "0", "--band", "5-30Hz", *extra], ext["dir"])
 
 
@@ -303,12 +275,12 @@ def test_external_iterate_disk_full_leaves_nothing(ext, monkeypatch, fault):
         monkeypatch.setattr(rpc.io, "write_run", _enospc)
     else:
         monkeypatch.setattr(rpc.lab.drivefile, "write_safety_sidecar", _enospc)
-    before = _snapshot(ext["dir"])
+    before = snapshot(ext["dir"])
     res = _iterate_ext(ext)
-    _assert_one_line(res, 1, "no space left on device")
+    assert_one_line(res, 1, "no space left on device")
     lab = ext["dir"] / "lab"
     assert sorted(p.name for p in lab.iterdir()) == [], "the call left files behind"
-    assert _snapshot(ext["dir"]) == before
+    assert snapshot(ext["dir"]) == before
     monkeypatch.undo()                     # space freed: the same command starts the run
     res = _iterate_ext(ext)
     assert res.exit_code == 5, res.output + res.stderr
@@ -322,11 +294,11 @@ def test_external_iterate_disk_full_at_convergence_leaves_the_run_as_it_was(ext,
 
     assert _iterate_ext(ext).exit_code == 5
     shutil.copy(ext["target"], ext["dir"] / "lab" / "response_001.h5")    # a perfect response
-    before = _snapshot(ext["dir"])
+    before = snapshot(ext["dir"])
     monkeypatch.setattr(rpc.io, "write_run", _enospc)
     res = _iterate_ext(ext)
-    _assert_one_line(res, 1, "no space left on device")
-    assert _snapshot(ext["dir"]) == before           # no drive_final.drv, the run file unchanged
+    assert_one_line(res, 1, "no space left on device")
+    assert snapshot(ext["dir"]) == before           # no drive_final.drv, the run file unchanged
     monkeypatch.undo()
     res = _iterate_ext(ext, "--json")
     assert res.exit_code == 0, res.output + res.stderr
@@ -368,7 +340,7 @@ def test_convert_escapes_a_formula_channel(tmp_path):
 
     th = TimeHistory(np.ones((2, 8)), 100.0, ("=HYPERLINK(\"http://x\")", "ok"), ("m", "m"))
     write_signals(tmp_path / "in.h5", {"signals": th})
-    res = _run(["convert", "in.h5", "out.csv"], tmp_path)
+    res = run_in(["convert", "in.h5", "out.csv"], tmp_path)
     assert res.exit_code == 0, res.output + res.stderr
     assert "\"'=HYPERLINK(\"\"http://x\"\")\",ok" in (tmp_path / "out.csv").read_text()
     assert read_csv(tmp_path / "out.csv").names == th.names
@@ -379,7 +351,7 @@ def test_convert_escapes_a_formula_channel(tmp_path):
                                   ["convert", "--json", "nosuch.h5", "o.csv"]])
 def test_json_error_is_one_document(tmp_path, args):
     (tmp_path / "bad.h5").write_bytes(b"not an HDF5 file\n" * 8)
-    res = _run(args, tmp_path)
+    res = run_in(args, tmp_path)
     assert res.exit_code == 1
     doc = json.loads(res.stdout)                 # raises on a second document
     assert doc["ok"] is False and doc["exit_code"] == 1 and args[2] in doc["error"]
@@ -388,7 +360,7 @@ def test_json_error_is_one_document(tmp_path, args):
 
 def test_json_waiting_call_is_one_document(tmp_path):
     # the FRF in the lab folder, which the first call creates: the plots' check lets it be
-    res = _run(["identify", "--external", "lab", "-o", "lab/p.h5", "--json"], tmp_path)
+    res = run_in(["identify", "--external", "lab", "-o", "lab/p.h5", "--json"], tmp_path)
     assert res.exit_code == 5, res.output + res.stderr
     assert json.loads(res.stdout)["status"] == "waiting"
 
@@ -401,12 +373,12 @@ def test_convert_disk_full_is_the_common_one_line(tmp_path, monkeypatch):
     src = tmp_path / "in.csv"
     th = TimeHistory(np.zeros((1, 64)) + np.arange(64.0), 256.0, ["spindle_FL_acc"], ["m/s^2"])
     rpc.io.write_csv(src, th)
-    before = _snapshot(tmp_path)
+    before = snapshot(tmp_path)
 
     def full(path, *a, **k):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(tmp_path / ".out.h5.ab12cd34.tmp"))
     monkeypatch.setattr(rpc.io.formats, "write_timehistory_any", full)
-    res = _run(["convert", src, tmp_path / "out.h5"], tmp_path)
-    _assert_one_line(res, 1, "no space left on device")
+    res = run_in(["convert", src, tmp_path / "out.h5"], tmp_path)
+    assert_one_line(res, 1, "no space left on device")
     assert ".tmp" not in res.output and "Errno" not in res.output, res.output
-    assert _snapshot(tmp_path) == before
+    assert snapshot(tmp_path) == before

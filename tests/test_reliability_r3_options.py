@@ -12,17 +12,13 @@ is given so that the commands, before the fixes, did not identify the rig first)
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from rpc.cli import main
-
-RUNNER = CliRunner()
+from cli_checks import run_in, snapshot  # noqa: E402
 
 
 # -- fixtures -------------------------------------------------------------------------------------
@@ -74,20 +70,6 @@ def files(tmp_path_factory, short_road_target) -> dict[str, Path]:
     return out
 
 
-def _snapshot(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _run(args, cwd: Path):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return RUNNER.invoke(main, [str(a) for a in args])
-    finally:
-        os.chdir(old)
-
-
 def _assert_refused(res, *texts: str, code: int = 1) -> str:
     """Exit ``code``, no traceback, exactly one ``rpc: error:`` line holding every text."""
     out = res.output + (res.stderr or "")
@@ -120,14 +102,14 @@ def test_target_without_signal_refused_by_name(files, name, channels):
 
 
 def test_iterate_refuses_a_zero_target_before_any_work(files, tmp_path):
-    res = _run(["iterate", "--target", files["zeros"], "--frf", files["frf"], "--rig", "ideal",
+    res = run_in(["iterate", "--target", files["zeros"], "--frf", files["frf"], "--rig", "ideal",
                 "--max-iter", "1", "-o", "run.h5"], tmp_path)
     _assert_refused(res, "no usable signal", "spindle_FL_acc")
     assert not (tmp_path / "run.h5").exists()
 
 
 def test_compare_refuses_a_zero_target(files, tmp_path):
-    res = _run(["compare", "--target", files["zeros"], "--rig", "ideal", "--controllers", "nlc",
+    res = run_in(["compare", "--target", files["zeros"], "--rig", "ideal", "--controllers", "nlc",
                 "--methods", "classic", "--max-iter", "1", "--jobs", "1", "-o", "cmp"], tmp_path)
     _assert_refused(res, "no usable signal")
     assert not (tmp_path / "cmp" / "report.md").exists()
@@ -142,7 +124,7 @@ def test_band_without_target_energy_refused_by_name(files, tmp_path):
         prepare_target(low8, band=(30.0, 50.0))
     assert "spindle_RR_acc" in str(exc.value)
     prepare_target(low8, band=(0.5, 50.0))              # the band that holds its energy: accepted
-    res = _run(["iterate", "--target", files["low8"], "--frf", files["frf"], "--rig", "ideal",
+    res = run_in(["iterate", "--target", files["low8"], "--frf", files["frf"], "--rig", "ideal",
                 "--band", "30-50Hz", "--max-iter", "1", "-o", "run.h5"], tmp_path)
     _assert_refused(res, "no energy in the band 30-50 Hz", "spindle_FL_acc", "--band")
     assert not (tmp_path / "run.h5").exists()
@@ -161,7 +143,7 @@ def test_road_target_bands_with_energy_are_accepted(files):
 
 def test_identify_refuses_a_target_without_a_road(files, tmp_path):
     """identify --target uses the target's wheel inputs: the same rule refuses them by name."""
-    res = _run(["identify", "--controller", "nlc", "--rig", "ideal", "--target", files["wheels_tiny"],
+    res = run_in(["identify", "--controller", "nlc", "--rig", "ideal", "--target", files["wheels_tiny"],
                 "--realisations", "2", "--no-plots", "-o", "frf.h5"], tmp_path)
     _assert_refused(res, "no usable signal", "road_FL", "5e-06 m")
     assert sorted(os.listdir(tmp_path)) == []
@@ -171,27 +153,27 @@ def test_identify_refuses_a_target_without_a_road(files, tmp_path):
 def test_tolerance_above_the_lab_bound_refused(files, tmp_path):
     from rpc.iteration import IterationError, IterationSettings
 
-    res = _run(["iterate", "--target", files["target"], "--frf", files["frf"], "--rig", "ideal",
+    res = run_in(["iterate", "--target", files["target"], "--frf", files["frf"], "--rig", "ideal",
                 "--tol", "99.9%", "--max-iter", "1", "--drive", "d.drv", "-o", "run.h5"], tmp_path)
     _assert_refused(res, "99.9 %", "above 20 %", "no replication")
     assert sorted(os.listdir(tmp_path)) == []
-    res = _run(["compare", "--target", files["target"], "--floor-tol", "30%", "-o", "cmp"], tmp_path)
+    res = run_in(["compare", "--target", files["target"], "--floor-tol", "30%", "-o", "cmp"], tmp_path)
     _assert_refused(res, "above 20 %")
     IterationSettings(tol_pct=20.0)                        # the bound itself is accepted
     with pytest.raises(IterationError, match="above 20 %"):
         IterationSettings(tol_pct=20.5)
-    help_text = _run(["iterate", "--help"], tmp_path).output
+    help_text = run_in(["iterate", "--help"], tmp_path).output
     assert "tol <= 20" in " ".join(help_text.split())
 
 
 # -- 3. an identification band of one line ---------------------------------------------------------
 def test_identify_band_needs_a_minimum_of_lines(tmp_path):
     for extra in ([], ["--excitation", "random"]):
-        res = _run(["identify", "--controller", "nlc", "--rig", "ideal", "--band", "10-10.001Hz",
+        res = run_in(["identify", "--controller", "nlc", "--rig", "ideal", "--band", "10-10.001Hz",
                     "--realisations", "2", "--no-plots", "-o", "frf.h5", *extra], tmp_path)
         _assert_refused(res, "10-10.001 Hz", "at least 8")
         assert sorted(os.listdir(tmp_path)) == []
-    help_text = " ".join(_run(["identify", "--help"], tmp_path).output.split())
+    help_text = " ".join(run_in(["identify", "--help"], tmp_path).output.split())
     assert "at least 8 frequency lines" in help_text
     from identification import IdentificationError
     from rpc.identify import MIN_FRF_LINES, check_frf_lines
@@ -204,7 +186,7 @@ def test_identify_band_needs_a_minimum_of_lines(tmp_path):
 
 # -- 4. a --speeds label the target was not driven at ---------------------------------------------
 def test_compare_refuses_a_speed_label_the_target_was_not_driven_at(files, tmp_path):
-    res = _run(["compare", "--target", files["target"], "--speeds", "35mph", "--rig", "ideal",
+    res = run_in(["compare", "--target", files["target"], "--speeds", "35mph", "--rig", "ideal",
                 "--controllers", "nlc", "--methods", "classic", "--max-iter", "1", "--jobs", "1",
                 "-o", "cmp"], tmp_path)
     _assert_refused(res, "--speeds 35mph", "72.0 km/h")
@@ -228,7 +210,7 @@ def test_speed_label_is_the_driven_speed():
 @pytest.mark.parametrize("option", ["--abort-factor", "--preplay-factor"])
 @pytest.mark.parametrize("value", ["0", "0.0", "-3", "none"])
 def test_zero_factor_refused_like_zero_point_zero(files, tmp_path, option, value):
-    res = _run(["iterate", "--target", files["target"], "--frf", files["frf"], "--rig", "ideal",
+    res = run_in(["iterate", "--target", files["target"], "--frf", files["frf"], "--rig", "ideal",
                 option, value, "--max-iter", "1", "-o", "run.h5"], tmp_path)
     _assert_refused(res, f"{option} '{value}'", "> 1", "'off'")      # 0.0 and -3 held before
     assert sorted(os.listdir(tmp_path)) == []
@@ -268,7 +250,7 @@ def test_road_cli_prints_the_liftoff_warning(monkeypatch, short_road_target, tmp
     drive_s = meta["profile_length_m"] / meta["speed_mps"]
     meta["liftoff_time_s"] = [0.21 * drive_s, 0.19 * drive_s, 0.21 * drive_s, 0.17 * drive_s]
     monkeypatch.setattr(targets, "make_road_target", lambda **kw: replace(short_road_target, meta=meta))
-    res = _run(["road", "--iri", "3000in/mi", "-o", "rough.h5"], tmp_path)
+    res = run_in(["road", "--iri", "3000in/mi", "-o", "rough.h5"], tmp_path)
     assert res.exit_code == 0, res.output
     warn = [ln for ln in res.stderr.splitlines() if ln.startswith("rpc road: warning:")]
     assert len(warn) == 1 and "tyres leave the road" in warn[0], res.stderr
@@ -277,27 +259,27 @@ def test_road_cli_prints_the_liftoff_warning(monkeypatch, short_road_target, tmp
 
 def test_paper_refuses_empty_parts(tmp_path):
     for parts in (",", "", " , "):
-        res = _run(["paper", "--parts", parts, "-o", "paper_out"], tmp_path)
+        res = run_in(["paper", "--parts", parts, "-o", "paper_out"], tmp_path)
         _assert_refused(res, "no part given")
         assert sorted(os.listdir(tmp_path)) == []
 
 
 def test_bench_refuses_a_reference_longer_than_its_drive(tmp_path):
-    res = _run(["bench", "--duration", "1", "--repeats", "1", "--rig", "ideal",
+    res = run_in(["bench", "--duration", "1", "--repeats", "1", "--rig", "ideal",
                 "--reference-seconds", "1e9"], tmp_path)
     _assert_refused(res, "1e+09", "1 s bench drive")
 
 
 def test_road_refuses_length_or_seed_beside_profile(files, tmp_path):
-    before = _snapshot(files["dir"])
+    before = snapshot(files["dir"])
     for extra, text in ((["--length", "50m"], "--length describes"),
                         (["--seed", "3"], "--seed describes"),
                         (["--length", "500m", "--seed", "3"], "--length and --seed")):
-        res = _run(["road", "--profile", files["profile"], "--speed", "20m/s", *extra,
+        res = run_in(["road", "--profile", files["profile"], "--speed", "20m/s", *extra,
                     "-o", "prof.h5"], tmp_path)
         _assert_refused(res, text, "whole profile")
         assert sorted(os.listdir(tmp_path)) == []
-    assert _snapshot(files["dir"]) == before
+    assert snapshot(files["dir"]) == before
 
 
 @pytest.mark.parametrize("value", ["none", "0mm", "0"])

@@ -17,36 +17,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from rpc.cli import main
-
-RUNNER = CliRunner()
-
-
-def _run(args, cwd: Path):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return RUNNER.invoke(main, [str(a) for a in args])
-    finally:
-        os.chdir(old)
-
-
-def _error_lines(res) -> list[str]:
-    return [ln for ln in (res.stderr or "").splitlines() if "error:" in ln]
-
-
-def _assert_one_line(res, code: int, *texts: str) -> str:
-    out = res.output + (res.stderr or "")
-    assert res.exit_code == code, out
-    assert "Traceback" not in out, out
-    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
-    lines = _error_lines(res)
-    assert len(lines) == 1, out
-    for t in texts:
-        assert t.lower() in lines[0].lower(), lines[0]
-    return lines[0]
+from cli_checks import assert_one_line, run_in  # noqa: E402
 
 
 def _sha(p: Path) -> str:
@@ -70,7 +42,7 @@ def files(tmp_path_factory, short_road_target, ideal_nlc_frf) -> dict[str, Path]
 def run_file(files, tmp_path_factory) -> Path:
     """One drive on the ideal rig, its run file (the FRF given: no identification)."""
     d = tmp_path_factory.mktemp("r3run")
-    res = _run(["iterate", "--target", files["target"], "--frf", files["frf"], "--rig", "ideal",
+    res = run_in(["iterate", "--target", files["target"], "--frf", files["frf"], "--rig", "ideal",
                 "--max-iter", "1", "-o", "run.h5"], d)
     assert res.exit_code == 4, res.output
     return d / "run.h5"
@@ -95,12 +67,12 @@ def test_damaged_run_file_is_refused_by_validate_and_resume(files, run_file, tmp
     # 4 KB of the drive spectrum replaced by finite values: a 5.65e9 m drive, every sample valid
     _overwrite_middle(bad, "arrays/U", np.full(512, 5.65e9).tobytes())
     before = _sha(bad)
-    res = _run(["validate", bad], tmp_path)
-    line = _assert_one_line(res, 1, str(bad), "SHA-256")
+    res = run_in(["validate", bad], tmp_path)
+    line = assert_one_line(res, 1, str(bad), "SHA-256")
     assert "damaged or edited" in line
-    res = _run(["iterate", "--target", files["target"], "--rig", "ideal", "--max-iter", "2", "--resume",
+    res = run_in(["iterate", "--target", files["target"], "--rig", "ideal", "--max-iter", "2", "--resume",
                 "-o", bad], tmp_path)
-    _assert_one_line(res, 1, str(bad), "SHA-256")
+    assert_one_line(res, 1, str(bad), "SHA-256")
     assert _sha(bad) == before                       # not rewritten
     # the samples of a signal, the settings in the metadata: all under the SHA-256
     sig = tmp_path / "sig.h5"
@@ -116,7 +88,7 @@ def test_damaged_run_file_is_refused_by_validate_and_resume(files, run_file, tmp
     with pytest.raises(SchemaError, match=re.escape(str(meta)) + ".*SHA-256"):
         read_run(meta)
     # the intact file is valid and says it was checked
-    res = _run(["validate", run_file], tmp_path)
+    res = run_in(["validate", run_file], tmp_path)
     assert res.exit_code == 0 and "SHA-256 checked" in res.stdout, res.output
 
 
@@ -127,13 +99,13 @@ def test_run_file_without_sha256_is_resumed_with_a_warning(files, run_file, tmp_
     old.write_bytes(run_file.read_bytes())
     with h5py.File(old, "r+") as f:
         del f.attrs["content_sha256"]
-    res = _run(["validate", old], tmp_path)
+    res = run_in(["validate", old], tmp_path)
     assert res.exit_code == 0 and "no SHA-256" in res.stdout, res.output
-    res = _run(["iterate", "--target", files["target"], "--rig", "ideal", "--max-iter", "2", "--resume",
+    res = run_in(["iterate", "--target", files["target"], "--rig", "ideal", "--max-iter", "2", "--resume",
                 "-o", old], tmp_path)
     assert res.exit_code in (0, 4), res.output
     assert "has no SHA-256" in res.stderr and "resumed unchecked" in res.stderr, res.stderr
-    res = _run(["validate", old], tmp_path)           # rewritten by this version: checked now
+    res = run_in(["validate", old], tmp_path)           # rewritten by this version: checked now
     assert res.exit_code == 0 and "SHA-256 checked" in res.stdout, res.output
 
 
@@ -280,9 +252,9 @@ def test_killed_compare_leaves_no_workers_and_the_next_run_cleans_up(files, tmp_
     assert staged, "the killed run had a staging folder"
     assert all(f".cmp.{p.pid}." in s.name for s in staged), staged     # its pid in the name
     # the next run (here one refused after it started) removes it and says so
-    res = _run(["compare", "--target", files["target"], "--methods", "nosuch", "--rig", "ideal",
+    res = run_in(["compare", "--target", files["target"], "--methods", "nosuch", "--rig", "ideal",
                 "-o", out], tmp_path)
-    _assert_one_line(res, 1, "unknown method")
+    assert_one_line(res, 1, "unknown method")
     assert not any(s.exists() for s in staged), staged
     assert all(f"removed {s}" in res.stderr for s in staged), res.stderr
     assert not list(tmp_path.glob(".cmp.*"))
