@@ -13,6 +13,8 @@ The rules (documented in ``docs/file-formats.md``, "Signal rules"):
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -20,7 +22,7 @@ import numpy as np
 from plant.signals import SignalError, TimeHistory
 from .errors import PathLike, SignalDataError
 
-__all__ = ["check_signal", "stack_channels", "make_timehistory", "refuse_special_file",
+__all__ = ["check_signal", "stack_channels", "make_timehistory", "refuse_special_file", "check_input_file",
            "check_read_memory", "READ_BYTES_PER_VALUE"]
 
 #: Bytes a reader holds per value of a record while it reads it: the float64 record, the file's
@@ -39,12 +41,23 @@ def refuse_special_file(path: PathLike, error: Any) -> None:
         raise error(path, problem)
 
 
+def check_input_file(path: PathLike, error: Any) -> Path:
+    """The one check every reader makes first: ``path`` exists (else :class:`FileNotFoundError`),
+    is not a folder (:class:`IsADirectoryError`) nor a device, FIFO or socket
+    (:func:`refuse_special_file`, with ``error``).  Returns it as a :class:`~pathlib.Path`."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
+    if p.is_dir():
+        raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
+    refuse_special_file(path, error)
+    return p
+
+
 def check_read_memory(path: PathLike, n_values: float, description: str) -> None:
     """Refuse, before its data is read, a file whose ``n_values`` values (``description``, e.g.
     ``"4 channels x 36864000 samples"``) would not fit in memory: :data:`READ_BYTES_PER_VALUE`
     per value against :func:`rpc._guard.check_memory`, one line naming the file and its size."""
-    import os
-
     from .._guard import check_memory
 
     check_memory(READ_BYTES_PER_VALUE * float(n_values), f"{os.fspath(path)}: reading {description}",

@@ -36,7 +36,6 @@ from __future__ import annotations
 import csv as _csv
 import io
 import itertools
-import os
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -44,7 +43,7 @@ import numpy as np
 
 from plant.signals import TimeHistory
 from ._atomic import atomic_output
-from ._checks import check_read_memory, check_signal, make_timehistory, refuse_special_file
+from ._checks import check_input_file, check_read_memory, check_signal, make_timehistory, refuse_special_file
 from .errors import CSVError, PathLike
 
 __all__ = ["TIME_TOLERANCE", "FORMULA_START", "read_csv", "write_csv"]
@@ -360,12 +359,7 @@ def read_csv(path: PathLike, *, default_unit: str | None = None) -> TimeHistory:
     plant.errors.InputError
         A record too large for the memory (from the line count, before the data is parsed).
     """
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
-    if p.is_dir():
-        raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
-    refuse_special_file(path, CSVError)
+    p = check_input_file(path, CSVError)
     with open(p, encoding="utf-8-sig", newline=None) as fh:
         (names_row, names, ch_units, defaulted, units_line, n_col), n_rows = _layout(path, p, fh,
                                                                                     default_unit)

@@ -54,7 +54,7 @@ from .. import __version__
 from identification import FrequencyResponse
 from plant.signals import TimeHistory
 from ._atomic import atomic_output
-from ._checks import check_read_memory, check_signal, make_timehistory, refuse_special_file
+from ._checks import check_input_file, check_read_memory, check_signal, make_timehistory
 from .errors import FileFormatError, PathLike, SchemaError
 
 __all__ = [
@@ -677,12 +677,7 @@ def _file_problems(f: h5py.File) -> tuple[list[str], str | None]:
 
 
 def _open(path: PathLike) -> h5py.File:
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
-    if p.is_dir():
-        raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
-    refuse_special_file(path, SchemaError)
+    p = check_input_file(path, SchemaError)
     if p.stat().st_size == 0:
         raise SchemaError(path, "empty file (0 bytes)")
     try:

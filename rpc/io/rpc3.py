@@ -28,7 +28,6 @@ the last frame or half frame) and ``RPCTK_T0`` (time of the first sample, s).
 from __future__ import annotations
 
 import math
-import os
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Literal, Mapping
@@ -38,7 +37,7 @@ import numpy as np
 from .. import __version__
 from plant.signals import TimeHistory
 from ._atomic import atomic_output
-from ._checks import check_read_memory, check_signal, make_timehistory, refuse_special_file
+from ._checks import check_input_file, check_read_memory, check_signal, make_timehistory
 from .errors import PathLike, RPC3Error
 
 __all__ = [
@@ -182,12 +181,7 @@ def read_rpc3_header(path: PathLike) -> dict[str, str]:
         Empty or short file, first key not ``FORMAT``, ``NUM_HEADER_BLOCKS``
         too small for ``NUM_PARAMS``, duplicate keys.
     """
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
-    if p.is_dir():
-        raise IsADirectoryError(f"{os.fspath(path)}: is a directory, not a file")
-    refuse_special_file(path, RPC3Error)
+    p = check_input_file(path, RPC3Error)
     size = p.stat().st_size
     if size == 0:
         raise RPC3Error(path, "empty file (0 bytes)")
