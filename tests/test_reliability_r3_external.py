@@ -302,3 +302,21 @@ def test_new_identification_drive_refused_beside_a_response(tmp_path, ident_lab)
     with pytest.raises(ExternalExistsError, match="answers an earlier identification drive"):
         write_identification_drive(lab, duration=2.0, n_realisations=2, seed=1, force=True)
     assert _snapshot(lab) == before
+
+
+def test_identify_external_refuses_a_stale_response_to_a_remade_drive(tmp_path, ident_lab, road):
+    """The response moved away, excitation.drv and its record removed and made again (seed 1),
+    then the old recording put back: the records tie the drive to itself, not the response to
+    the drive, so the pair's own coherence must show that it does not answer this drive."""
+    lab = _copy_lab(ident_lab, tmp_path)
+    old = tmp_path / "old.rsp"
+    shutil.move(lab / "excitation_response.rsp", old)
+    (lab / "excitation.drv").unlink()
+    (lab / "excitation.json").unlink()
+    assert rpc("identify", "--external", lab, "--target", road, *IDENT, "--seed", 1,
+               "-o", tmp_path / "frf.h5").exit_code == 5
+    shutil.copy(old, lab / "excitation_response.rsp")
+    before = _snapshot(lab)
+    res = rpc("identify", "--external", lab, "--target", road, *IDENT, "--seed", 1, "-o", tmp_path / "frf.h5")
+    _one_error(res, 1, "does not answer excitation.drv", "multiple coherence")
+    assert not (tmp_path / "frf.h5").exists() and _snapshot(lab) == before

@@ -237,4 +237,46 @@ def identify_external(directory: str | Path, *, responses: Sequence[str] = SPIND
               "excitation_design": {"type": "MultisineDesign" if design is not None else "random",
                                     "layout": header.get(_LAYOUT_KEY)},
               "external": {"directory": str(directory), "files": files}})
+    _check_answers(res, resp_path, drive_path)
     return ExternalIdentification(False, "identified", drive_path, record, result=res, files=files)
+
+
+MIN_EXPLAINED = 0.5
+"""Least share of a response the drive must explain (the median over the band of the true
+multiple coherence) for the pair to be an identification: below it the FRF is more noise than
+rig, and a recording of another drive explains nothing."""
+
+
+def unrelated_coherence(frf: Any) -> float | None:
+    """The multiple coherence an estimate shows between signals that are not related at all: its
+    bias ``n_in / K`` over ``K`` independent records (``K`` = realisations x experiments for a
+    multisine BLA, Welch averages for H1/H2/Hv; :func:`identification.estimate_bla`).  None when
+    the estimate does not say.  Measured (issue 25, ideal rig, PID + dp): a stale recording gave
+    medians 0.18-0.22 at K = 16 (bias 0.25) and 0.49-0.55 at K = 8 (0.5); the right one 0.99."""
+    est = frf.meta.get("estimation", frf.meta)
+    k = (frf.n_realisations or 0) * est.get("n_experiments", 0) if frf.estimator == "BLA" \
+        else est.get("n_averages", 0)
+    return frf.n_inputs / k if k and k > frf.n_inputs else None
+
+
+def _check_answers(res: Any, resp_path: Path, drive_path: Path) -> None:
+    """Refuse a response that does not answer the drive (a stale recording, another drive's
+    response, a DAQ recording something else): the median multiple coherence over the band below
+    ``b + (1 - b) MIN_EXPLAINED`` on a channel, ``b`` the estimate's :func:`unrelated_coherence`.
+    The SHA-256 records tie the drive to itself; only the pair's own coherence ties the response
+    to the drive."""
+    frf = res.frf
+    b = unrelated_coherence(frf)
+    if frf.multiple_coherence is None or b is None:
+        return
+    floor = b + (1.0 - b) * MIN_EXPLAINED
+    m = (frf.freq >= res.band[0]) & (frf.freq <= res.band[1])
+    med = np.median(frf.multiple_coherence[:, m], axis=1)
+    low = [f"{n} {v:.2f}" for n, v in zip(frf.output_names, med) if v < floor]
+    if low:
+        raise ExternalError(
+            f"{resp_path} does not answer {drive_path.name}: median multiple coherence over "
+            f"{res.band[0]:g}-{res.band[1]:g} Hz {', '.join(low)}, below {floor:.2f} (unrelated "
+            f"signals give {b:.2f} with this design, a response recorded for this drive about 0.99 "
+            f"on the simulated rig): a recording of an earlier drive? play {drive_path} and record "
+            f"again")
