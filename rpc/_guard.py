@@ -51,14 +51,21 @@ MEMORY_FRACTION = 0.5                      # refuse above this share of the avai
 
 
 def available_memory() -> float | None:
-    """Bytes of memory available to a new run: ``$RPC_MEMORY_BYTES``, else ``MemAvailable`` of
-    ``/proc/meminfo``, else free physical pages (``os.sysconf``); None when unknown."""
+    """Bytes of memory available to a new run: ``$RPC_MEMORY_BYTES``, else the least of the
+    machine's (``MemAvailable`` of ``/proc/meminfo``, else free physical pages), the process's
+    address-space limit (``ulimit -v``) less what it maps already, and its cgroup's
+    ``memory.max`` less ``memory.current`` (a container); None when none is known."""
     env = os.environ.get("RPC_MEMORY_BYTES")
     if env:
         try:
             return float(env)
         except ValueError:
             pass
+    found = [v for v in (_machine_available(), _rlimit_available(), _cgroup_available()) if v is not None]
+    return min(found) if found else None
+
+
+def _machine_available() -> float | None:
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -70,6 +77,49 @@ def available_memory() -> float | None:
         return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):
         return None
+
+
+def _rlimit_available() -> float | None:
+    """``RLIMIT_AS`` (soft) less the process's mapped size (``VmSize``); None without a limit."""
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft == resource.RLIM_INFINITY:
+            return None
+        with open("/proc/self/status") as f:
+            vm = next((float(ln.split()[1]) * 1024.0 for ln in f if ln.startswith("VmSize:")), 0.0)
+        return max(float(soft) - vm, 0.0)
+    except (ImportError, OSError, ValueError):
+        return None
+
+
+def _cgroup_available() -> float | None:
+    """This process's cgroup limit less its use (v2 ``memory.max`` - ``memory.current``, v1
+    ``memory.limit_in_bytes`` - ``memory.usage_in_bytes``: a container's limit); None when
+    unlimited or unknown."""
+    try:
+        with open("/proc/self/cgroup") as f:
+            groups = dict(ln.strip().split(":", 2)[1:] for ln in f if ln.count(":") >= 2)
+    except OSError:
+        return None
+    for key, root, limit_file, use_file in (("", "/sys/fs/cgroup", "memory.max", "memory.current"),
+                                            ("memory", "/sys/fs/cgroup/memory",
+                                             "memory.limit_in_bytes", "memory.usage_in_bytes")):
+        rel = groups.get(key)
+        if rel is None:
+            continue
+        base = os.path.join(root, rel.lstrip("/"))
+        try:
+            with open(os.path.join(base, limit_file)) as f:
+                text = f.read().strip()
+            if text == "max" or float(text) >= 2.0 ** 60:     # v1 writes "unlimited" as ~2^63
+                continue
+            with open(os.path.join(base, use_file)) as f:
+                return max(float(text) - float(f.read().strip()), 0.0)
+        except (OSError, ValueError):
+            continue
+    return None
 
 
 def format_bytes(n: float) -> str:

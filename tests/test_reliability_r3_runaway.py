@@ -386,3 +386,17 @@ def test_bench_repeats_is_bounded(monkeypatch):
     assert f"1 to {MAX_REPEATS}" in " ".join(CliRunner().invoke(main, ["bench", "--help"]).output.split())
     with pytest.raises(InputError, match="repeats"):
         run_bench(1.0, repeats=10 ** 9)
+
+
+def test_the_memory_guard_counts_a_process_limit(tmp_path, monkeypatch):
+    """Under ``ulimit -v`` (or a container's cgroup limit) the guard counts what this process may
+    still map, not only the machine's memory: a 1-hour record is refused from its header in the
+    guard's one line (before: the reader ran into MemoryError, "internal error")."""
+    from rpc._guard import available_memory
+
+    monkeypatch.delenv("RPC_MEMORY_BYTES", raising=False)
+    rsp = _long_rpc3(tmp_path / "t.rsp", 3600, SPINDLES, ["m/s^2"] * 4)
+    with _memory_cap(400e6):
+        assert available_memory() <= 400e6
+        r = CliRunner().invoke(main, ["validate", str(rsp)])
+    _one_error_line(r, "4 channels x 3686400 samples needs about", "available")

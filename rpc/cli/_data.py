@@ -54,6 +54,8 @@ def _guard(func: Callable[[], dict[str, Any]], as_json: bool, payload: dict[str,
     except OSError as exc:              # disk full, permissions: the public name, one line
         from ._common import _os_message
         _fail(_os_message(exc), EXIT_INVALID, as_json, payload)
+    except MemoryError:
+        raise                           # the group's one "out of memory" line
     except Exception as exc:  # a bug must still not print a traceback at the user
         _fail(f"internal error ({type(exc).__name__}: {exc})", EXIT_INVALID, as_json, payload)
 
