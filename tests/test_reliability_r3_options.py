@@ -292,3 +292,24 @@ def test_servo_error_off_is_the_one_way_to_switch_it_off(value):
     with pytest.raises(IterationError, match=r"--abort-servo-error .*'off'"):
         safety_from_options((), "2", value, "1.5", "0.2s")
     assert safety_from_options((), "2", "off", "1.5", "0.2s").servo_error_m is None
+
+
+def test_compare_of_one_law_makes_no_claim_about_the_other():
+    """``rpc compare --methods classic`` printed "improved <= classic / 2: does not hold" about a
+    law that never ran: with no controller run under both laws the verdict is "not measured"
+    (JSON null), and with both it is still measured."""
+    from rpc.campaigns._compare_report import half_verdict
+    from rpc.campaigns.compare import CompareResult
+
+    def run(method, n2):
+        return {"controller": "nlc", "speed": "55mph", "method": method,
+                "iterations_to_5pct": n2, "iterations_to_2pct": n2}
+    task = {"distortion_db": None, "identify_time_s": 0.0}
+    one = CompareResult([{**task, "runs": [run("classic", 5)]}], {}, 0.0).goals()
+    assert one["improved_half_holds"] is None and one["improved_half_of_classic"] == []
+    assert half_verdict(one["improved_half_holds"]) == "not measured (run both laws)"
+    for improved, holds in ((2, True), (4, False)):
+        both = CompareResult([{**task, "runs": [run("classic", 5), run("improved", improved)]}], {},
+                             0.0).goals()
+        assert both["improved_half_holds"] is holds
+    assert half_verdict(True) == "holds" and half_verdict(False) == "does not hold"

@@ -223,6 +223,11 @@ def _window_note(rs) -> str:
             f"on the test part, {w} of the drive played (the target's span).")
 
 
+def half_verdict(holds: bool | None, no: str = "does not hold") -> str:
+    """The improved-vs-classic verdict in words (None: not measured, one law ran)."""
+    return "not measured (run both laws)" if holds is None else ("holds" if holds else no)
+
+
 def write_compare_report(res: CompareResult, out_dir: str | Path, *, command: str = "rpc compare") -> Path:
     """Draw the figures and write ``out_dir/report.md``; returns its path."""
     out = Path(out_dir)
@@ -260,7 +265,7 @@ def write_compare_report(res: CompareResult, out_dir: str | Path, *, command: st
                  f"**{'met' if row['5pct_within_5'] else 'NOT met'}**, 2 % within 8 "
                  f"**{'met' if row['2pct_within_8'] else 'NOT met'}**.")
     L += ["", "Improved needs at most half the iterations of classic (same rig, same tolerance): "
-          f"**{'holds' if g['improved_half_holds'] else 'does NOT hold'}**.", ""]
+          f"**{half_verdict(g['improved_half_holds'], 'does NOT hold')}**.", ""]
     for h in g["improved_half_of_classic"]:
         L.append(f"* {h['controller'].upper()} {h['speed']}, {h['tol_pct']:g} %: classic {_n(h['classic'])}, "
                  f"improved {_n(h['improved'])} → {'holds' if h['holds'] else 'does not hold'}")

@@ -243,7 +243,8 @@ class CompareResult:
 
     def goals(self) -> dict[str, Any]:
         """The issue's goals, measured: per (controller, speed) the 5 %/5-iteration and
-        2 %/8-iteration goal, and per (controller, speed, tolerance) improved <= classic / 2."""
+        2 %/8-iteration goal, and per (controller, speed, tolerance) improved <= classic / 2
+        (``improved_half_holds`` None when no controller ran both laws: not measured)."""
         rows, half = [], []
         by = {(r["controller"], r["speed"], r["method"]): r for r in self.results}
         for (c, s, m), r in by.items():
@@ -261,7 +262,7 @@ class CompareResult:
                 half.append({"controller": c, "speed": s, "tol_pct": tol, "classic": a, "improved": b,
                              "holds": a is not None and b is not None and b <= a / 2})
         return {"tolerance_goals": rows, "improved_half_of_classic": half,
-                "improved_half_holds": bool(half) and all(h["holds"] for h in half)}
+                "improved_half_holds": all(h["holds"] for h in half) if half else None}
 
     def to_json(self, report: str | None = None) -> dict[str, Any]:
         return {"results": self.results, "report": report, "goals": self.goals(),

@@ -62,7 +62,7 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
 
     from plant.units import parse_tolerance
 
-    from ..campaigns._compare_report import write_compare_report
+    from ..campaigns._compare_report import half_verdict, write_compare_report
     from .._guard import refuse_inside
     from ..campaigns.compare import run_compare, write_compare_results
     from ..io._lock import StagedFolder, acquire_output_lock
@@ -119,5 +119,5 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
                        + ", ".join(f"{c} {dv['rms_diff_mm'][c]:.2f} mm ({dv['rms_diff_pct'][c]:.1f} %)"
                                    for c in dv["rms_diff_mm"]))
     g = res.goals()
-    click.echo(f"  improved <= classic / 2: {'holds' if g['improved_half_holds'] else 'does not hold'}")
+    click.echo(f"  improved <= classic / 2: {half_verdict(g['improved_half_holds'])}")
     click.echo(f"wrote {rpath} and {jpath}")
