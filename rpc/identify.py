@@ -139,7 +139,11 @@ def plan_excitation(band: tuple[float, float], level: str | float = "auto", *,
         psd = np.array([sps.welch(row, fs=fs, window="hann", nperseg=nper)[1] for row in wi.data])
         inband = (f >= f_lo) & (f <= f_hi)
         if inband.sum() < 2:
-            raise IdentificationError(f"{target}: record too short to resolve the band {f_lo:g}-{f_hi:g} Hz")
+            if nper < int(4 * fs):          # the record is what limits the lines
+                raise IdentificationError(f"{target}: record too short to resolve the band "
+                                          f"{f_lo:g}-{f_hi:g} Hz")
+            raise IdentificationError(f"band {f_lo:g}-{f_hi:g} Hz is narrower than the {fs / nper:g} Hz "
+                                      f"lines the excitation's level is estimated on: widen the band")
         # in-band rms from the whole record's FFT (brick-wall band): a road's displacement PSD
         # rises steeply towards 0 Hz, and Welch's Hann segments would leak that into the band
         fk = np.fft.rfftfreq(wi.n_samples, 1 / fs)

@@ -313,3 +313,13 @@ def test_compare_of_one_law_makes_no_claim_about_the_other():
                              0.0).goals()
         assert both["improved_half_holds"] is holds
     assert half_verdict(True) == "holds" and half_verdict(False) == "does not hold"
+
+
+def test_identify_narrow_band_with_a_target_blames_the_band(tmp_path, files):
+    """With ``--target`` the narrow band was reported as the target's fault ("record too short");
+    the line names the band and what to do."""
+    res = run_in(["identify", "--controller", "nlc", "--rig", "ideal", "--band", "10-10.001Hz",
+                  "--target", files["target"], "--realisations", "2", "--no-plots", "-o", "frf.h5"],
+                 tmp_path)
+    line = _assert_refused(res, "10-10.001 Hz", "widen the band")
+    assert "too short" not in line and files["target"].name not in line
