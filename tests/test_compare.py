@@ -163,3 +163,21 @@ def test_report_shows_the_models_prediction_beside_the_measurement():
     # (20 - 6) / (20 - 2): the model predicted more change than the rig made
     assert f"| 2 | 6.00 / 2.00 | 3.00 / 1.00 | {14 / 18:.2f} |" in text
     assert text.count("**NLC 55mph**") == 1
+
+
+def test_a_workers_progress_line_is_one_write(monkeypatch, tmp_path):
+    """Two workers printed "[nlc 55mph] identifying the rig ...[pid 55mph] identifying ..." on
+    one line: print writes the text and its newline apart.  A line is now one write(2)."""
+    import os
+    import sys
+
+    from rpc.campaigns import compare as compare_mod
+
+    calls = []
+    with open(tmp_path / "err.txt", "w") as fake:
+        with monkeypatch.context() as m:
+            m.setattr(sys, "stderr", fake)
+            m.setattr(os, "write", lambda fd, b: calls.append((fd, b)) or len(b))
+            compare_mod._say_line("rpc compare: [nlc 55mph] identifying the rig ...\n")
+        fd = fake.fileno()
+    assert calls == [(fd, b"rpc compare: [nlc 55mph] identifying the rig ...\n")]

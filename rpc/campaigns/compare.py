@@ -12,6 +12,7 @@ wheels.  Tasks run in worker processes (one per (controller, speed)); the numba 
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import math
 import os
@@ -73,6 +74,17 @@ def speed_target(speed_mps: float, label: str, cache_dir: str | os.PathLike | No
 
 
 # -- one task: identify once, every method -----------------------------------------------------
+def _say_line(line: str) -> None:
+    """``line`` on stderr in one write(2) of the whole line, so that the lines of two worker
+    processes never run into one another (print writes the text and its newline apart)."""
+    sys.stderr.flush()
+    try:
+        os.write(sys.stderr.fileno(), line.encode("utf-8", "replace"))
+    except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
+        sys.stderr.write(line)          # a captured stream (tests): no file descriptor
+        sys.stderr.flush()
+
+
 def _task(job: dict[str, Any]) -> dict[str, Any]:
     """Identify the rig (controller, target) and run every method on that FRF (worker process)."""
     from ..iteration import prepare_target
@@ -84,7 +96,7 @@ def _task(job: dict[str, Any]) -> dict[str, Any]:
 
     def say(m: str) -> None:
         if job.get("verbose") and (m.startswith("iteration") or "identif" in m):
-            print(f"rpc compare: {tag} {m}", file=sys.stderr, flush=True)
+            _say_line(f"rpc compare: {tag} {m}\n")
 
     t0 = time.perf_counter()
     target = read_target(tpath)
