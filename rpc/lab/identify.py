@@ -252,7 +252,7 @@ def unrelated_coherence(frf: Any) -> float | None:
     bias ``n_in / K`` over ``K`` independent records (``K`` = realisations x experiments for a
     multisine BLA, Welch averages for H1/H2/Hv; :func:`identification.estimate_bla`).  None when
     the estimate does not say.  Measured (issue 25, ideal rig, PID + dp): a stale recording gave
-    medians 0.18-0.22 at K = 16 (bias 0.25) and 0.49-0.55 at K = 8 (0.5); the right one 0.99."""
+    medians 0.18-0.22 at K = 16 (bias 0.25) and 0.49-0.60 at K = 8 (0.5); the right one 0.99."""
     est = frf.meta.get("estimation", frf.meta)
     k = (frf.n_realisations or 0) * est.get("n_experiments", 0) if frf.estimator == "BLA" \
         else est.get("n_averages", 0)
