@@ -840,13 +840,18 @@ def read_signals(path: PathLike) -> dict[str, TimeHistory]:
     return read_signal_file(path)[0]
 
 
+def _signal_parent(f: h5py.File) -> h5py.Group:
+    """The group holding an open file's signal groups: ``/signals`` of a run file, else the root."""
+    if _attr_str(f.attrs.get("content")) == "iteration_run" and isinstance(f.get("signals"), h5py.Group):
+        return f["signals"]
+    return f
+
+
 def _signal_shapes(f: h5py.File) -> dict[str, tuple[int, ...]]:
     """Group name -> shape of its ``data`` dataset, for the signal groups of an open file (root
     groups, or ``/signals``'s), read from the file's metadata without any data."""
-    parent = f["signals"] if isinstance(f.get("signals"), h5py.Group) and \
-        _attr_str(f.attrs.get("content")) == "iteration_run" else f
     out = {}
-    for name, g in parent.items():
+    for name, g in _signal_parent(f).items():
         ds = g.get("data") if isinstance(g, h5py.Group) else None
         if isinstance(ds, h5py.Dataset):
             out[name] = tuple(int(k) for k in ds.shape)
@@ -865,8 +870,7 @@ def hdf5_extent(path: PathLike, group: str | None = None) -> tuple[int, int, flo
             shape = shapes.get(group)
             if shape is None or len(shape) != 2:
                 return None
-            parent = f["signals"] if _attr_str(f.attrs.get("content")) == "iteration_run" else f
-            fs = _attr_float(parent[group].attrs.get("fs"))
+            fs = _attr_float(_signal_parent(f)[group].attrs.get("fs"))
     except (OSError, ValueError, KeyError, TypeError):
         return None
     if fs is None or not (fs > 0 and math.isfinite(fs)) or min(shape) < 1:
@@ -896,7 +900,7 @@ def read_signal_file(path: PathLike) -> tuple[dict[str, TimeHistory], dict[str, 
     _check_signal_memory(path)
     f, content = _open_checked(path, ("time_history", "iteration_run"))
     with f:
-        parent = f if content == "time_history" else f["signals"]
+        parent = _signal_parent(f)
         prefix = "/" if content == "time_history" else "/signals/"
         signals = {name: _read_signal_group(path, g, prefix + name) for name, g in parent.items()}
         return signals, _root_meta(f)
