@@ -32,7 +32,7 @@ from plant.signals import StreamResampler, TimeHistory
 from .io.profile import read_profile
 
 __all__ = ["Target", "RoadTarget", "TARGET_CHANNELS", "read_target", "make_road_target",
-           "signal_floor", "signal_problems", "BAND_MIN_FRACTION", "NO_SIGNAL_RELATIVE",
+           "signal_floor", "signal_problems", "TRANSDUCER_RESOLUTION", "BAND_MIN_FRACTION", "NO_SIGNAL_RELATIVE",
            "LIFTOFF_WARN_FRACTION", "road_target_warnings",
            "write_road_target", "check_target_output", "default_target_path", "default_target"]
 
@@ -194,24 +194,28 @@ BAND_MIN_FRACTION = 1e-3
 NO_SIGNAL_RELATIVE = 1e-12
 
 
+TRANSDUCER_RESOLUTION: dict[str, float] = {
+    "m/s^2": 1.5e-3,    # ICP accelerometer, +/-50 g class (PCB 352C33): 0.00015 g rms broadband
+    "m": 5.0e-6,        # DC-LVDT of 250 mm range with its conditioner: 0.002 % FS rms
+    "Pa": 7.0e3,        # strain-gauge pressure transducer 0-35 MPa: 0.02 % FS rms
+}
+"""The broadband resolution (rms) of a lab's transducers by the unit they measure in, from their
+datasheets: what a lab knows of its sensors (the simulated rig models the same classes)."""
+
+_UNIT_SPELLINGS = {"m/s2": "m/s^2", "m/s**2": "m/s^2", "rad/s^2": "m/s^2", "rad/s2": "m/s^2",
+                   "rad/s**2": "m/s^2"}
+
+
 def signal_floor(unit: str) -> float | None:
     """The smallest rms a channel in ``unit`` can be measured with, or None for a unit without one.
 
-    The resolution of the lab's transducers the realistic rig models (``data/realistic.toml``):
-    the accelerometers' broadband noise (m/s^2; rad/s^2 per metre of lever arm, the bus's body
+    The resolution of the lab's transducers (:data:`TRANSDUCER_RESOLUTION`, datasheet values): the
+    accelerometers' broadband noise (m/s^2; rad/s^2 per metre of lever arm, the bus's body
     accelerometers being metres apart), the position transducers' (m) and the pressure
-    transducers' (Pa).  A target channel below it cannot be told from the sensor's noise."""
-    from plant.imperfections import default_imperfections
-
+    transducers' (Pa).  A target channel below it cannot be told from the sensor's noise.  The
+    simulator's imperfections file is not read: the check is the lab's, on what it knows."""
     u = str(unit).replace(" ", "")
-    imp = default_imperfections()
-    if u in ("m/s^2", "m/s2", "m/s**2", "rad/s^2", "rad/s2", "rad/s**2"):
-        return float(imp.accelerometer_noise_rms)
-    if u == "m":
-        return float(imp.lvdt_noise_rms)
-    if u == "Pa":
-        return float(imp.pressure_noise_rms)
-    return None
+    return TRANSDUCER_RESOLUTION.get(_UNIT_SPELLINGS.get(u, u))
 
 
 def signal_problems(history: TimeHistory, band: tuple[float, float] | None = None) -> tuple[list[str], list[str]]:

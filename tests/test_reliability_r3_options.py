@@ -323,3 +323,21 @@ def test_identify_narrow_band_with_a_target_blames_the_band(tmp_path, files):
                  tmp_path)
     line = _assert_refused(res, "10-10.001 Hz", "widen the band")
     assert "too short" not in line and files["target"].name not in line
+
+
+def test_signal_floor_is_the_labs_datasheet_not_the_simulator():
+    """The no-signal rule uses the transducers' datasheet resolution, which the simulated rig
+    models with the same classes: the two agree, and the rule does not read the simulator's
+    imperfections file (a lab has its sensors' datasheets, not the simulator's)."""
+    import inspect
+
+    import rpc.targets as targets
+    from plant.imperfections import default_imperfections
+
+    imp = default_imperfections()
+    assert targets.signal_floor("m/s^2") == imp.accelerometer_noise_rms
+    assert targets.signal_floor("rad/s2") == imp.accelerometer_noise_rms
+    assert targets.signal_floor("m") == imp.lvdt_noise_rms
+    assert targets.signal_floor("Pa") == imp.pressure_noise_rms
+    assert targets.signal_floor("N") is None
+    assert "imperfections" not in inspect.getsource(targets.signal_floor).split('"""')[-1]
