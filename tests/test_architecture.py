@@ -152,7 +152,8 @@ def test_checker_sees_an_upward_import(tmp_path: Path) -> None:
 #: one above (a top-level module of rpc is a room of its own; "" is rpc's own __init__, whose
 #: names are its __version__ and the curated face; a face name counts as the room it lives in)
 RPC_ROOMS = (
-    ("", "_guard", "_json", "signals"),   # the version, checks before work, JSON values, re-exports
+    ("", "_guard", "_json", "signals", "fatigue"),   # the version, checks before work, JSON values,
+                                          # re-exports, rainflow and pseudo-damage
     ("io",),                              # file formats
     ("targets",),                         # target files read once, road targets made
     ("identify",),                        # the rig's identification (reads targets)

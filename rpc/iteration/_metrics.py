@@ -8,6 +8,8 @@ import numpy as np
 
 from plant.channels import CORNERS
 
+from ..fatigue import pseudo_damage
+
 from ._lawsettings import DIVISION_FLOOR
 
 
@@ -98,10 +100,7 @@ def rms_error_pct(e: np.ndarray, target_rms: np.ndarray) -> np.ndarray:
 
 
 def _damage(x: np.ndarray) -> np.ndarray:
-    import rainflow
-
-    cyc = np.asarray(rainflow.count_cycles(x), float).reshape(-1, 2)
-    return np.array([np.sum(cyc[:, 1] * cyc[:, 0] ** m) for m in DAMAGE_EXPONENTS])
+    return pseudo_damage(x, DAMAGE_EXPONENTS)
 
 
 def _welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
