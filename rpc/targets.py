@@ -37,7 +37,7 @@ __all__ = ["Target", "RoadTarget", "TARGET_CHANNELS", "read_target", "make_road_
            "signal_floor", "signal_problems", "TRANSDUCER_RESOLUTION", "BAND_MIN_FRACTION", "NO_SIGNAL_RELATIVE",
            "LIFTOFF_WARN_FRACTION", "road_target_warnings",
            "write_road_target", "check_target_output", "default_target_path", "default_target",
-           "target_vehicle_sha256", "vehicle_mismatch", "road_target_defaults"]
+           "target_vehicle_sha256", "vehicle_mismatch", "road_target_defaults", "target_record"]
 
 TARGET_CHANNELS = (tuple(f"spindle_{c}_acc" for c in CORNERS) + tuple(f"body_{c}_acc" for c in CORNERS)
                    + ("body_bounce_acc", "body_pitch_acc", "body_roll_acc"))
@@ -102,6 +102,18 @@ class Target:
 
 #: The name :func:`make_road_target` has always returned under.
 RoadTarget = Target
+
+
+def target_record(target: Target) -> dict[str, Any]:
+    """What a run file records of the target it iterated (the metadata ``target`` of its
+    ``target`` signal; reports name the target by it): the file it was read from (``source``,
+    None for a target made in memory), its ``kind`` and road speed (``speed_kmh``) when its
+    metadata says."""
+    out: dict[str, Any] = {"source": None if target.path is None else str(target.path)}
+    for key in ("kind", "speed_kmh"):
+        if isinstance(target.meta.get(key), (str, int, float)):
+            out[key] = target.meta[key]
+    return out
 
 
 def read_target(path: str | os.PathLike, *, check_length: bool = True) -> Target:

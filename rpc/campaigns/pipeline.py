@@ -289,6 +289,7 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
 
     from ..identify import identify_rig, write_identification
     from ..iteration import FS, iterate
+    from ..targets import target_record
 
     say = progress or (lambda m: None)
     band = settings.band
@@ -318,7 +319,7 @@ def run_point(target: "Target", rig: "Rig | str", settings: "IterationSettings",
         if keep_pairs:
             sim, pairs, played = _recording_simulator(rig, law)
         try:
-            res = iterate(target.responses, law, controller=played,
+            res = iterate(target.responses.with_meta(target=target_record(target)), law, controller=played,
                           frf=ident.frf, state_path=path, simulate=sim,
                           progress=lambda m, me=method: say(f"{me} {m}"))
         except ToolkitError as exc:

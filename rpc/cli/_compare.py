@@ -59,7 +59,8 @@ def _list(text: str) -> list[str]:
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout.")
 def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs, out_dir, rig_name,
                 vehicle, force, as_json) -> None:
-    """Identify and iterate each inner controller with each law; write DIR/report.md.
+    """Identify and iterate each inner controller with each law; write DIR/report.md and
+    DIR/report.html (the runs in the browser, as 'rpc report DIR').
 
     --vehicle: the vehicle on every rig; without --target its default road is driven by it
     (its file's road_iri and, without --speeds, its road_speed)."""
@@ -107,6 +108,10 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
         write_compare_report(res, stage.path, command=command)
         rel_report = os.path.join(out_dir, "report.md")
         write_compare_results(res, os.path.join(stage.path, "results.json"), rel_report)
+        from ..campaigns.html_report import write_html_report
+
+        write_html_report(stage.path, os.path.join(stage.path, "report.html"),
+                          title=f"rpc compare: {os.path.basename(os.path.normpath(out_dir))}")
         stage.commit()
     rpath = Path(rel_report)
     jpath = Path(out_dir) / "results.json"
@@ -130,4 +135,4 @@ def compare_cmd(target, controllers, methods, speeds, max_iter, floor_tol, jobs,
                                    for c in dv["rms_diff_mm"]))
     g = res.goals()
     click.echo(f"  improved <= classic / 2: {half_verdict(g['improved_half_holds'])}")
-    click.echo(f"wrote {rpath} and {jpath}")
+    click.echo(f"wrote {rpath}, {Path(out_dir) / 'report.html'} and {jpath}")

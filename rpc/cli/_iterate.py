@@ -79,6 +79,8 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
               help="Also write the final drive to FILE (RPC III .drv/.rsp, HDF5 .h5 or CSV by "
                    "suffix), its limits and at-rest check in the file's metadata (never the run "
                    "file, the target or the FRF, also through a link: refused).")
+@click.option("--html", "html_path", default=None, type=click.Path(dir_okay=False, path_type=str),
+              help="Also write the run's report in the browser (one HTML file, as 'rpc report OUTPUT').")
 @safety_options
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
@@ -86,7 +88,7 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
 def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
                 external, rig_name, vehicle, taper, specimen, drive_path, abort_level, abort_factor, abort_servo_error,
-                preplay_factor, abort_ramp, as_json, output, force) -> None:
+                preplay_factor, abort_ramp, as_json, output, force, html_path=None) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file.
 
     --vehicle is the vehicle on the simulated rig (not with --external: the lab's rig carries
@@ -98,7 +100,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     from ..iteration import IterationSettings, iterate, prepare_target
     from ..iteration._lines import check_frf
     from ..iteration._settings import check_band_lines
-    from ..targets import default_target, read_target
+    from ..targets import default_target, read_target, target_record
 
     # toolkit errors past the option checks (a malformed file, a target the iteration refuses,
     # an identification that cannot respect the limits) are one line in the rpc group
@@ -136,6 +138,13 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     tol_pct = parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
+    if html_path is not None:
+        if external is not None:
+            _fail("--html is for a simulated run; for an external run use 'rpc report OUTPUT -o FILE'")
+        if os.path.abspath(html_path) == os.path.abspath(output):
+            _fail(f"--html {html_path} is the run file")
+        if os.path.exists(html_path) and not force:
+            _fail(f"{html_path}: file exists; refusing to overwrite (use --force)", 3)
     safety = safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_factor, abort_ramp)
     settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
                                  band=band_hz, channels=chans, taper_s=taper_s, safety=safety,
@@ -147,6 +156,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
     tpath = target or str(default_target(vehicle))
     tg = read_target(tpath)                         # the one read of the target file
     yt = prepare_target(tg.responses, settings.channels, band_hz)   # refuse a bad target before any identification
+    yt = yt.with_meta(target=target_record(tg))      # the run file names its target
     check_band_lines(band_hz, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
     frf = None
     if frf_path is not None:
@@ -201,6 +211,10 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                                        error_window_s=res.meta.get("error_window_s"))
             summary["drive_file"] = str(write_drive_file(drive_path, res.drive, check, force=True))
             summary["drive_check"] = check
+    if html_path is not None and summary["output"]:
+        from ..campaigns.html_report import write_html_report
+
+        summary["html_file"] = str(write_html_report(output, html_path, force=True))
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:
@@ -230,6 +244,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
                           "replication of the target") + ")")
         if summary["output"] and not res.message.startswith("nothing left to do"):
             click.echo(f"wrote {output}")
+        if summary.get("html_file"):
+            click.echo(f"wrote {summary['html_file']}")
     if res.abort:
         sys.exit(EXIT_ABORTED)
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)

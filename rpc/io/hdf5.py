@@ -204,12 +204,15 @@ class RunData:
     sha256 : str or None
         The file's stored SHA-256 of its content (:data:`RUN_SHA256_ATTR`), checked when read;
         None for a file written before run files carried one (its content is unchecked).
+    skipped : tuple of str
+        The arrays the file holds that were not read (:func:`read_run`'s ``skip_arrays``).
     """
 
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
     signals: dict[str, TimeHistory] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
     sha256: str | None = None
+    skipped: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------------
@@ -1038,7 +1041,8 @@ def read_frf(path: PathLike) -> FrequencyResponse:
 # ---------------------------------------------------------------------------
 def write_run(path: PathLike, arrays: Mapping[str, Any] | None = None,
               signals: Mapping[str, TimeHistory] | None = None,
-              meta: Mapping[str, Any] | None = None, *, force: bool = False) -> Path:
+              meta: Mapping[str, Any] | None = None, *, force: bool = False,
+              carry_from: PathLike | None = None, carry: tuple[str, ...] | list[str] = ()) -> Path:
     """Write an iteration run: numeric arrays, named signals and metadata.
 
     Parameters
@@ -1054,12 +1058,23 @@ def write_run(path: PathLike, arrays: Mapping[str, Any] | None = None,
         JSON-serialisable run metadata (controller, beta, band, ...).
     force : bool, keyword-only
         Replace an existing file.
+    carry_from, carry : keyword-only
+        Arrays named ``carry`` copied as they are from ``/arrays`` of the ``iteration_run`` file
+        ``carry_from`` (which may be ``path`` itself, replaced only at the end), by HDF5 in
+        blocks, without reading them into memory (a run's record of each drive played; a
+        name also in ``arrays`` is refused).
 
     Returns
     -------
     pathlib.Path
     """
     arrays = dict(arrays or {})
+    carry = tuple(carry)
+    if carry and carry_from is None:
+        raise ValueError("carry needs carry_from")
+    clash = sorted(set(carry) & set(arrays))
+    if clash:
+        raise SchemaError(path, f"arrays {clash} given and carried")
     signals = dict(signals or {})
     prepared_arrays = {}
     for name, value in arrays.items():
@@ -1077,23 +1092,46 @@ def write_run(path: PathLike, arrays: Mapping[str, Any] | None = None,
         prepared_signals.append((name, th, _dump_meta(path, th.meta, f"/signals/{name}")))
     root_meta = _dump_meta(path, meta, "/")
     nbytes = _nbytes(*prepared_arrays.values(), *(th.data for _, th, _ in prepared_signals))
+    with contextlib.ExitStack() as stack:
+        src = None
+        if carry:
+            src = stack.enter_context(_open(carry_from))
+            missing = [n for n in carry if not isinstance(src.get(f"arrays/{n}"), h5py.Dataset)]
+            if missing:
+                raise SchemaError(carry_from, f"no arrays {missing} to carry", "/arrays")
+            nbytes += float(sum(src["arrays"][n].nbytes for n in carry))
+        _write_run_file(path, force, nbytes, root_meta, prepared_arrays, prepared_signals, src, carry)
+    return Path(path)
+
+
+def _write_run_file(path, force, nbytes, root_meta, prepared_arrays, prepared_signals, src, carry) -> None:
+    """:func:`write_run`'s file, its arrays, carried arrays (from the open file ``src``) and signals."""
     with atomic_output(path, force=force) as tmp:
         with _writing(tmp, nbytes) as f:
             _write_root(f, "iteration_run", root_meta)
             ga = f.create_group("arrays", track_order=True)
             for name, arr in prepared_arrays.items():
                 ga.create_dataset(name, data=arr)
+            for name in carry:
+                src.copy(src["arrays"][name], ga, name=name)
             gs = f.create_group("signals", track_order=True)
             for name, th, mj in prepared_signals:
                 _write_signal_group(gs, name, th, mj)
             f.flush()
             f.attrs[RUN_SHA256_ATTR] = run_sha256(f)    # of what the file holds, read back
         _finish(tmp, path)
-    return Path(path)
 
 
-def read_run(path: PathLike) -> RunData:
+def read_run(path: PathLike, *, skip_arrays: Any = None) -> RunData:
     """Read an ``iteration_run`` file (validated first).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    skip_arrays : callable, optional, keyword-only
+        ``skip_arrays(name) -> bool``: the arrays not to read (their names in
+        :attr:`RunData.skipped`), e.g. a run's record of each drive played when only its state
+        is wanted.
 
     Returns
     -------
@@ -1102,12 +1140,13 @@ def read_run(path: PathLike) -> RunData:
     """
     f, _ = _open_checked(path, ("iteration_run",))
     with f:
-        arrays = {name: ds[()] for name, ds in f["arrays"].items()}
+        skip = [n for n in f["arrays"] if skip_arrays is not None and skip_arrays(n)]
+        arrays = {name: ds[()] for name, ds in f["arrays"].items() if name not in skip}
         arrays = {k: (np.asarray(v) if not isinstance(v, np.ndarray) else v) for k, v in arrays.items()}
         signals = {name: _read_signal_group(path, g, f"/signals/{name}")
                    for name, g in f["signals"].items()}
         return RunData(arrays=arrays, signals=signals, meta=_root_meta(f),
-                       sha256=_attr_str(f.attrs.get(RUN_SHA256_ATTR)))
+                       sha256=_attr_str(f.attrs.get(RUN_SHA256_ATTR)), skipped=tuple(skip))
 
 
 def file_info(path: PathLike) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from plant.channels import drive_channels
 from plant.signals import TimeHistory
 
 from ._lawsettings import DEFAULT, LawSettings
@@ -30,7 +31,7 @@ from ._lines import record_frf
 from ._preplay import aborted_run, preplay_line
 from ._records import IterationRecord, IterationResult, IterationStatus
 from ._settings import IterationError, IterationSettings, check_band_lines
-from ._state import load_state, save_state
+from ._state import load_state, played_name, save_state
 from ._step import RunSetup, StepOutcome, check_retreating, drive_history, keeps_result, \
     measure_step, result_iteration, setup_run
 from ._target import prepare_target
@@ -107,6 +108,10 @@ class IterationEngine:
         self.message = ""
         self.abort: dict[str, Any] | None = None
         self.abort_signals: dict[str, TimeHistory] = {}
+        # the record of each drive played (rpc.iteration._state.PLAYED_DTYPE): the arrays not yet
+        # in the run file (normally the last drive's), and the file holding the others
+        self._played: dict[str, np.ndarray] = {}
+        self._carry: tuple[Path | None, list[str]] = (None, [])
 
     # -- the run's problem ---------------------------------------------------------------------
     @classmethod
@@ -152,6 +157,7 @@ class IterationEngine:
         path)`` refuses other settings or inputs); returns the saved state (its run entries)."""
         st, saved, hist, self.drive_th, self.resp_th = load_state(state_path)
         check(saved, self.settings_record, state_path)
+        self._carry = (Path(state_path), list(st.get("played_arrays") or ()))
         if st.get("content_sha256") is None:
             self.say(f"warning: {state_path} has no SHA-256 of its content (a run file of an earlier "
                      f"version): it is resumed unchecked")
@@ -211,8 +217,11 @@ class IterationEngine:
         played, if already made."""
         step = measure_step(self.run, self.law, planned.k, planned.U, planned.chk, out)
         self.records.append(step.record)
+        drive = drive if drive is not None else planned.history(self.run)
+        self._played[played_name("response", planned.k)] = step.response.data
+        self._played[played_name("drive", planned.k)] = drive.data
         if keeps_result(self.records, self.cfg.method):     # the best drive played, never a rejected one
-            self.drive_th, self.resp_th = (drive if drive is not None else planned.history(self.run)), step.response
+            self.drive_th, self.resp_th = drive, step.response
         self.U, self.k_done = step.U_next, planned.k
         self.say(step.line)
         if step.current_message:
@@ -246,13 +255,28 @@ class IterationEngine:
                 "aborted": self.abort if done else None}
 
     def save(self, path: str | Path | None, done: bool, extra_meta: dict[str, Any] | None = None) -> None:
-        """Write the run file ``path`` (nothing when None)."""
+        """Write the run file ``path`` (nothing when None); with it the record of each drive
+        played (its responses and drive, :data:`rpc.iteration._state.PLAYED_DTYPE`), the new ones
+        from memory, the others carried from the run file they were saved in."""
         if path is None:
+            self._played.clear()          # nowhere to keep them: not held
             return
+        run = self.run
         meta = {"vehicle": self.vehicle} if self.vehicle else {}
+        rig_name = getattr(self.rig, "rig_name", None)
+        if rig_name:
+            meta["rig"] = rig_name
+        src, carried = self._carry
+        carried = [n for n in carried if n not in self._played]
+        layout = {"fs": run.fs, "response_channels": list(run.chans), "response_units": list(run.target.units),
+                  "drive_channels": list(drive_channels()), "drive_units": ["m"] * 4,
+                  "iterations": sorted({int(n.rsplit("_", 1)[1]) for n in [*carried, *self._played]})}
         save_state(path, self.state(done), self.settings_record, [r.to_dict() for r in self.records],
-                   self.run.target, self.drive_th, self.resp_th, extra_meta={**meta, **(extra_meta or {})},
-                   extra_signals=self.abort_signals)
+                   run.target, self.drive_th, self.resp_th, extra_meta={**meta, **(extra_meta or {})},
+                   extra_signals=self.abort_signals, played=self._played,
+                   carry=(src, carried) if carried else None, played_layout=layout)
+        self._carry = (Path(path), sorted([*carried, *self._played]))
+        self._played = {}
 
     def finish(self) -> None:
         """After the last drive: a run that neither converged nor stopped ran out of drives; its
