@@ -14,8 +14,8 @@ the curated face of the workflows::
 Names load on first use, so ``import rpc.io`` (file formats only) stays light.
 Rooms, bottom up (docs/architecture.md): :mod:`rpc.io` (file formats), :mod:`rpc.targets`,
 :mod:`rpc.identify`, :mod:`rpc.iteration` (the drive iteration), :mod:`rpc.lab` (drive files, a
-lab's rig through files), :mod:`rpc.campaigns` (the point pipeline, compare, paper, study),
-:mod:`rpc.cli` (the ``rpc`` command).
+lab's rig through files), :mod:`rpc.campaigns` (the point pipeline, compare, paper, study, the
+report in the browser), :mod:`rpc.cli` (the ``rpc`` command).
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ _FACE = {
     "PointResult": "rpc.campaigns.pipeline",
     "outer_loop_figures": "rpc.campaigns.pipeline",
     "run_compare": "rpc.campaigns.compare",
+    "write_html_report": "rpc.campaigns.html_report",
 }
 
 __all__ = ["__version__", *_FACE]

@@ -198,6 +198,22 @@ def test_missing_response_waits(tmp_path, waiting_run, road):
     assert "response_002.rsp" in res.stdout
 
 
+@pytest.mark.rig
+def test_run_file_keeps_the_drive_played_and_its_response(waiting_run):
+    """The external loop saves through the engine: drive 1 and the lab's response to it are in
+    the run file (float32, issue 27) as they were played and read."""
+    run = read_run(waiting_run / "run.h5")
+    assert run.meta["played"]["iterations"] == [1]
+    drive = read_timehistory_any(waiting_run / "lab" / "drive_001.drv").data
+    resp = read_timehistory_any(waiting_run / "lab" / "response_001.rsp").select(SPINDLE_CHANNELS).data
+    got_d, got_r = run.arrays["drive_001"], run.arrays["response_001"]
+    assert got_d.dtype == np.float32 and got_r.shape[0] == len(SPINDLE_CHANNELS)
+    # the drive file is 16-bit: the played drive within one of its steps
+    assert np.abs(got_d[:, :drive.shape[1]] - drive).max() <= 1e-3 * np.abs(drive).max()
+    n = min(resp.shape[1], got_r.shape[1])
+    assert np.abs(got_r[:, :n] - resp[:, :n]).max() <= 1e-3 * np.abs(resp).max()
+
+
 @pytest.mark.parametrize("case", ["channels", "length", "rate", "twice", "out_of_order", "several",
                                   "consumed_changed", "drive_changed"])
 @pytest.mark.rig

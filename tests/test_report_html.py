@@ -241,13 +241,34 @@ def _status(dom: str) -> tuple[int, int, int, str]:
     return int(m.group(1)), int(m.group(2)), int(m.group(3)), m.group(4)
 
 
+#: dragged across the middle fifth of the first time plot, then double-clicked
+_ZOOM_TEST = """<script>(function(){
+var p=window.rpcReport.plots.filter(function(q){return q.o.group==="time0";})[0],c=p.c,r=c.getBoundingClientRect();
+function ev(t,f){(t==="mouseup"?window:c).dispatchEvent(new MouseEvent(t,{clientX:r.left+f*r.width,clientY:r.top+r.height/2,bubbles:true}));}
+ev("mousedown",0.4);ev("mousemove",0.5);ev("mouseup",0.6);
+var v=p.view,peers=p.peers(),same=peers.length>1&&peers.every(function(q){return q.view&&q.view[0]===v[0]&&q.view[1]===v[1];});
+c.dispatchEvent(new MouseEvent("dblclick",{bubbles:true}));
+var d=document.createElement("div");d.id="zoomtest";
+d.textContent="zoom "+(v?v[0].toFixed(4)+" "+v[1].toFixed(4):"none")+" together "+same+" reset "+peers.every(function(q){return q.view===null;});
+document.body.appendChild(d);})();</script>"""
+
+
 def test_report_renders_in_headless_chromium(browser, stand_in_run, tmp_path):
     page = write_html_report(stand_in_run["path"], tmp_path / "report.html")
-    out = _headless(browser, page, "--dump-dom")
+    zoom = tmp_path / "zoom.html"
+    zoom.write_text(page.read_text().replace("</body>", _ZOOM_TEST + "</body>"))
+    out = _headless(browser, zoom, "--dump-dom")
     assert out.returncode == 0, out.stderr[-2000:]
     drawn, total, errors, why = _status(out.stdout)
     assert errors == 0, why
     assert drawn == total == PLOTS_PER_RUN
+    # a drag zooms every channel's time plot to what it covered; a double-click resets them
+    m = re.search(r'<div id="zoomtest">zoom ([-\d.]+) ([-\d.]+) together (\w+) reset (\w+)</div>', out.stdout)
+    assert m, out.stdout[-500:]
+    a, b = float(m.group(1)), float(m.group(2))
+    span = stand_in_run["result"].meta["test_samples"] / 1024.0 + 2.0      # 4 s + the two 1 s pads
+    assert 0.3 * span < a < b < 0.7 * span and b - a < 0.3 * span
+    assert m.group(3) == "true" and m.group(4) == "true"
     shot = tmp_path / "report.png"
     out = _headless(browser, page, f"--screenshot={shot}")
     assert out.returncode == 0 and shot.is_file(), out.stderr[-2000:]

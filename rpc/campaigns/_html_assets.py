@@ -163,7 +163,9 @@ function esc(s){return String(s==null?"":s).replace(/[&<>"]/g,function(c){return
 function verdict(run){var h=run.head,recs=run.records,last=recs.length?recs[recs.length-1]:null,res=h.result!=null?rec(run,h.result):last,worst=null,wv=-Infinity;
   if(res)run.channels.forEach(function(c){var v=res.error_pct[c];if(v!=null&&v>wv){wv=v;worst=c;}});
   var tol=h.tol_pct,txt,sub;
-  if(h.converged)txt="Converged on drive "+(res?res.iteration:"?")+" of "+recs.length+": worst channel "+worst+" "+fmt(wv)+" % rms ≤ "+tol+" %";
+  var acc=res&&res.acceptance?Object.keys(res.acceptance):null;
+  if(h.converged)txt="Converged on drive "+(res?res.iteration:"?")+" of "+recs.length+": "+(acc?"all "+acc.length+" acceptance criteria hold; worst channel "+worst+" "+fmt(wv)+" % rms":"worst channel "+worst+" "+fmt(wv)+" % rms ≤ "+tol+" %");
+  else if(acc&&recs.length)txt="NOT converged after "+recs.length+" drive"+(recs.length>1?"s":"")+": on drive "+res.iteration+" "+acc.filter(function(k){return !res.acceptance[k].holds;}).join(", ")+" fail"+"; worst channel "+worst+" "+fmt(wv)+" % rms";
   else if(!recs.length)txt="No drive played"+(h.message?": "+h.message:"");
   else txt="NOT converged after "+recs.length+" drive"+(recs.length>1?"s":"")+": best drive "+(res?res.iteration:"?")+", worst channel "+worst+" "+fmt(wv)+" % rms > "+tol+" %";
   sub=h.message||"";if(h.last_to_hold)sub+=(sub?" · ":"")+"last criterion to hold: "+(typeof h.last_to_hold==="object"?JSON.stringify(h.last_to_hold):h.last_to_hold);
@@ -205,9 +207,9 @@ function timePlots(run,box,ri){var t=run.time,its=run.iterations,grp="time"+ri,s
   var grid=el("div",{"class":"grid"});box.appendChild(grid);var span=t.span_s,shade=[[-1e9,t.window_s[0]],[t.window_s[1],1e9]];
   run.channels.forEach(function(c,j){ps.push(new Plot(grid,{title:c,group:grp,xlabel:"s",ylabel:run.units[j],shade:shade,height:200,
     series:[],
-    legend:[{label:"target",color:"#111"},{label:"response of the drive shown",color:chColor(j)}].concat(t.envelope?[]:[{label:"error (response − target)",color:"#e8112d"}])}));});
+    legend:[{label:"target",color:"#111"},{label:"response of the drive shown",color:chColor(j)}].concat(t.envelope?[]:[{label:"error (response − target)",color:"#f28e00"}])}));});
   function update(){its.forEach(function(k){btns[k].className=k===cur?"on":"";});eb.className=errMode?"on":"";
-    ps.forEach(function(p,j){var r=t.drives[String(cur)][j],tg=t.target[j];p.o.series=errMode?[{tr:diffTrace(r,tg),color:"#b42318",width:1}]:[{tr:r,color:chColor(j),width:1.6},{tr:tg,color:"#111",width:0.9}].concat(t.envelope?[]:[{tr:diffTrace(r,tg),color:"#e8112d",width:0.9}]);
+    ps.forEach(function(p,j){var r=t.drives[String(cur)][j],tg=t.target[j];p.o.series=errMode?[{tr:diffTrace(r,tg),color:"#b42318",width:1}]:[{tr:r,color:chColor(j),width:1.6},{tr:tg,color:"#111",width:0.9}].concat(t.envelope?[]:[{tr:diffTrace(r,tg),color:"#f28e00",width:0.9}]);
       p.c.parentNode.querySelector("h4").textContent=run.channels[j]+" · drive "+cur+(errMode?" · error":"");p.draw();});}
   update();return function(a,b){ps[0].setView([a,b]);ps[0].c.scrollIntoView({behavior:"smooth",block:"center"});};}
 function psdPlots(run,grid){var p=run.psd,its=run.iterations;run.channels.forEach(function(c,j){var ser=[];
@@ -269,5 +271,6 @@ function build(){var main=document.getElementById("main");results(main);
   plots.forEach(function(p){p.draw();});ready=true;status();
   var t=null;window.addEventListener("resize",function(){clearTimeout(t);t=setTimeout(function(){plots.forEach(function(p){p.draw();});},150);});}
 build();
+window.rpcReport={plots:plots};      // for a test in the browser: the plots and their views
 })();
 """

@@ -150,16 +150,26 @@ def _worst_time(e: np.ndarray, fs: float, t0: float) -> tuple[float, float]:
     return t0 + (j + w / 2) / fs, float(np.sqrt(ms[j]))
 
 
-def _record_arrays(run) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
-    """The responses and drives per drive played the file keeps (``response_NNN``, ``drive_NNN``)."""
-    from ..iteration._state import is_played
+class _Played:
+    """The record of each drive played of a run file (``response_NNN``, ``drive_NNN``), read one
+    array at a time when asked (a 10-minute run keeps 20 MB a drive: never all in memory)."""
 
-    resp, drv = {}, {}
-    for name, arr in run.arrays.items():
-        if is_played(name):
-            kind, k = name.rsplit("_", 1)
-            (resp if kind == "response" else drv)[int(k)] = np.asarray(arr, float)
-    return resp, drv
+    def __init__(self, path: str | os.PathLike, names: Sequence[str]) -> None:
+        from ..iteration._state import is_played
+
+        self.path = path
+        self.resp: dict[int, str] = {}
+        self.drive: dict[int, str] = {}
+        for name in names:
+            if is_played(name):
+                kind, k = name.rsplit("_", 1)
+                (self.resp if kind == "response" else self.drive)[int(k)] = name
+
+    def read(self, name: str) -> np.ndarray:
+        import h5py
+
+        with h5py.File(self.path, "r") as f:     # validated by read_run just before
+            return np.asarray(f["arrays"][name][()], float)
 
 
 def _result_iteration(history: list, method: str) -> int | None:
@@ -173,7 +183,8 @@ def _result_iteration(history: list, method: str) -> int | None:
     return result_iteration(recs, method) if recs else None
 
 
-def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES, n_traces_total: int | None = None) -> dict[str, Any]:
+def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
+                n_traces_total: int | None = None) -> dict[str, Any]:
     """The data of one run file's section of the report (JSON-able; see the module doc).
 
     ``budget`` time-trace values shared by ``n_traces_total`` traces (this file's when None)."""
@@ -181,7 +192,9 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES, n_trace
     from ..iteration._metrics import _welch
     from ..iteration._taper import at_rest, pad_target, taper_window
 
-    run = read_run(path)
+    from ..iteration._state import is_played
+
+    run = read_run(path, skip_arrays=is_played)       # the record of each drive: one at a time
     meta, sigs = run.meta, run.signals
     settings = dict(meta.get("settings") or {})
     history = list(meta.get("history") or [])
@@ -201,7 +214,7 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES, n_trace
     taper_s = float(settings.get("taper_s") or 0.0)
     pad = int(round(taper_s * fs))
     n_span = n_test + 2 * pad
-    resp, drv = _record_arrays(run)
+    played = _Played(path, run.skipped)
     final_resp = sigs.get("response_final")
     final_drive = sigs.get("drive_final")
     n = int(settings.get("n_samples") or (final_resp.n_samples if final_resp is not None else n_span))
@@ -214,6 +227,7 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES, n_trace
     yt_band = _band_limit(yt_rec, inb, n)
     method = str(settings.get("method") or "")
     best = _result_iteration(history, method)
+    resp: dict[int, Any] = dict(played.resp)
     if not resp and final_resp is not None and best is not None:
         # a run file of before the record of each drive: the result's responses only
         resp = {int(best): final_resp.select(chans).data}
@@ -229,34 +243,37 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES, n_trace
             y = np.hstack([y, np.repeat(y[:, -1:], n - y.shape[1], axis=1)])
         return y[:, :n]
 
-    bands = {k: _band_limit(fit(resp[k]), inb, n) for k in iters}
     fw, pt = _welch(yt_band[:, test], fs)
     fm = (fw >= band[0]) & (fw <= band[1])
-    psd = {"f": _nums(fw[fm], 5), "target": [_nums(p[fm], 4) for p in pt]}
-    psd["drives"] = {str(k): [_nums(p[fm], 4) for p in _welch(bands[k][:, test], fs)[1]] for k in iters}
+    psd = {"f": _nums(fw[fm], 5), "target": [_nums(p[fm], 4) for p in pt], "drives": {}}
     time = {"fs": fs, "window_s": [pad / fs, (pad + n_test) / fs], "span_s": n_span / fs,
             "envelope": n_span > cap,
-            "target": [_trace(yt_band[j, :n_span], fs, cap) for j in range(len(chans))],
-            "drives": {str(k): [_trace(bands[k][j, :n_span], fs, cap) for j in range(len(chans))]
-                       for k in iters}}
-    # where each channel's error is largest on the result's drive (or the last kept)
-    shown = best if best in bands else (iters[-1] if iters else None)
+            "target": [_trace(yt_band[j, :n_span], fs, cap) for j in range(len(chans))], "drives": {}}
+    # the result's drive (or the last kept) is shown first: where each channel's error is largest
+    shown = best if best in resp else (iters[-1] if iters else None)
+    kept = None
+    for k in iters:                       # one drive's record in memory at a time
+        y = _band_limit(fit(played.read(resp[k]) if isinstance(resp[k], str) else resp[k]), inb, n)
+        psd["drives"][str(k)] = [_nums(p[fm], 4) for p in _welch(y[:, test], fs)[1]]
+        time["drives"][str(k)] = [_trace(y[j, :n_span], fs, cap) for j in range(len(chans))]
+        if k == shown:
+            kept = y
     where = {}
-    if shown is not None:
-        e = bands[shown][:, test] - yt_band[:, test]
-        _, pe = _welch(bands[shown][:, test], fs)
+    if kept is not None:
+        e = kept[:, test] - yt_band[:, test]
+        _, pe = _welch(kept[:, test], fs)
         for j, c in enumerate(chans):
             t_w, rms_w = _worst_time(e[j], fs, pad / fs)
             dpsd = np.abs(pe[j][fm] - pt[j][fm])
             where[c] = {"t_s": _num(t_w), "rms": _num(rms_w), "f_hz": _num(fw[fm][int(np.argmax(dpsd))])
                         if dpsd.size else None}
     rainflow = {}
-    if shown is not None:
-        rainflow = {c: {"target": _exceedance(yt_band[j, test]), "result": _exceedance(bands[shown][j, test])}
+    if kept is not None:
+        rainflow = {c: {"target": _exceedance(yt_band[j, test]), "result": _exceedance(kept[j, test])}
                     for j, c in enumerate(chans)}
     rest: dict[str, Any] = {"per_drive": {}}
-    for k, d in sorted(drv.items()):
-        r = at_rest(d, fs)
+    for k, name in sorted(played.drive.items()):
+        r = at_rest(played.read(name), fs)
         rest["per_drive"][str(k)] = {"ok": r["ok"], "position_m": _nums(r["position_m"]),
                                      "velocity_mps": _nums(r["velocity_mps"]),
                                      "acceleration_mps2": _nums(r["acceleration_mps2"])}
@@ -286,10 +303,15 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES, n_trace
     vehicle = meta.get("vehicle") or {}
     trec = (tsig.meta or {}).get("target") or {}      # rpc.targets.target_record
     sha = str((settings.get("inputs") or {}).get("target_sha256") or "")
-    target_name = Path(trec["source"]).name if trec.get("source") else (f"SHA-256 {sha[:12]}..." if sha else None)
-    if trec.get("kind"):
-        target_name = f"{target_name} ({trec['kind']}" + (f", {trec['speed_kmh']:.0f} km/h)" if isinstance(
-            trec.get("speed_kmh"), (int, float)) else ")")
+    if trec.get("source"):
+        target_name = Path(trec["source"]).name
+    else:
+        target_name = f"SHA-256 {sha[:12]}..." if sha else None
+    about = [str(trec["kind"])] if trec.get("kind") else []
+    if isinstance(trec.get("speed_kmh"), (int, float)):
+        about.append(f"{trec['speed_kmh']:.0f} km/h")
+    if about:
+        target_name = f"{target_name} ({', '.join(about)})"
     head = {"file": Path(path).name, "path": str(path), "rig": meta.get("rig"),
             "controller": settings.get("controller"), "method": method,
             "vehicle": vehicle.get("name") if isinstance(vehicle, dict) else str(vehicle),
@@ -301,7 +323,7 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES, n_trace
             "band_hz": list(band), "taper_s": taper_s, "max_iter": None,
             "drives_played": len(history), "result": best, "shown": shown,
             "last_to_hold": _jsonable(meta.get("last_to_hold")),
-            "records_kept": bool(_record_arrays(run)[0])}
+            "records_kept": bool(played.resp)}
     return _jsonable({"head": head, "channels": chans, "units": units, "iterations": iters,
                       "records": records, "time": time, "psd": psd, "where": where,
                       "rainflow": rainflow, "rest": rest, "cap": cap})
@@ -394,11 +416,39 @@ def html_report(paths: Sequence[str | os.PathLike], results: str | os.PathLike |
 
 def write_html_report(source: str | os.PathLike | Sequence[str | os.PathLike], output: str | os.PathLike, *,
                       force: bool = False, title: str | None = None) -> Path:
-    """Write the report of a run file or of a folder of them (:func:`report_inputs`; or a list of
-    run files) to ``output`` (HTML, atomically; an existing file only with ``force``).
+    """Write the report in the browser of a run file, or of every run file in a folder (and
+    its ``results.json``), as one self-contained HTML file (see the module doc, docs/report.md).
 
-    Returns the path written.  Raises :class:`ReportError` for an input that is no run file or
-    a folder without one, :class:`rpc.io.OutputExistsError` for an existing output."""
+    Parameters
+    ----------
+    source : path or sequence of paths
+        A run file (``rpc iterate -o RUN.h5``), a folder of them (``rpc compare -o DIR``:
+        :func:`report_inputs`), or a list of run files.
+    output : path
+        The HTML file, written atomically.
+    force : bool, keyword-only
+        Replace an existing ``output``.
+    title : str, optional, keyword-only
+        The page's title (default from the source's name).
+
+    Returns
+    -------
+    pathlib.Path
+        ``output``.
+
+    Raises
+    ------
+    ReportError
+        A source that is no run file, a folder without one, an output that is a run file.
+    rpc.io.OutputExistsError
+        ``output`` exists and ``force`` is False.
+
+    Examples
+    --------
+    >>> from rpc import write_html_report
+    >>> write_html_report("run.h5", "run.html")                  # doctest: +SKIP
+    PosixPath('run.html')
+    """
     from ..io._atomic import atomic_output
 
     if isinstance(source, (str, os.PathLike)):

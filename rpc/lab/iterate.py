@@ -162,9 +162,10 @@ class _ExternalRun:
 
     def resume(self, check: Any) -> dict[str, Any]:
         from ..io import read_run
+        from ..iteration._state import is_played
 
         try:
-            run_file = read_run(self.state_path)
+            run_file = read_run(self.state_path, skip_arrays=is_played)   # the state, not each drive's record
         except (ValueError, OSError) as exc:
             raise ExternalError(f"{self.state_path}: cannot read the run file ({exc})") from None
         ext = run_file.meta.get("external")
