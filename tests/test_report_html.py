@@ -143,6 +143,14 @@ def test_trace_budget_gives_envelopes(stand_in_run):
     import base64
     tr = t["target"][0]
     assert len(base64.b64decode(tr["b"])) // 2 <= 4096 and tr["env"]
+    # min then max of each bucket: the envelope holds the trace's extremes
+    full = run_section(stand_in_run["path"])["time"]["target"][0]
+    env = np.frombuffer(base64.b64decode(tr["b"]), "<i2") * tr["s"]
+    raw = np.frombuffer(base64.b64decode(full["b"]), "<i2") * full["s"]
+    assert env.max() == pytest.approx(raw.max(), rel=1e-3) and env.min() == pytest.approx(raw.min(), rel=1e-3)
+    # the error of the result's drive is embedded then (a difference of envelopes is none)
+    assert len(t["error"]) == 4 and t["error"][0]["env"]
+    assert "error" not in run_section(stand_in_run["path"])["time"]
 
 
 _EXTERNAL = re.compile(r"""(?:src|href)\s*=\s*["']?\s*(?:https?:)?//""", re.I)

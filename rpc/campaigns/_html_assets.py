@@ -201,15 +201,17 @@ function acceptance(run,box){var recs=run.records.filter(function(r){return r.ac
 function timePlots(run,box,ri){var t=run.time,its=run.iterations,grp="time"+ri,show=run.head.shown;if(!its.length){box.appendChild(el("p",{text:"The file keeps no responses."}));return function(){};}
   var ctl=el("div",{"class":"controls"}),ps=[],errMode=false,cur=show!=null?show:its[its.length-1];ctl.appendChild(document.createTextNode("drive: "));
   var btns={};its.forEach(function(k){var b=el("button",{text:String(k)+(k===run.head.result?" (result)":"")});b.addEventListener("click",function(){cur=k;update();});btns[k]=b;ctl.appendChild(b);});
-  var eb=el("button",{text:"error only"});eb.addEventListener("click",function(){errMode=!errMode;update();});if(t.envelope){eb.disabled=true;eb.title="traces are min/max envelopes: the error is not shown";}
+  function errOf(k,j){if(!t.envelope)return diffTrace(t.drives[String(k)][j],t.target[j]);return (k===show&&t.error)?t.error[j]:null;}
+  var eb=el("button",{text:"error only"});eb.addEventListener("click",function(){if(errOf(cur,0)){errMode=!errMode;update();}});
   ctl.appendChild(document.createTextNode("  "));ctl.appendChild(eb);box.appendChild(ctl);
-  box.appendChild(el("div",{"class":"note",text:"In the control band, as the error is measured; grey: the lead-in and lead-out (the error is measured between). Drag across a plot to zoom (all channels), double-click to reset."+(t.envelope?" Traces are min/max envelopes of buckets of samples (long record or many drives).":"")}));
+  box.appendChild(el("div",{"class":"note",text:"In the control band, as the error is measured; grey: the lead-in and lead-out (the error is measured between). Drag across a plot to zoom (all channels), double-click to reset."+(t.envelope?" Traces are min/max envelopes of buckets of samples (a long record or many drives); the error is embedded for the result's drive.":"")}));
   var grid=el("div",{"class":"grid"});box.appendChild(grid);var span=t.span_s,shade=[[-1e9,t.window_s[0]],[t.window_s[1],1e9]];
   run.channels.forEach(function(c,j){ps.push(new Plot(grid,{title:c,group:grp,xlabel:"s",ylabel:run.units[j],shade:shade,height:200,
     series:[],
-    legend:[{label:"target",color:"#111"},{label:"response of the drive shown",color:chColor(j)}].concat(t.envelope?[]:[{label:"error (response − target)",color:"#f28e00"}])}));});
-  function update(){its.forEach(function(k){btns[k].className=k===cur?"on":"";});eb.className=errMode?"on":"";
-    ps.forEach(function(p,j){var r=t.drives[String(cur)][j],tg=t.target[j];p.o.series=errMode?[{tr:diffTrace(r,tg),color:"#b42318",width:1}]:[{tr:r,color:chColor(j),width:1.6},{tr:tg,color:"#111",width:0.9}].concat(t.envelope?[]:[{tr:diffTrace(r,tg),color:"#f28e00",width:0.9}]);
+    legend:[{label:"target",color:"#111"},{label:"response of the drive shown",color:chColor(j)},{label:"error (response − target)"+(t.envelope?", result's drive":""),color:"#f28e00"}]}));});
+  function update(){var has=!!errOf(cur,0);if(!has)errMode=false;eb.disabled=!has;eb.title=has?"":"traces are min/max envelopes: the error is embedded for the result's drive only";
+    its.forEach(function(k){btns[k].className=k===cur?"on":"";});eb.className=errMode?"on":"";
+    ps.forEach(function(p,j){var r=t.drives[String(cur)][j],tg=t.target[j],er=errOf(cur,j);p.o.series=errMode?[{tr:er,color:"#b42318",width:1}]:[{tr:r,color:chColor(j),width:1.6},{tr:tg,color:"#111",width:0.9}].concat(er?[{tr:er,color:"#f28e00",width:0.9}]:[]);
       p.c.parentNode.querySelector("h4").textContent=run.channels[j]+" · drive "+cur+(errMode?" · error":"");p.draw();});}
   update();return function(a,b){ps[0].setView([a,b]);ps[0].c.scrollIntoView({behavior:"smooth",block:"center"});};}
 function psdPlots(run,grid){var p=run.psd,its=run.iterations;run.channels.forEach(function(c,j){var ser=[];
@@ -266,7 +268,11 @@ function section(run,ri,main){var s=el("section",{"class":"run",id:"run"+ri});ma
   s.appendChild(el("h3",{text:"Drive at rest at both ends"}));var rb=el("div");s.appendChild(rb);restPlots(run,rb,ri);
   s.appendChild(el("h3",{text:"Prediction beside measurement"}));var pb=el("div");s.appendChild(pb);predictionPlots(run,pb);}
 function build(){var main=document.getElementById("main");results(main);
-  if(D.runs.length>1){var idx=el("p",{"class":"note"});D.runs.forEach(function(r,i){var a=el("a",{href:"#run"+i,text:r.head.file+(r.head.converged?" ✓":" ✗")});idx.appendChild(a);idx.appendChild(document.createTextNode("  "));});main.appendChild(idx);}
+  if(D.runs.length>1){var s=el("section",{"class":"run"});s.appendChild(el("h2",{text:D.runs.length+" runs"}));
+    s.appendChild(table(["run","controller","law","status","drives","result","worst channel (result)","final drive at rest"],D.runs.map(function(r,i){var h=r.head,res=h.result!=null?rec(r,h.result):null,w=null,wv=-Infinity;
+      if(res)r.channels.forEach(function(c){var v=res.error_pct[c];if(v!=null&&v>wv){wv=v;w=c;}});var fin=r.rest&&r.rest.final;
+      return [{node:el("a",{href:"#run"+i,text:h.file})},esc(h.controller),esc(h.method),{html:h.converged?"<span class=yes>converged</span>":"<span class=no>not converged</span>"},h.drives_played,h.result==null?"–":h.result,
+        {html:w?esc(w)+" "+fmt(wv)+" %":"–",cls:res?cls(wv,h.tol_pct):""},{html:fin?(fin.ok?"<span class=yes>yes</span>":"<span class=no>no</span>"):"–"}];})));main.appendChild(s);}
   D.runs.forEach(function(r,i){try{section(r,i,main);}catch(e){errors++;msgs.push(r.head.file+": "+e.message);}});
   plots.forEach(function(p){p.draw();});ready=true;status();
   var t=null;window.addEventListener("resize",function(){clearTimeout(t);t=setTimeout(function(){plots.forEach(function(p){p.draw();});},150);});}

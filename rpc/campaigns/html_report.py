@@ -192,9 +192,8 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
     from ..iteration._metrics import _welch
     from ..iteration._taper import at_rest, pad_target, taper_window
 
-    from ..iteration._state import is_played
-
-    run = read_run(path, skip_arrays=is_played)       # the record of each drive: one at a time
+    # no array of the state is needed; the record of each drive is read one array at a time
+    run = read_run(path, skip_arrays=lambda name: True)
     meta, sigs = run.meta, run.signals
     settings = dict(meta.get("settings") or {})
     history = list(meta.get("history") or [])
@@ -232,7 +231,9 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
         # a run file of before the record of each drive: the result's responses only
         resp = {int(best): final_resp.select(chans).data}
     iters = sorted(resp)
-    n_traces = len(chans) * (1 + len(iters)) + (4 if final_drive is not None else 0)
+    # the target, each drive's responses, the result's error (embedded when the traces are
+    # envelopes: a difference of envelopes is no error), the final drive
+    n_traces = len(chans) * (2 + len(iters)) + (4 if final_drive is not None else 0)
     total = n_traces if n_traces_total is None else n_traces_total
     cap = int(min(MAX_VALUES_PER_TRACE, max(MIN_VALUES_PER_TRACE, budget // max(1, total))))
     test = slice(pad, pad + n_test)
@@ -259,6 +260,8 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
         if k == shown:
             kept = y
     where = {}
+    if kept is not None and time["envelope"]:
+        time["error"] = [_trace(kept[j, :n_span] - yt_band[j, :n_span], fs, cap) for j in range(len(chans))]
     if kept is not None:
         e = kept[:, test] - yt_band[:, test]
         _, pe = _welch(kept[:, test], fs)
@@ -374,7 +377,7 @@ def _count_traces(paths: Sequence[Path]) -> int:
             n_ch = sig["target"]["data"].shape[0] if "target" in sig else 4
             if n_resp == 0 and "response_final" in sig:
                 n_resp = 1
-            total += n_ch * (1 + n_resp) + (4 if "drive_final" in sig else 0)
+            total += n_ch * (2 + n_resp) + (4 if "drive_final" in sig else 0)
     return total
 
 
