@@ -67,6 +67,23 @@ def test_json_shape(compared):
 
 @pytest.mark.slow
 @pytest.mark.rig
+def test_report_html_beside_report_md(compared):
+    """``DIR/report.html`` (issue 27): one section per run file, each with every drive the run
+    played (the run files keep them), and results.json as its table."""
+    out, js = compared
+    page = (out / "report.html").read_text()
+    m = re.search(r'<script type="application/json" id="rpc-data">(.*?)</script>', page, re.S)
+    data = json.loads(m.group(1).replace("<\\/", "</"))
+    assert sorted(r["head"]["file"] for r in data["runs"]) == sorted(Path(r["run_file"]).name for r in js["results"])
+    for run in data["runs"]:
+        assert run["iterations"] == list(range(1, run["head"]["drives_played"] + 1)), run["head"]["file"]
+        assert run["head"]["rig"] == "realistic" and run["head"]["target"].startswith("short.h5")
+    assert len(data["results"]) == len(js["results"])
+    assert not re.search(r"""(?:src|href)\s*=\s*["']?\s*(?:https?:)?//""", page, re.I)
+
+
+@pytest.mark.slow
+@pytest.mark.rig
 def test_report_references_existing_pngs(compared):
     out, _ = compared
     text = (out / "report.md").read_text()
