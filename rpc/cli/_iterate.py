@@ -40,9 +40,16 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
               help="The classic law's gain in (0, 2), default 0.5: u_next = u + gain * H+ e on "
                    "every in-band line.  Not for the improved law (it takes full steps on its "
                    "model of the rig and halves them when the error grows).")
-@click.option("--tol", default="2%", show_default=True,
+@click.option("--tol", default=None,
               help="Converged when every channel's rms error is below this, in % (the % is "
-                   "required; 0 < tol <= 20: a drive further off is no replication).")
+                   "required; 0 < tol <= 20: a drive further off is no replication).  Default 2%, "
+                   "or the rms limit of --accept.")
+@click.option("--accept", "accept", default=None, metavar="SPEC",
+              help="Acceptance criteria, all of which must hold to converge, e.g. "
+                   "'rms<=2%,damage=0.8-1.25,peak<=10%': rms error %, pseudo-damage ratio "
+                   "achieved/target per channel (Basquin m = 5; damage(m=3)=... another exponent; "
+                   "damage[CHANNEL]=... one channel's window), |peak error| %.  Without rms the "
+                   "rms limit is --tol (both given and different: refused).  See docs/iteration.md.")
 @click.option("--max-iter", default=10, show_default=True, type=click.IntRange(min=1),
               help="Drives played at most (the first guess u0 is iteration 1).")
 @click.option("--band", default="0.5-50Hz", show_default=True, help="Control band, LOW-HIGH in Hz.")
@@ -84,7 +91,7 @@ __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
 @click.option("-o", "--output", default="run.h5", show_default=True, type=click.Path(dir_okay=False, path_type=str),
               help="Run file (HDF5 iteration_run), written after every iteration.")
 @click.option("--force", is_flag=True, help="Overwrite the output if it exists.")
-def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channels, method, resume,
+def iterate_cmd(target, controller, frf_path, gain, tol, accept, max_iter, band, channels, method, resume,
                 external, rig_name, vehicle, taper, specimen, drive_path, abort_level, abort_factor, abort_servo_error,
                 preplay_factor, abort_ramp, as_json, output, force) -> None:
     """Iterate the four drives until the rig's responses match the target; write the run file.
@@ -133,13 +140,14 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
               "and halves them when the error grows (leave --gain out)")
     gain = 0.5 if gain is None else gain
     taper_s = _parse_seconds(taper, "--taper")
-    tol_pct = parse_tolerance(tol, "--tol")
+    tol_pct = None if tol is None else parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
     safety = safety_from_options(abort_level, abort_factor, abort_servo_error, preplay_factor, abort_ramp)
     settings = IterationSettings(method=method, gain=gain, tol_pct=tol_pct, max_iter=max_iter,
                                  band=band_hz, channels=chans, taper_s=taper_s, safety=safety,
-                                 specimen=specimen)
+                                 specimen=specimen, accept=accept)
+    tol_pct = settings.tol_pct
     if target is not None and not os.path.exists(target):
         _fail(f"{target}: no such file")
     if frf_path is not None and not os.path.exists(frf_path):
@@ -158,7 +166,8 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
         _iterate_external(tg, settings, frf, external, output, as_json, force)
     step = f"gain {gain:g}" if method == "classic" else "full model steps"
     click.echo(f"rpc iterate: {method} law, {controller.lower()}, {step}, tol {tol_pct:g} %, "
-               f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, taper {taper_s:g} s, target {tpath}", err=True)
+               f"band {band_hz[0]:g}-{band_hz[1]:g} Hz, taper {taper_s:g} s, target {tpath}"
+               + ("" if settings.accept is None else f", accept {settings.accept.text()}"), err=True)
     frf_rig = getattr(frf, "meta", {}).get("rig") if frf is not None else None
     if frf_rig is not None and frf_rig != rig_name:
         click.echo(f"rpc iterate: warning: the FRF was identified on the {frf_rig} rig, the drives play on "
@@ -222,6 +231,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, max_iter, band, channel
             if win is not None:
                 click.echo(f"  error measured on {win[0]:.3f}-{win[1]:.3f} s of the drive played "
                            f"(the target's span; taper {res.meta.get('taper_s', 0):g} s each side)")
+        _echo_acceptance(summary)
         if summary.get("drive_file"):
             c = summary["drive_check"]
             click.echo(f"wrote {summary['drive_file']} (limits {'ok' if c['limits_ok'] else 'OVER'}, "
@@ -250,6 +260,22 @@ def _parse_seconds(text: str, option: str) -> float:
     return v
 
 
+def _echo_acceptance(summary) -> None:
+    """One line per acceptance criterion of the last drive (where it holds from), and the one
+    that held last; nothing for a run without ``--accept``."""
+    from ..iteration._accept import accept_line
+
+    if "accept" not in summary or not summary["history"]:
+        return
+    held = summary.get("held_from") or {}
+    for name, a in (summary["history"][-1].get("acceptance") or {}).items():
+        since = f", holds from drive {held[name]}" if held.get(name) is not None else ""
+        click.echo(f"  accept {accept_line(name, a)}: {'holds' if a['holds'] else 'does NOT hold'}{since}")
+    if summary.get("last_to_hold"):
+        click.echo(f"  last criterion to hold: {summary['last_to_hold']} (from drive "
+                   f"{held[summary['last_to_hold']]})")
+
+
 def _best_iteration(res) -> int | None:
     """The iteration whose drive is the result (:func:`rpc.iteration._step.result_iteration`)."""
     from ..iteration._step import result_iteration
@@ -276,6 +302,7 @@ def _iterate_external(tg, settings, frf, directory, output, as_json, force) -> N
         click.echo(step.message)
         sys.exit(code)
     click.echo(("converged" if step.status == "converged" else "NOT converged") + f": {step.message}")
+    _echo_acceptance(summary)
     if step.final_drive is not None:
         click.echo(f"  final drive {step.final_drive}")
     for f in step.files:

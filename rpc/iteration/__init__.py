@@ -31,9 +31,10 @@ Modules: ``_settings`` (settings, limits, error), ``_lawsettings`` (the laws' nu
 ``_target``, ``_metrics`` (limits check, metrics), ``_lines`` (FRF on the record grid, inverse),
 ``laws/``, ``models/``, ``_step`` (one step's pieces), ``_engine``, ``_loop`` (:func:`iterate`),
 ``_records``, ``_state`` (run file), ``_fingerprint``, ``_rig`` (the rig as a simulate callable),
-``_preplay``, ``_progress``, ``_taper``.
+``_preplay``, ``_progress``, ``_taper``, ``_accept`` (acceptance criteria: ``--accept``).
 """
 
+from ._accept import AcceptCriteria, acceptance_summary, parse_accept
 from ._engine import IterationEngine
 from ._lawsettings import LawSettings
 from ._loop import iterate
@@ -49,4 +50,5 @@ __all__ = ["IterationResult", "IterationStatus", "IterationError", "iterate", "c
            "prepare_target", "LIMITS", "FS", "DAMAGE_EXPONENTS", "rig_simulator",
            "IterationSettings", "IterationRecord", "ClassicLaw", "ImprovedLaw", "LawStep", "LAWS",
            "LawSettings", "IterationEngine", "MIN_FS", "MIN_DURATION", "PlaySafety",
-           "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M"]
+           "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M", "AcceptCriteria", "parse_accept",
+           "acceptance_summary"]

@@ -25,6 +25,7 @@ import numpy as np
 
 from plant.signals import TimeHistory
 
+from ._accept import accept_message, acceptance_summary
 from ._lawsettings import DEFAULT, LawSettings
 from ._lines import record_frf
 from ._preplay import aborted_run, preplay_line
@@ -57,11 +58,15 @@ class PlannedDrive:
 
 
 def converged_message(k: int, record: IterationRecord, cfg: IterationSettings) -> str:
+    if record.acceptance:
+        return f"converged in {k} iterations: {accept_message(record.acceptance)}"
     return (f"converged in {k} iterations: max rms error {record.max_error_pct:.2f} % <= "
             f"{cfg.tol_pct:g} %")
 
 
 def not_converged_message(k_done: int, records, cfg: IterationSettings) -> str:
+    if records and records[-1].acceptance:
+        return f"not converged after {k_done} iterations: {accept_message(records[-1].acceptance, True)}"
     last = records[-1].max_error_pct if records else float("nan")
     return f"not converged after {k_done} iterations: max rms error {last:.2f} % > {cfg.tol_pct:g} %"
 
@@ -249,7 +254,7 @@ class IterationEngine:
         """Write the run file ``path`` (nothing when None)."""
         if path is None:
             return
-        meta = {"vehicle": self.vehicle} if self.vehicle else {}
+        meta = {**({"vehicle": self.vehicle} if self.vehicle else {}), **self.acceptance_meta()}
         save_state(path, self.state(done), self.settings_record, [r.to_dict() for r in self.records],
                    self.run.target, self.drive_th, self.resp_th, extra_meta={**meta, **(extra_meta or {})},
                    extra_signals=self.abort_signals)
@@ -267,6 +272,12 @@ class IterationEngine:
         if best != self.records[-1].iteration:
             self.message += f" (result: the best drive, iteration {best})"
 
+    def acceptance_meta(self) -> dict[str, Any]:
+        """With acceptance criteria: ``accept`` (their settings), ``last_to_hold`` and
+        ``held_from`` over the drives played (:func:`acceptance_summary`); else empty."""
+        acc = self.cfg.accept
+        return {} if acc is None else {"accept": acc.to_dict(), **acceptance_summary(self.records)}
+
     def result(self, controller: str, status: "IterationStatus | str | None" = None) -> IterationResult:
         """The run's outcome so far (``status``: instead of the engine's, e.g. WAITING)."""
         cfg, run = self.cfg, self.run
@@ -278,6 +289,7 @@ class IterationEngine:
                 "half_stroke_m": run.half_stroke}      # the stroke the drives were checked against
         if self.vehicle:
             meta["vehicle"] = self.vehicle
+        meta.update(self.acceptance_meta())
         status = IterationStatus(status) if status else (self.status or IterationStatus.NOT_CONVERGED)
         return IterationResult(status=status, iterations=len(self.records), method=cfg.method,
                                controller=controller, records=tuple(self.records), drive=self.drive_th,

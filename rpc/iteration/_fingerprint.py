@@ -24,9 +24,11 @@ __all__ = ["input_fingerprint", "frf_sha256", "check_resume", "check_resume_sett
 
 # the settings a resumed run must share with the saved one (max_iter may grow)
 RESUME_KEYS = ("method", "controller", "gain", "tol_pct", "band_hz", "channels", "weights",
-               "taper_s", "n_samples", "fs", "limits", "half_stroke_m", "rated_current_a", "specimen")
-# run files written before the taper had none, before the physical model none
-_RESUME_DEFAULTS = {"taper_s": 0.0, "specimen": None}
+               "taper_s", "n_samples", "fs", "limits", "half_stroke_m", "rated_current_a", "specimen",
+               "accept")
+# run files written before the taper had none, before the physical model none; a run without
+# acceptance criteria (or before them) records no "accept"
+_RESUME_DEFAULTS = {"taper_s": 0.0, "specimen": None, "accept": None}
 
 
 def _sha(*parts: Any) -> str:
@@ -98,12 +100,15 @@ def check_resume_settings(saved: Mapping[str, Any], current: Mapping[str, Any],
     this run's; the one check the simulated and the external loop share."""
     for key in RESUME_KEYS:
         a, b = saved.get(key, _RESUME_DEFAULTS.get(key)), current.get(key)
-        if key in ("weights", "limits", "band_hz") and a is not None and b is not None:
+        if key in ("weights", "limits", "band_hz", "accept") and a is not None and b is not None:
             same = json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
         else:
             same = a == b
         if not same:
             hint = " (give the same --taper)" if key in ("taper_s", "n_samples") else ""
+            if key == "accept":       # the criteria as --accept reads them
+                a, b = (None if v is None else v.get("spec") for v in (a, b))
+                hint = " (give the same --accept)"
             raise IterationError(f"cannot resume {path}: it was made with {key}={a!r}, this run has "
                                  f"{b!r}{hint}; use the same options, or start a new run (another -o, "
                                  f"or --force)")

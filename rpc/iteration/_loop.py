@@ -33,7 +33,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
             rated_current: float | None = None,
             limits: Mapping[str, float] | None = None,
             taper_s: float | None = None, safety: "PlaySafety | None" = None,
-            rig: str | None = None, bus: Any = None) -> IterationResult:
+            rig: str | None = None, bus: Any = None, accept: Any = None) -> IterationResult:
     """Iterate the four drives until the chosen responses match ``target`` (see the package doc).
 
     Parameters
@@ -57,10 +57,10 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     frf : identification.FrequencyResponse, optional
         Drives -> responses (:func:`rpc.io.read_frf`).  None: the rig is identified first, the
         excitation shaped by ``identify_target`` (a target file or :class:`~rpc.targets.Target`).
-    method, gain, tol_pct, max_iter, band, channels, weights, limits, taper_s, safety :
+    method, gain, tol_pct, max_iter, band, channels, weights, limits, taper_s, safety, accept :
         See :class:`IterationSettings` (defaults: classic, gain 0.5, 2 %, 10 drives, 0.5-50 Hz,
         the spindle accelerations, unit weights, :data:`LIMITS`, a 1 s taper, the default
-        :class:`PlaySafety`).  The improved law does not use ``gain``: its steps are full steps
+        :class:`PlaySafety`, no acceptance criteria but the rms tolerance).  The improved law does not use ``gain``: its steps are full steps
         on its model (:class:`LawSettings`).
     state_path : str or Path, optional
         HDF5 run file written atomically after every drive; ``resume=True`` continues from it.
@@ -91,7 +91,7 @@ def iterate(target: TimeHistory, settings: IterationSettings | None = None, *, c
     cfg = IterationSettings.from_options(settings, method=method, gain=gain, tol_pct=tol_pct,
                                          max_iter=max_iter, band=band, channels=channels,
                                          weights=weights, limits=limits, taper_s=taper_s,
-                                         safety=safety)
+                                         safety=safety, accept=accept)
     engine, simulate, own_rig = _engine_for(target, cfg, controller, rig, simulate, frf, half_stroke,
                                             rated_current, progress, bus)
     if resume:

@@ -13,7 +13,7 @@ from ..fatigue import pseudo_damage
 from ._lawsettings import DIVISION_FLOOR
 
 
-__all__ = ["check_drive", "metrics", "trac", "rms_error_pct", "DAMAGE_EXPONENTS"]
+__all__ = ["check_drive", "metrics", "trac", "rms_error_pct", "DAMAGE_EXPONENTS", "damage_exponents"]
 
 DAMAGE_EXPONENTS = (3, 5, 8)
 
@@ -99,8 +99,15 @@ def rms_error_pct(e: np.ndarray, target_rms: np.ndarray) -> np.ndarray:
     return 100 * np.sqrt(np.mean(e ** 2, axis=1)) / np.maximum(target_rms, DIVISION_FLOOR)
 
 
-def _damage(x: np.ndarray) -> np.ndarray:
-    return pseudo_damage(x, DAMAGE_EXPONENTS)
+def _damage(x: np.ndarray, exponents: Sequence[float] = DAMAGE_EXPONENTS) -> np.ndarray:
+    return pseudo_damage(x, exponents)
+
+
+def damage_exponents(extra: Sequence[float] = ()) -> tuple[float, ...]:
+    """:data:`DAMAGE_EXPONENTS` and the exponents of ``extra`` not among them (an acceptance's
+    damage windows, :meth:`rpc.iteration.AcceptCriteria.damage_exponents`), in that order."""
+    return tuple(DAMAGE_EXPONENTS) + tuple(dict.fromkeys(float(m) for m in extra
+                                                         if float(m) not in DAMAGE_EXPONENTS))
 
 
 def _welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
@@ -111,34 +118,44 @@ def _welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: float,
-            band: tuple[float, float], target_cache: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Per-channel metrics of band-limited responses against the band-limited target.
+            band: tuple[float, float], target_cache: dict[str, Any] | None = None,
+            exponents: Sequence[float] = DAMAGE_EXPONENTS) -> dict[str, Any]:
+    """Per-channel metrics of band-limited responses ``y_band`` (o, n) against the band-limited
+    target ``yt_band`` (o, n), at ``fs`` Hz.
 
     rms error % of target rms (Eq 34 style), PSD error % (Euclidean norm over the band of the
     Welch PSD difference, relative to the target PSD's norm), peak error % (peak |y| minus peak
-    |yt|, relative), pseudo-damage ratio achieved/target (rainflow, D = sum n S^m, m = 3, 5, 8),
+    |yt|, relative), pseudo-damage ratio achieved/target (rainflow, D = sum n S^m, m = 3, 5, 8
+    and any other of ``exponents``: :func:`damage_exponents`; keys :func:`damage_key`),
     TRAC (:func:`trac`, 1 = the same waveform up to a scale).
     """
+    from ._accept import damage_key
+
     tc = target_cache if target_cache is not None else {}
+    exponents = tuple(exponents)
+    if "rms" in tc and tc.get("damage_m", DAMAGE_EXPONENTS) != exponents:
+        tc["damage"] = np.array([_damage(row, exponents) for row in yt_band])
+        tc["damage_m"] = exponents
     if "rms" not in tc:
         tc["rms"] = np.sqrt(np.mean(yt_band ** 2, axis=1))
         f, p = _welch(yt_band, fs)
         tc["fmask"] = (f >= band[0]) & (f <= band[1])
         tc["psd"] = p[:, tc["fmask"]]
         tc["peak"] = np.max(np.abs(yt_band), axis=1)
-        tc["damage"] = np.array([_damage(row) for row in yt_band])
+        tc["damage"] = np.array([_damage(row, exponents) for row in yt_band])
+        tc["damage_m"] = exponents
     e = y_band - yt_band
     rms = rms_error_pct(e, tc["rms"])
     _, p = _welch(y_band, fs)
     p = p[:, tc["fmask"]]
     psd = 100 * np.linalg.norm(p - tc["psd"], axis=1) / np.maximum(np.linalg.norm(tc["psd"], axis=1), DIVISION_FLOOR)
     peak = 100 * (np.max(np.abs(y_band), axis=1) - tc["peak"]) / np.maximum(tc["peak"], DIVISION_FLOOR)
-    dmg = np.array([_damage(row) for row in y_band]) / np.maximum(tc["damage"], DIVISION_FLOOR)
+    dmg = np.array([_damage(row, exponents) for row in y_band]) / np.maximum(tc["damage"], DIVISION_FLOOR)
     tr = trac(yt_band, y_band)
     return {"error_pct": {n: float(v) for n, v in zip(names, rms)},
             "psd_error_pct": {n: float(v) for n, v in zip(names, psd)},
             "peak_error_pct": {n: float(v) for n, v in zip(names, peak)},
-            "damage_ratio": {n: {f"m{m}": float(d[j]) for j, m in enumerate(DAMAGE_EXPONENTS)}
+            "damage_ratio": {n: {damage_key(m): float(d[j]) for j, m in enumerate(exponents)}
                              for n, d in zip(names, dmg)},
             "trac": {n: float(v) for n, v in zip(names, tr)},
             "max_error_pct": float(np.max(rms)), "mean_error_pct": float(np.mean(rms))}

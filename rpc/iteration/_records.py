@@ -59,7 +59,11 @@ class IterationRecord:
     error it corrects, 1 = a full step on every line; None in run files written before it) and
     ``model_next`` (the model the next step was made on: ``"specimen"``, the physical model of
     the specimen, or ``"grey-box"``; None in run files written before it); see
-    :class:`rpc.iteration.ImprovedLaw`.
+    :class:`rpc.iteration.ImprovedLaw`.  ``acceptance`` (a run with acceptance criteria,
+    ``--accept``; else None): criterion name (``rms``, ``peak``, ``damage``, ``damage(m=3)``) ->
+    ``holds`` (bool), ``worst`` (the worst channel's value: rms or |peak| error %, or the damage
+    ratio), ``channel``, ``limit`` (that channel's: % or ``[low, high]``), ``unit`` (``%`` or
+    ``ratio``) and, damage, ``m`` (:meth:`rpc.iteration.AcceptCriteria.evaluate`).
     """
 
     iteration: int
@@ -81,13 +85,14 @@ class IterationRecord:
     predicted_error_pct: Mapping[str, float] | None = None
     line_gain_next: float | None = None
     model_next: str | None = None
+    acceptance: Mapping[str, Mapping[str, Any]] | None = None
 
     _KEYS = ("iteration", "error_pct", "psd_error_pct", "peak_error_pct", "damage_ratio",
              "max_error_pct", "mean_error_pct", "step", "accepted", "limits", "max_current_a",
              "current_saturated")
     #: written only when set, in this order (after the keys above)
     _OPTIONAL = ("step_next", "max_force_n", "preplay", "predicted_error_pct", "line_gain_next",
-                 "model_next")
+                 "model_next", "acceptance")
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON/run-file form (these keys in this order, ``trac`` after ``peak_error_pct``
@@ -134,7 +139,8 @@ class IterationResult:
     meta : dict
         The settings the run used (gain, tol_pct, band_hz, max_iter, limits, taper_s), its time
         (run_time_s) and the record's layout (error_window_s, pad_samples, test_samples,
-        half_stroke_m).
+        half_stroke_m); with acceptance criteria ``accept``, ``last_to_hold`` and ``held_from``
+        (:func:`rpc.iteration.acceptance_summary`).
     abort : dict or None
         Where a drive left an abort level (channel, value, level, unit, time_s, iteration), when
         the status is ABORTED.
@@ -197,14 +203,16 @@ class IterationResult:
     def summary(self) -> dict[str, Any]:
         """JSON summary (names scripts rely on: converged, iterations, method, controller,
         history[].error_pct, limits_ok; ``status`` the :class:`IterationStatus`; ``aborted``
-        when a drive aborted)."""
+        when a drive aborted; with acceptance criteria ``accept`` (their settings),
+        ``last_to_hold`` and ``held_from``: :func:`rpc.iteration.acceptance_summary`)."""
         out = {"converged": self.converged, "iterations": self.iterations, "method": self.method,
                "controller": self.controller, "limits_ok": self.limits_ok, "message": self.message,
                "channels": list(self.channels), "history": self.history,
                **{k: v for k, v in self.meta.items() if k in ("gain", "tol_pct", "band_hz",
                                                                "max_iter", "limits", "run_time_s",
                                                                "taper_s", "error_window_s",
-                                                               "vehicle")}}
+                                                               "vehicle", "accept",
+                                                               "last_to_hold", "held_from")}}
         if self.abort is not None:
             out["aborted"] = self.abort
         out["status"] = str(self.status)

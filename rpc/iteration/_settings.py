@@ -10,11 +10,13 @@ import numpy as np
 
 from innerloop.abort import ABORT_RAMP_S, AbortLevels
 from plant.channels import SPINDLE_CHANNELS
-from plant.errors import ToolkitError
 from plant.parameters import ParameterError, default_rig_settings
 
+from ._accept import AcceptCriteria, parse_accept
+from ._errors import IterationError
+
 __all__ = ["IterationError", "IterationSettings", "check_band_lines", "MIN_BAND_LINES", "MAX_TAPER_S", "MAX_TOL_PCT", "FS", "LIMITS", "COMMAND_KEYS", "full_limits", "METHODS", "response_channels",
-           "PlaySafety", "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M"]
+           "PlaySafety", "PREPLAY_FACTOR", "ABORT_FACTOR", "SERVO_ERROR_M", "DEFAULT_TOL_PCT"]
 
 FS = 1024.0                       # Hz: the rate the iteration works at
 METHODS = ("classic", "improved")
@@ -41,21 +43,6 @@ def full_limits(limits: Mapping[str, float] | None) -> dict[str, float]:
     out = {k: float(v) for k, v in dict(LIMITS, **over).items()}
     out["command_limits"] = 1.0 if out["command_limits"] else 0.0
     return out
-
-
-class IterationError(ToolkitError, ValueError):
-    """Bad input to the iteration (target, channels, FRF, options, state file); a
-    :class:`~plant.errors.ToolkitError` and a ``ValueError``, its message naming the bad value.
-
-    Examples
-    --------
-    >>> from rpc.iteration import IterationError, IterationSettings
-    >>> try:
-    ...     IterationSettings(method="newton")
-    ... except IterationError as exc:
-    ...     print(exc)
-    unknown method 'newton'; choose classic or improved
-    """
 
 
 PREPLAY_FACTOR = 1.5    # refuse a drive whose predicted peak exceeds 1.5 x the target's peak
@@ -116,6 +103,7 @@ MAX_TAPER_S = 10.0          # s: the longest lead-in/lead-out taper
 #: target's shape and level, one further off is no replication of it, so "converged" is not said
 #: above this (the iteration's --tol, compare's --floor-tol, a study's floor_tol_pct).
 MAX_TOL_PCT = 20.0
+DEFAULT_TOL_PCT = 2.0       # %: the rms tolerance when none is given (--tol 2%)
 MIN_BAND_LINES = 3          # a control band with fewer lines of the record cannot be iterated
 
 
@@ -148,7 +136,8 @@ class IterationSettings:
         ``beta_line = 1`` on every in-band line the FRF covers.  Improved: not used (full steps
         on its model, see :class:`rpc.iteration.ImprovedLaw`).
     tol_pct : > 0 and <= :data:`MAX_TOL_PCT` (20 %); converged when every channel's in-band rms
-        error (% of target rms) is <= this
+        error (% of target rms) is <= this.  Default 2 %, or the rms limit of ``accept``; stored
+        as the float
     max_iter : >= 1 drives played at most (u0 is iteration 1)
     band : (low, high) Hz, 0 < low < high < FS/2
     channels : response channels (default the four spindle accelerations), unique
@@ -165,6 +154,13 @@ class IterationSettings:
     safety : :class:`PlaySafety` (default: refuse a drive predicted above 1.5 x the target's
         peak, abort at 2 x the target's peak per response channel and at 30 mm servo error);
         not part of what a resumed run must match.
+    accept : the acceptance criteria (:mod:`rpc.iteration._accept`): the text of ``--accept``
+        (``"rms<=2%,damage=0.8-1.25,peak<=10%"``, :func:`parse_accept`) or an
+        :class:`AcceptCriteria`; converged then means every criterion holds (the rms criterion is
+        ``tol_pct`` when the text gives none; the text's rms limit and another ``tol_pct``:
+        refused), and each record carries ``acceptance``.  None (the default): converged when
+        the rms error is within ``tol_pct``, the records without ``acceptance``.  Stored as the
+        :class:`AcceptCriteria` with the run's rms limit.
     specimen : the improved law's physical model of the specimen
         (:mod:`rpc.iteration._specimen`): ``"default"`` (the nominal bus
         ``data/bus_12m_nominal.toml``), a bus TOML file the fit starts from, or None/``"none"``
@@ -177,7 +173,7 @@ class IterationSettings:
 
     method: str = "classic"
     gain: float = 0.5
-    tol_pct: float = 2.0
+    tol_pct: float | None = None
     max_iter: int = 10
     band: tuple[float, float] = (0.5, 50.0)
     channels: tuple[str, ...] | None = None
@@ -186,6 +182,7 @@ class IterationSettings:
     taper_s: float = 1.0
     safety: PlaySafety | None = None
     specimen: str | None = "default"
+    accept: "AcceptCriteria | str | None" = None
 
     def __post_init__(self) -> None:
         put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -200,6 +197,23 @@ class IterationSettings:
         if not (0 < self.gain < 2):
             raise IterationError(f"gain {self.gain:g} must be in (0, 2)")
         put("gain", float(self.gain))
+        chans = response_channels(self.channels)
+        put("channels", chans)
+        if self.accept is not None:
+            acc = parse_accept(self.accept) if isinstance(self.accept, str) else self.accept
+            if not isinstance(acc, AcceptCriteria):
+                raise IterationError(f"accept must be the text of --accept or AcceptCriteria, got "
+                                     f"{type(self.accept).__name__}")
+            acc, tol = acc.resolved(self.tol_pct, chans, DEFAULT_TOL_PCT)
+            rms = acc["rms"]
+            for lim in [rms.limit, *rms.channels.values()]:
+                if lim > MAX_TOL_PCT:
+                    raise IterationError(f"--accept {rms.text()!r}: the rms limit {lim:g} % is above "
+                                         f"{MAX_TOL_PCT:g} % (a drive that far off is no replication)")
+            put("accept", acc)
+            put("tol_pct", tol)
+        elif self.tol_pct is None:
+            put("tol_pct", DEFAULT_TOL_PCT)
         if not (0 < self.tol_pct < 100) or not math.isfinite(self.tol_pct):
             raise IterationError(f"tolerance {self.tol_pct:g} % must be finite, > 0 and < 100 %")
         if self.tol_pct > MAX_TOL_PCT:
@@ -214,8 +228,6 @@ class IterationSettings:
         if not 0 < band[0] < band[1] < FS / 2:
             raise IterationError(f"band {band[0]:g}-{band[1]:g} Hz must satisfy 0 < low < high < {FS / 2:g}")
         put("band", band)
-        chans = response_channels(self.channels)
-        put("channels", chans)
         n_out = len(chans)
         weights = self.weights
         if weights is None:

@@ -17,7 +17,7 @@ from plant.channels import CORNERS, drive_channels
 from plant.signals import TimeHistory, resample_history
 
 from ._lawsettings import DEFAULT, LawSettings
-from ._metrics import check_drive, metrics, rms_error_pct
+from ._metrics import DAMAGE_EXPONENTS, check_drive, damage_exponents, metrics, rms_error_pct
 from ._preplay import abort_levels_for, played_peaks, predict
 from ._progress import law_note
 from ._records import IterationRecord
@@ -81,7 +81,8 @@ class RunSetup:
                 "limits": cfg.limits, "half_stroke_m": float(self.half_stroke),
                 "rated_current_a": float(self.rated_current), "taper_s": cfg.taper_s,
                 "error_window_s": self.error_window_s, "safety": cfg.safety.to_dict(),
-                "abort_levels": None if self.abort is None else self.abort.to_dict()}
+                "abort_levels": None if self.abort is None else self.abort.to_dict(),
+                **({"accept": cfg.accept.to_dict()} if cfg.accept else {})}
 
 
 @dataclass(frozen=True)
@@ -207,7 +208,9 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     Y[:, ~inb] = 0
     E = run.Yt - Y          # over the whole record: the target's tapered pads count like its span
     y_band = np.fft.irfft(Y, n=n, axis=1)
-    m = metrics(y_band[:, run.test], run.yt_band, chans, fs, run.cfg.band, run.tcache)
+    acc = run.cfg.accept
+    m = metrics(y_band[:, run.test], run.yt_band, chans, fs, run.cfg.band, run.tcache,
+                damage_exponents(acc.damage_exponents()) if acc else DAMAGE_EXPONENTS)
     peaks = played_peaks(chk.get("preplay"), y_band[:, run.test], chans)
     del y_band                  # a long record's copy, not kept while the law makes its step
     lc = run.law_cfg
@@ -228,7 +231,7 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
         max_force_n=None if fmax is None else [float(v) for v in fmax],
         preplay=peaks,
         predicted_error_pct=_predicted(run, nxt.Y_pred), line_gain_next=nxt.line_gain_next,
-        model_next=nxt.model)
+        model_next=nxt.model, acceptance=acc.evaluate(m, chans) if acc else None)
     line = " ".join(f"{c}={v:.2f}%" for c, v in m["error_pct"].items())
     if imax is not None:
         line += f" max|i| {max(imax) * 1e3:.2f} mA" + (" (saturated)" if saturated else "")
@@ -236,6 +239,8 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
         line += f" (model predicted max {max(record.predicted_error_pct.values()):.2f}%"
         line += ")" if nxt.line_gain_next is None else f"; next line gain {nxt.line_gain_next:.2f})"
     line = f"iteration {k}: {line}{law_note(nxt.report)}"
+    if record.acceptance:
+        line += "; accept: " + ", ".join(f"{n} {'ok' if a['holds'] else 'NO'}" for n, a in record.acceptance.items())
     msgs = []
     if not cur_ok:
         j = int(np.argmax(imax))
@@ -251,7 +256,9 @@ def measure_step(run: RunSetup, law, k: int, U: np.ndarray, chk: dict[str, Any],
     return StepOutcome(record=record, U_next=nxt.U_next, accepted=nxt.accepted,
                        response=TimeHistory(y, fs, chans, run.target.units), line=line,
                        current_message=cur_msg,
-                       converged=bool(cur_ok and force_ok and m["max_error_pct"] <= run.cfg.tol_pct))
+                       converged=bool(cur_ok and force_ok and (
+                           all(a["holds"] for a in record.acceptance.values()) if acc
+                           else m["max_error_pct"] <= run.cfg.tol_pct)))
 
 
 def _predicted(run: RunSetup, Y_pred: np.ndarray | None) -> dict[str, float] | None:
