@@ -47,7 +47,8 @@ def abort_exceeded(abort, out, ref, k, info):
 
 @njit(cache=True, error_model="numpy")
 def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info, liftoff,
-            model=None, fb_noise=None, fb_step=None, delay_buf=None, abort=None, fb_scale=None):
+            model=None, fb_noise=None, fb_step=None, delay_buf=None, abort=None, fb_scale=None,
+            fb_rng=None):
     """Simulate ``ref.shape[0]`` control samples from state ``y`` (updated in place).
 
     Parameters
@@ -97,6 +98,11 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
         With ``fb_noise``: ``fb_noise`` holds standard normal draws, and the noise on reading q is
         ``fb_noise[k, j, q] * fb_scale[q]`` (the product :func:`plant.imperfections.feedback_noise`
         forms, made here as it is read: one pass over the draws less).
+    fb_rng : numpy.random.Generator, optional
+        With ``fb_noise`` and ``fb_scale``: the standard normal draws are taken from it as the
+        samples are played (12 per sample, actuator after actuator, x_p, p_b, p_t: the order of
+        ``fb_rng.standard_normal((n, 4, 3))``, numba's generator giving numpy's numbers), and
+        ``fb_noise`` is not read.  Drawn alongside the plant's arithmetic, not in a pass before.
 
     Without the optional arguments numba compiles the ideal kernel, which runs no extra code.
 
@@ -154,7 +160,9 @@ def run_rig(y, ref, kind, gains, cs, bus, act, dt_ctrl, n_sub, defl0, out, info,
                             for j in range(4):
                                 for q in range(3):      # x_p, p_b, p_t: states 0, 2, 3 of the actuator
                                     idx = ACT0 + N_ACT * j + (0 if q == 0 else q + 1)
-                                    if fb_scale is None:
+                                    if fb_rng is not None:
+                                        v = y[idx] + fb_rng.standard_normal() * fb_scale[q]
+                                    elif fb_scale is None:
                                         v = y[idx] + fb_noise[k, j, q]
                                     else:
                                         v = y[idx] + fb_noise[k, j, q] * fb_scale[q]

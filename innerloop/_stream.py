@@ -15,8 +15,8 @@ segment plus :data:`plant.drive.SPLINE_CONTEXT` samples each side
 The realistic rig's noise follows the one convention of a run, whatever the segments: from
 ``seq = numpy.random.SeedSequence([seed, run])``, the feedback noise is drawn from
 ``default_rng(seq)`` ``(n, 4, 3)`` sample after sample (:func:`plant.imperfections.feedback_noise`;
-a segment draws the next ``(m, 4, 3)`` standard normals, which the kernel scales as it reads
-them), and the accelerometer noise of the DAQ chain of
+the kernel draws each sample's 12 standard normals as it plays it and scales them), and the
+accelerometer noise of the DAQ chain of
 accelerometer channel c (in the order of :data:`plant.channels.RIG_CHANNELS`) from
 ``default_rng(seq.spawn(n_acc)[c])``, the next m draws per segment; the anti-alias filter's
 state is carried (:func:`plant.imperfections.daq_block`).  No stream is drawn twice or skipped
@@ -35,7 +35,7 @@ import numpy as np
 from plant import _physics as ph
 from plant.channels import RIG_CHANNELS, RIG_UNITS
 from plant.drive import quintic_taylor, sample_quintic_window, sample_taylor
-from plant.imperfections import ACC_CHANNEL_UNIT, daq_block, feedback_noise_rms
+from plant.imperfections import ACC_CHANNEL_UNIT, daq_block, feedback_noise_rms, standard_normal_rows
 
 from ._kernel import STATUS_ABORT, run_rig
 from .controllers import NLC
@@ -135,14 +135,12 @@ class RigStream:
         nlc_model = rig._model if rig._model is not None and isinstance(rig.controller, NLC) else None
         acc = np.array(ACC_INDEX)
         daq = imp is not None and imp.daq
-        noise_buf = np.empty((0, 4, 3))
-        spare = np.empty((0, 4, 3))           # feedback noise drawn for samples not yet played
         daq_state = None
         delay: list[np.ndarray] = []          # the realistic rig's delay line (rolled, so rebound)
         if imp is not None:
             seq = np.random.SeedSequence([rig.seed, rig._runs])
             rng = np.random.default_rng(seq)              # the feedback noise
-            daq_rngs = [np.random.default_rng(c) for c in seq.spawn(len(ACC_INDEX))] if daq else []
+            daq_rngs = tuple(np.random.default_rng(c) for c in seq.spawn(len(ACC_INDEX))) if daq else ()
             self.extra = dict(rig="realistic", oil_temperature_c=temp, seed=rig.seed, run=rig._runs,
                               imperfections=imp.summary())
             rig._runs += 1
@@ -152,12 +150,14 @@ class RigStream:
             delay.append(np.tile(cs[:, 0] + rig._act.i_off, (n_delay, 1)))
             model = nlc_model if nlc_model is not None else rig._nominal
             fb_rms = feedback_noise_rms(imp)
-            noise_buf = np.zeros((min(self.segment, max(n, 1)), 4, 3))
+            # the kernel draws the feedback noise from rng as it plays (fb_rng); without the
+            # transducers it reads zero noise
+            noise = np.zeros((1, 4, 3)) if imp.sensors else None
         played = 0
 
         def run(ref: np.ndarray, out: np.ndarray, info: np.ndarray, check: bool) -> int:
             """The kernel on ``ref`` from the carried states; returns its status."""
-            nonlocal played, noise_buf, spare
+            nonlocal played
             m = ref.shape[0]
             args = (y, ref, rig.controller.kind, gains, cs, rig._bus, rig._act, dt, rig.substeps,
                     defl, out, info, liftoff)
@@ -167,21 +167,14 @@ class RigStream:
                 else:
                     status = run_rig(*args) if nlc_model is None else run_rig(*args, nlc_model)
             else:
-                if noise_buf.shape[0] < m:
-                    noise_buf = np.zeros((m, 4, 3))
-                noise = noise_buf[:m]
-                if imp.sensors:       # row j of the run's feedback noise is global sample j's
-                    r = min(spare.shape[0], m)
-                    noise[:r] = spare[:r]
-                    spare = spare[r:]
-                    if r < m:     # feedback_noise's draws; the kernel scales them (fb_scale)
-                        rng.standard_normal((m - r, 4, 3), out=noise[r:])
-                rest = (model, noise, steps, delay[0])
-                status = run_rig(*args, *rest, packed if check else None, fb_rms)
+                if imp.sensors:   # the run's feedback noise, drawn by the kernel sample after sample
+                    status = run_rig(*args, model, noise, steps, delay[0], packed if check else None,
+                                     fb_rms, rng)
+                else:
+                    status = run_rig(*args, model, np.zeros((m, 4, 3)), steps, delay[0],
+                                     packed if check else None, fb_rms)
             k = m if status == ph.STATUS_OK else int(info[2])
             played += k
-            if imp is not None and imp.sensors and k < m:   # drawn, not played: the next samples'
-                spare = np.concatenate([noise[k:m], spare])
             if imp is not None and delay[0].shape[0]:   # the kernel's slot is k % N with a local k
                 delay[0] = np.ascontiguousarray(np.roll(delay[0], -(k % delay[0].shape[0]), axis=0))
             return status
@@ -192,8 +185,7 @@ class RigStream:
             o = out[:k].T       # channel-major view, no transposed copy (see _outputs)
             if daq and k > 0:
                 normals = np.empty((len(daq_rngs), k))
-                for g, row in zip(daq_rngs, normals):
-                    g.standard_normal(out=row)
+                standard_normal_rows(daq_rngs, normals)     # row c from generator c
                 _, daq_state = daq_block(o, normals, rig.fs, imp, daq_state, rows=acc)   # in place
             return o
 

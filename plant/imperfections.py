@@ -25,7 +25,8 @@ from .parameters import (ActuatorParameters, ParameterError, _boolean, _four, _f
                          _nonnegative, _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
 
 __all__ = ["RIG_NAMES", "DEFAULT_RIG", "RigImperfections", "load_imperfections", "default_imperfections",
-           "oil_viscosity", "actuator_at_temperature", "feedback_noise", "feedback_noise_rms", "quantise", "daq_chain", "daq_block",
+           "oil_viscosity", "actuator_at_temperature", "feedback_noise", "feedback_noise_rms",
+           "standard_normal_rows", "quantise", "daq_chain", "daq_block",
            "ACC_CHANNEL_UNIT"]
 
 ACC_CHANNEL_UNIT = "m/s^2"   # the DAQ chain acts on the accelerometer channels
@@ -362,6 +363,17 @@ def _antialias_sos(order: int, cutoff: float, fs: float) -> np.ndarray:
     from scipy.signal import butter
 
     return butter(order, cutoff, fs=fs, output="sos")     # (scipy's sosfilt wants it writeable)
+
+
+@njit(cache=True)
+def standard_normal_rows(rngs, out):
+    """``rngs[c].standard_normal(out=out[c])`` for each row c of ``out`` (len(rngs), m): the
+    same numbers from the same generators (numba's ``Generator.standard_normal`` is numpy's), a
+    quarter faster than numpy's own loop."""
+    for c in range(len(rngs)):
+        g = rngs[c]
+        for k in range(out.shape[1]):
+            out[c, k] = g.standard_normal()
 
 
 @functools.lru_cache(maxsize=8)

@@ -204,6 +204,19 @@ def test_daq_block_is_the_numpy_chain_bit_for_bit(imp):
     assert (state is None and wstate is None) or np.array_equal(state, wstate)
 
 
+def test_standard_normal_rows_are_numpys_draws():
+    """The compiled draws (the DAQ's accelerometer noise) are numpy's, and leave each generator
+    where numpy's would."""
+    from plant.imperfections import standard_normal_rows
+    kids = np.random.SeedSequence([3, 1]).spawn(3)
+    ours, theirs = (tuple(np.random.default_rng(c) for c in kids) for _ in range(2))
+    got = np.empty((3, 50_000))
+    standard_normal_rows(ours, got)
+    want = np.vstack([g.standard_normal(50_000) for g in theirs])
+    assert np.array_equal(got, want)
+    assert [g.standard_normal() for g in ours] == [g.standard_normal() for g in theirs]
+
+
 def test_daq_only_touches_accelerations():
     rig = Rig(PID.paper_road(), imperfections=NONE.replace(daq=True))
     ref = _step(rig)
