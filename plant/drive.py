@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy.interpolate import make_interp_spline
 
 __all__ = ["quintic_taylor", "sample_quintic", "sample_taylor", "sample_quintic_window", "drive_peaks", "ramp_to_rest",
            "SPLINE_CONTEXT"]
@@ -149,20 +148,73 @@ def _bspline_taylor(t, c, x, out):
                     out[p0 + lane, jp, m] = acc / fact
 
 
+@njit(cache=True)
+def _collocation_bands(t, x, ab):
+    """The quintic interpolation's collocation matrix in LAPACK's band storage, as scipy's
+    ``_dierckx._coloc`` fills it for ``make_interp_spline`` (kl = ku = 5, no derivative
+    conditions): row ``j`` of the full matrix holds the six non-zero B-splines at ``x[j]``
+    (``_deBoor_D`` of order 0, the same operations), stored at
+    ``ab[2 kl + ku ... ]`` = ``ab[kl + ku + j - col, col]``; ``ab`` (3 kl + 1, n) zeros on entry."""
+    iv = _find_intervals(t, _K, x)
+    h = np.empty(_K + 1)
+    for j in range(x.shape[0]):
+        ell = iv[j]
+        xv = x[j]
+        h[0] = 1.0
+        for d in range(1, _K + 1):
+            saved = 0.0
+            for n in range(1, d + 1):
+                xb = t[ell + n]
+                xa = t[ell + n - d]
+                if xb == xa:
+                    h[n - 1] = saved
+                    saved = 0.0
+                    continue
+                w = h[n - 1] / (xb - xa)
+                h[n - 1] = saved + w * (xb - xv)
+                saved = w * (xv - xa)
+            h[d] = saved
+        for a in range(_K + 1):
+            col = ell - _K + a
+            ab[2 * _K + j - col, col] = h[a]
+
+
+def _quintic_interpolant(data: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """Knots ``t`` and coefficients ``c`` (n, n_ch) of ``scipy.interpolate.make_interp_spline(
+    np.arange(n) / fs, data, k=5, axis=1)``: its steps for this case (not-a-knot knots, the
+    banded collocation system, LAPACK's ``gbsv``), the collocation matrix compiled
+    (:func:`_collocation_bands`) and the checks the drive has passed already left out; the same
+    numbers bit for bit (tests/test_drive_spline.py), in half the time."""
+    from scipy.linalg import LinAlgError, get_lapack_funcs
+
+    n = data.shape[1]
+    x = np.arange(n) / fs
+    t = np.r_[(x[0],) * (_K + 1), x[(_K + 1) // 2:-((_K + 1) // 2)], (x[-1],) * (_K + 1)]
+    ab = np.zeros((3 * _K + 1, n), order="F")
+    _collocation_bands(t, x, ab)
+    rhs = np.asarray_chkfinite(np.array(data.T, dtype=float))       # (n, n_ch), a copy for gbsv
+    gbsv, = get_lapack_funcs(("gbsv",), (ab, rhs))
+    _, _, c, info = gbsv(_K, _K, ab, rhs, overwrite_ab=True, overwrite_b=True)
+    if info > 0:
+        raise LinAlgError("Colocation matrix is singular.")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}-th argument of internal gbsv")
+    return t, np.ascontiguousarray(c.reshape(n, -1))
+
+
 def quintic_taylor(data: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
     """Quintic interpolating spline of ``data`` (n_ch, n) sampled at ``fs``, as Taylor pieces.
 
     Returns ``(breaks, coef)``: knot positions (s) and ``coef[i, c, m] = f_c^(m)(breaks[i])/m!``
-    (scipy's spline and its derivatives at the knots, evaluated by :func:`_bspline_taylor`: the
-    same numbers as ``spline(breaks[:-1], nu=m) / m!``, in one pass instead of six).
+    The spline is ``scipy.interpolate.make_interp_spline(t, data, k=5, axis=1)``'s
+    (:func:`_quintic_interpolant`), its derivatives at the knots ``spline(breaks[:-1], nu=m) / m!``
+    (:func:`_bspline_taylor`, in one pass instead of six): scipy's numbers, bit for bit.
     """
-    n = data.shape[1]
-    spline = make_interp_spline(np.arange(n) / fs, data, k=_K, axis=1)
-    breaks = np.unique(spline.t[5:-5])                   # interior knots incl. the end points
+    t, c = _quintic_interpolant(data, fs)
+    breaks = np.unique(t[5:-5])                          # interior knots incl. the end points
     left = breaks[:-1]
     coef = np.empty((left.size, data.shape[0], 6))
-    _bspline_taylor(spline.t, np.ascontiguousarray(spline.c.reshape(spline.c.shape[0], -1), dtype=float),
-                    np.ascontiguousarray(left), coef)
+    _bspline_taylor(t, c, np.ascontiguousarray(left), coef)
     return breaks, coef
 
 

@@ -395,7 +395,8 @@ def _daq_rows(x, rows, normals, noise, sos, zi, half, step):
     The same operations in the same order as numpy and ``sosfilt`` (transposed direct form II),
     so bit for bit: ``noise`` the accelerometer noise's rms (the normals' scale), ``sos``
     (n_sections, 6) and its state ``zi`` (n_sections, channels, 2, updated), ``half`` the range's
-    half, ``step`` the ADC step (0: none)."""
+    half, ``step`` the ADC step (0: none).  The range and the ADC in a second pass, row by row
+    (their divisions then vectorise)."""
     n_ch = rows.shape[0]
     for k in range(x.shape[1]):
         for c in range(n_ch):
@@ -406,13 +407,15 @@ def _daq_rows(x, rows, normals, noise, sos, zi, half, step):
                 v = sos[q, 0] * xn + zi[q, c, 0]
                 zi[q, c, 0] = sos[q, 1] * xn - sos[q, 4] * v + zi[q, c, 1]
                 zi[q, c, 1] = sos[q, 2] * xn - sos[q, 5] * v
-            if v < -half:            # numpy.clip
-                v = -half
-            elif v > half:
-                v = half
+            x[r, k] = v
+    for c in range(n_ch):
+        row = x[rows[c]]
+        for k in range(row.shape[0]):
+            v = row[k]
+            v = -half if v < -half else (half if v > half else v)      # numpy.clip
             if step > 0.0:
                 v = np.rint(v / step) * step
-            x[r, k] = v
+            row[k] = v
 
 
 def daq_block(x: np.ndarray, normals: np.ndarray, fs: float, imp: RigImperfections,

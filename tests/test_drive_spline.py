@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_interp_spline
 
-from plant.drive import quintic_taylor
+from plant.drive import _quintic_interpolant, quintic_taylor
 
 
 def _scipy_taylor(data: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
@@ -33,3 +33,13 @@ def test_taylor_pieces_are_scipys_bit_for_bit(n_ch, n, fs):
     assert np.array_equal(breaks, want_b)
     assert coef.shape == want_c.shape
     assert np.array_equal(coef.view(np.int64), want_c.view(np.int64))   # signed zeros too
+
+
+@pytest.mark.parametrize("n, fs", [(6, 1024.0), (13, 50.0), (4097, 1024.0)])
+def test_interpolant_is_make_interp_splines_bit_for_bit(n, fs):
+    data = np.random.default_rng(n).standard_normal((4, n)) * 1e-2
+    t, c = _quintic_interpolant(data, fs)
+    spline = make_interp_spline(np.arange(n) / fs, data, k=5, axis=1)
+    assert np.array_equal(t, spline.t)
+    assert c.shape == spline.c.shape
+    assert np.array_equal(c.view(np.int64), spline.c.view(np.int64))
