@@ -188,11 +188,18 @@ def _quintic_interpolant(data: np.ndarray, fs: float) -> tuple[np.ndarray, np.nd
     from scipy.linalg import LinAlgError, get_lapack_funcs
 
     n = data.shape[1]
+    if n < _K + 1:          # too short for the spline: scipy's own error
+        from scipy.interpolate import make_interp_spline
+
+        spline = make_interp_spline(np.arange(n) / fs, data, k=_K, axis=1)
+        return spline.t, np.ascontiguousarray(spline.c.reshape(spline.c.shape[0], -1))
     x = np.arange(n) / fs
     t = np.r_[(x[0],) * (_K + 1), x[(_K + 1) // 2:-((_K + 1) // 2)], (x[-1],) * (_K + 1)]
     ab = np.zeros((3 * _K + 1, n), order="F")
     _collocation_bands(t, x, ab)
-    rhs = np.asarray_chkfinite(np.array(data.T, dtype=float))       # (n, n_ch), a copy for gbsv
+    rhs = np.array(data.T, dtype=float)                  # (n, n_ch), a copy for gbsv
+    if not np.isfinite(rhs).all():
+        raise ValueError("Array must not contain infs or nans.")     # scipy's check and words
     gbsv, = get_lapack_funcs(("gbsv",), (ab, rhs))
     _, _, c, info = gbsv(_K, _K, ab, rhs, overwrite_ab=True, overwrite_b=True)
     if info > 0:
