@@ -25,7 +25,8 @@ from .parameters import (ActuatorParameters, ParameterError, _boolean, _four, _f
                          _nonnegative, _positive, _positive_int, _read, _meta_name, data_dir, file_hash)
 
 __all__ = ["RIG_NAMES", "DEFAULT_RIG", "RigImperfections", "load_imperfections", "default_imperfections",
-           "oil_viscosity", "actuator_at_temperature", "feedback_noise", "feedback_noise_rms", "quantise", "daq_chain", "daq_block",
+           "oil_viscosity", "actuator_at_temperature", "feedback_noise", "feedback_noise_rms",
+           "standard_normal_rows", "quantise", "daq_chain", "daq_block",
            "ACC_CHANNEL_UNIT"]
 
 ACC_CHANNEL_UNIT = "m/s^2"   # the DAQ chain acts on the accelerometer channels
@@ -364,6 +365,17 @@ def _antialias_sos(order: int, cutoff: float, fs: float) -> np.ndarray:
     return butter(order, cutoff, fs=fs, output="sos")     # (scipy's sosfilt wants it writeable)
 
 
+@njit(cache=True)
+def standard_normal_rows(rngs, out):
+    """``rngs[c].standard_normal(out=out[c])`` for each row c of ``out`` (len(rngs), m): the
+    same numbers from the same generators (numba's ``Generator.standard_normal`` is numpy's), a
+    quarter faster than numpy's own loop."""
+    for c in range(len(rngs)):
+        g = rngs[c]
+        for k in range(out.shape[1]):
+            out[c, k] = g.standard_normal()
+
+
 @functools.lru_cache(maxsize=8)
 def _antialias_zi(order: int, cutoff: float, fs: float) -> np.ndarray:
     """``scipy.signal.sosfilt_zi`` of :func:`_antialias_sos` (n_sections, 2): the state at rest
@@ -383,7 +395,8 @@ def _daq_rows(x, rows, normals, noise, sos, zi, half, step):
     The same operations in the same order as numpy and ``sosfilt`` (transposed direct form II),
     so bit for bit: ``noise`` the accelerometer noise's rms (the normals' scale), ``sos``
     (n_sections, 6) and its state ``zi`` (n_sections, channels, 2, updated), ``half`` the range's
-    half, ``step`` the ADC step (0: none)."""
+    half, ``step`` the ADC step (0: none).  The range and the ADC in a second pass, row by row
+    (their divisions then vectorise)."""
     n_ch = rows.shape[0]
     for k in range(x.shape[1]):
         for c in range(n_ch):
@@ -394,13 +407,15 @@ def _daq_rows(x, rows, normals, noise, sos, zi, half, step):
                 v = sos[q, 0] * xn + zi[q, c, 0]
                 zi[q, c, 0] = sos[q, 1] * xn - sos[q, 4] * v + zi[q, c, 1]
                 zi[q, c, 1] = sos[q, 2] * xn - sos[q, 5] * v
-            if v < -half:            # numpy.clip
-                v = -half
-            elif v > half:
-                v = half
+            x[r, k] = v
+    for c in range(n_ch):
+        row = x[rows[c]]
+        for k in range(row.shape[0]):
+            v = row[k]
+            v = -half if v < -half else (half if v > half else v)      # numpy.clip
             if step > 0.0:
                 v = np.rint(v / step) * step
-            x[r, k] = v
+            row[k] = v
 
 
 def daq_block(x: np.ndarray, normals: np.ndarray, fs: float, imp: RigImperfections,
