@@ -269,8 +269,9 @@ def _echo_acceptance(summary) -> None:
         return
     held = summary.get("held_from") or {}
     for name, a in (summary["history"][-1].get("acceptance") or {}).items():
-        since = f", holds from drive {held[name]}" if held.get(name) is not None else ""
-        click.echo(f"  accept {accept_line(name, a)}: {'holds' if a['holds'] else 'does NOT hold'}{since}")
+        since = f"holds from drive {held[name]}" if held.get(name) is not None else \
+            ("holds" if a["holds"] else "does NOT hold")
+        click.echo(f"  accept {accept_line(name, a)}: {since}")
     if summary.get("last_to_hold"):
         click.echo(f"  last criterion to hold: {summary['last_to_hold']} (from drive "
                    f"{held[summary['last_to_hold']]})")
