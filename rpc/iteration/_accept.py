@@ -323,7 +323,7 @@ def accept_line(name: str, a: Mapping[str, Any]) -> str:
     lim = a["limit"]
     if a["unit"] == "ratio":
         where = "within" if a["holds"] else "outside"
-        return f"{name} {a['worst']:.3g} at {a['channel']} {where} {lim[0]:g}-{lim[1]:g}"
+        return f"{name} {a['worst']:.3f} at {a['channel']} {where} {lim[0]:g}-{lim[1]:g}"
     return f"{name} {a['worst']:.2f} % at {a['channel']} {'<=' if a['holds'] else '>'} {lim:g} %"
 
 
