@@ -168,7 +168,7 @@ function verdict(run){var h=run.head,recs=run.records,last=recs.length?recs[recs
   else if(acc&&recs.length)txt="NOT converged after "+recs.length+" drive"+(recs.length>1?"s":"")+": on drive "+res.iteration+" "+acc.filter(function(k){return !res.acceptance[k].holds;}).join(", ")+" fail"+"; worst channel "+worst+" "+fmt(wv)+" % rms";
   else if(!recs.length)txt="No drive played"+(h.message?": "+h.message:"");
   else txt="NOT converged after "+recs.length+" drive"+(recs.length>1?"s":"")+": best drive "+(res?res.iteration:"?")+", worst channel "+worst+" "+fmt(wv)+" % rms > "+tol+" %";
-  sub=h.message||"";if(h.last_to_hold)sub+=(sub?" · ":"")+"last criterion to hold: "+(typeof h.last_to_hold==="object"?JSON.stringify(h.last_to_hold):h.last_to_hold);
+  sub=h.message||"";if(h.last_to_hold)sub+=(sub?" · ":"")+"last criterion to hold: "+esc(h.last_to_hold)+(h.held_from&&h.held_from[h.last_to_hold]!=null?" (from drive "+h.held_from[h.last_to_hold]+")":"");
   var d=el("div",{"class":"verdict "+(h.converged?"ok":"bad"),text:txt});if(sub)d.appendChild(el("small",{text:sub}));return {node:d,res:res};}
 function facts(run){var h=run.head;function row(k,v){return [k,{html:esc(v==null||v===""?"–":v)}];}
   return table(["run",esc(h.file)],[row("rig",h.rig||"(not recorded)"),row("controller",h.controller),row("law",h.method),
@@ -195,9 +195,11 @@ function criteria(run,grid){var ks=run.records.map(function(r){return r.iteratio
     hlines:[{y:1,color:"#666",fit:true},{y:0.8,color:"#bbb",dash:[2,3]},{y:1.25,color:"#bbb",dash:[2,3],label:"0.8–1.25"}]});
   if(run.records.some(function(r){return r.trac;}))new Plot(grid,{title:"TRAC (1 = the target's waveform)",series:per("trac"),xint:true,xlabel:"drive",ylabel:"TRAC",hlines:[{y:1,color:"#666",fit:true}]});}
 function acceptance(run,box){var recs=run.records.filter(function(r){return r.acceptance;});if(!recs.length)return;
-  var crit=Object.keys(recs[0].acceptance);box.appendChild(el("h3",{text:"Acceptance per criterion"}));
-  box.appendChild(table(["drive"].concat(crit.map(esc)),recs.map(function(r){return [r.iteration].concat(crit.map(function(k){var a=r.acceptance[k]||{};
-    return {html:(a.holds?"<span class=yes>holds</span>":"<span class=no>fails</span>")+" ("+fmt(a.worst,3)+")",cls:a.holds?"good":"poor"};}));})));}
+  var last=recs[recs.length-1].acceptance,crit=Object.keys(last),hf=run.head.held_from||{};box.appendChild(el("h3",{text:"Acceptance per criterion"}));
+  function lim(a){if(a.limit==null)return "";return a.unit==="ratio"&&a.limit.length?" "+a.limit[0]+"–"+a.limit[1]:" ≤ "+a.limit+" %";}
+  box.appendChild(table(["drive"].concat(crit.map(function(k){return esc(k)+esc(lim(last[k]))+"<br><small>"+(hf[k]!=null?"holds from drive "+hf[k]:"does not hold on the last drive")+"</small>";})),
+    recs.map(function(r){return [r.iteration].concat(crit.map(function(k){var a=r.acceptance[k]||{};
+    return {html:(a.holds?"<span class=yes>holds</span>":"<span class=no>fails</span>")+" "+fmt(a.worst,a.unit==="ratio"?3:2)+(a.unit==="ratio"?"":" %")+(a.channel?" <small>"+esc(a.channel)+"</small>":""),cls:a.holds?"good":"poor"};}));})));}
 function timePlots(run,box,ri){var t=run.time,its=run.iterations,grp="time"+ri,show=run.head.shown;if(!its.length){box.appendChild(el("p",{text:"The file keeps no responses."}));return function(){};}
   var ctl=el("div",{"class":"controls"}),ps=[],errMode=false,cur=show!=null?show:its[its.length-1];ctl.appendChild(document.createTextNode("drive: "));
   var btns={};its.forEach(function(k){var b=el("button",{text:String(k)+(k===run.head.result?" (result)":"")});b.addEventListener("click",function(){cur=k;update();});btns[k]=b;ctl.appendChild(b);});

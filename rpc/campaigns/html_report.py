@@ -325,7 +325,7 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
             "aborted": _jsonable(meta.get("aborted")), "tol_pct": settings.get("tol_pct"),
             "band_hz": list(band), "taper_s": taper_s, "max_iter": None,
             "drives_played": len(history), "result": best, "shown": shown,
-            "last_to_hold": _jsonable(meta.get("last_to_hold")),
+            "last_to_hold": _jsonable(meta.get("last_to_hold")), "held_from": _jsonable(meta.get("held_from")),
             "records_kept": bool(played.resp)}
     return _jsonable({"head": head, "channels": chans, "units": units, "iterations": iters,
                       "records": records, "time": time, "psd": psd, "where": where,
