@@ -203,7 +203,7 @@ def test_report_of_a_folder(stand_in_run, tmp_path):
     shutil.copy(stand_in_run["path"], d / "run_nlc_improved_55mph.h5")
     _without_records(stand_in_run["path"], d / "run_nlc_classic_55mph.h5")
     (d / "results.json").write_text(json.dumps({"results": [
-        {"controller": "nlc", "speed": "55mph", "method": "improved", "iterations": 3,
+        {"controller": "nlc", "speed": "55mph", "method": "improved", "iterations_played": 3,
          "iterations_to_5pct": 2, "iterations_to_2pct": None, "final_error_pct": 2.5, "contraction": 0.4,
          "run_file": str(d / "run_nlc_improved_55mph.h5")}]}))
     (d / "notes.h5").write_bytes(b"not hdf5")          # not a run file: left out
@@ -212,7 +212,10 @@ def test_report_of_a_folder(stand_in_run, tmp_path):
     info = json.loads(res.output)
     assert [Path(p).name for p in info["runs"]] == ["run_nlc_classic_55mph.h5", "run_nlc_improved_55mph.h5"]
     page = (tmp_path / "cmp.html").read_text()
-    assert "Campaign results" in page or '"results":[{' in page
+    data = json.loads(re.search(r'<script type="application/json" id="rpc-data">(.*?)</script>', page, re.S)
+                      .group(1).replace("<\\/", "</"))
+    assert [r["head"]["file"] for r in data["runs"]] == ["run_nlc_classic_55mph.h5", "run_nlc_improved_55mph.h5"]
+    assert data["results"][0]["iterations_played"] == 3 and data["results"][0]["iterations_to_2pct"] is None
 
 
 # --- the browser ---------------------------------------------------------------------------------

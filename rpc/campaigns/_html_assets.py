@@ -165,7 +165,7 @@ function verdict(run){var h=run.head,recs=run.records,last=recs.length?recs[recs
   var tol=h.tol_pct,txt,sub;
   var acc=res&&res.acceptance?Object.keys(res.acceptance):null;
   if(h.converged)txt="Converged on drive "+(res?res.iteration:"?")+" of "+recs.length+": "+(acc?"all "+acc.length+" acceptance criteria hold; worst channel "+worst+" "+fmt(wv)+" % rms":"worst channel "+worst+" "+fmt(wv)+" % rms ≤ "+tol+" %");
-  else if(acc&&recs.length)txt="NOT converged after "+recs.length+" drive"+(recs.length>1?"s":"")+": on drive "+res.iteration+" "+acc.filter(function(k){return !res.acceptance[k].holds;}).join(", ")+" fail"+"; worst channel "+worst+" "+fmt(wv)+" % rms";
+  else if(acc&&recs.length)txt="NOT converged after "+recs.length+" drive"+(recs.length>1?"s":"")+": on drive "+res.iteration+" "+(function(f){return f.join(", ")+(f.length>1?" fail":" fails");})(acc.filter(function(k){return !res.acceptance[k].holds;}))+"; worst channel "+worst+" "+fmt(wv)+" % rms";
   else if(!recs.length)txt="No drive played"+(h.message?": "+h.message:"");
   else txt="NOT converged after "+recs.length+" drive"+(recs.length>1?"s":"")+": best drive "+(res?res.iteration:"?")+", worst channel "+worst+" "+fmt(wv)+" % rms > "+tol+" %";
   sub=h.message||"";if(h.last_to_hold)sub+=(sub?" · ":"")+"last criterion to hold: "+esc(h.last_to_hold)+(h.held_from&&h.held_from[h.last_to_hold]!=null?" (from drive "+h.held_from[h.last_to_hold]+")":"");
@@ -256,7 +256,7 @@ function predictionPlots(run,box){var recs=run.records,ks=recs.map(function(r){r
   if(!has&&!pre.length)box.appendChild(el("p",{"class":"note",text:"No prediction in the records (the classic law makes none; the pre-play check is in run files from issue 15 on)."}));}
 function results(box){var rs=D.results;if(!rs||!rs.length)return;var s=el("section",{"class":"run"});s.appendChild(el("h2",{text:"Campaign results (results.json)"}));
   s.appendChild(table(["controller","speed","method","drives","to 5 %","to 2 %","final error %","contraction","run file"],rs.map(function(r){
-    return [esc(r.controller),esc(r.speed),esc(r.method),r.iterations,r.iterations_to_5pct==null?"not reached":r.iterations_to_5pct,r.iterations_to_2pct==null?"not reached":r.iterations_to_2pct,fmt(r.final_error_pct),fmt(r.contraction,3),esc(String(r.run_file||"").split("/").pop())];})));box.appendChild(s);}
+    return [esc(r.controller),esc(r.speed),esc(r.method),r.iterations_played,r.iterations_to_5pct==null?"not reached":r.iterations_to_5pct,r.iterations_to_2pct==null?"not reached":r.iterations_to_2pct,fmt(r.final_error_pct),fmt(r.contraction,3),esc(String(r.run_file||"").split("/").pop())];})));box.appendChild(s);}
 function section(run,ri,main){var s=el("section",{"class":"run",id:"run"+ri});main.appendChild(s);
   s.appendChild(el("h2",{text:run.head.file}));var v=verdict(run);s.appendChild(v.node);
   var top=el("div",{"class":"top"});s.appendChild(top);top.appendChild(facts(run));

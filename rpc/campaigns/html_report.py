@@ -389,7 +389,7 @@ def _results_table(path: Path) -> list[dict[str, Any]]:
     rows = []
     for r in data.get("results", []) if isinstance(data, dict) else []:
         if isinstance(r, dict):
-            rows.append({k: _jsonable(r.get(k)) for k in ("controller", "speed", "method", "iterations",
+            rows.append({k: _jsonable(r.get(k)) for k in ("controller", "speed", "method", "iterations_played",
                                                            "iterations_to_5pct", "iterations_to_2pct",
                                                            "final_error_pct", "contraction", "run_file")})
     return rows
