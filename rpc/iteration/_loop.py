@@ -147,11 +147,11 @@ def _resume(engine: IterationEngine, state_path) -> str | None:
         engine.replay_abort()
     engine.say(f"resuming after iteration {engine.k_done} from {state_path}")
     why = nothing_to_resume(st, engine.k_done, engine.cfg.max_iter)
-    if not why:
-        engine.message = ""       # the saved run's last message (e.g. its max_iter reached) is not this run's
     if why:
         engine.message = why
         engine.say(why)
+    else:
+        engine.message = ""      # the saved run's last message ("not converged after 3 ...") is not this run's
     return why
 
 
