@@ -37,6 +37,7 @@ __all__ = ["Target", "RoadTarget", "TARGET_CHANNELS", "read_target", "make_road_
            "signal_floor", "signal_problems", "TRANSDUCER_RESOLUTION", "BAND_MIN_FRACTION", "NO_SIGNAL_RELATIVE",
            "LIFTOFF_WARN_FRACTION", "road_target_warnings",
            "write_road_target", "check_target_output", "default_target_path", "default_target",
+           "cache_dir", "road_target_path", "cached_road_target",
            "target_vehicle_sha256", "vehicle_mismatch", "road_target_defaults"]
 
 TARGET_CHANNELS = (tuple(f"spindle_{c}_acc" for c in CORNERS) + tuple(f"body_{c}_acc" for c in CORNERS)
@@ -467,11 +468,40 @@ def default_target_path(bus: BusParameters | None = None) -> Path:
 
     ``bus``: another vehicle than the shipped bus has its own default target there, named by
     its file's stem and the first 12 hex digits of its SHA-256 (an edited file: a new target)."""
-    base = os.environ.get("RPC_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "rpc-toolkit")
+    base = cache_dir()
     if _is_shipped(bus):
         return Path(base) / "default_road_response_55mph.h5"
     rec = vehicle_record(bus)
     return Path(base) / f"default_road_response_{rec['name']}_{rec['sha256'][:12]}.h5"
+
+
+def cache_dir() -> Path:
+    """The folder of the generated targets the toolkit keeps: ``$RPC_CACHE_DIR``, else
+    ``~/.cache/rpc-toolkit``."""
+    return Path(os.environ.get("RPC_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache",
+                                                                 "rpc-toolkit"))
+
+
+def road_target_path(*, iri_m_per_km: float, speed_mps: float, length_m: float, seed: int,
+                     fs: float = 1024.0) -> Path:
+    """Where :func:`cached_road_target` keeps the shipped bus's target of a generated road: in
+    :func:`cache_dir`, named by the road (IRI in m/km, speed in m/s, length in m, seed, rate in Hz)."""
+    return cache_dir() / (f"road_response_iri{iri_m_per_km:.6g}_v{speed_mps:.6g}_L{length_m:.6g}"
+                          f"_seed{int(seed)}_fs{fs:g}.h5")
+
+
+def cached_road_target(*, iri_m_per_km: float, speed_mps: float, length_m: float, seed: int,
+                       fs: float = 1024.0) -> Path:
+    """The target file of the shipped bus on a generated road (:func:`make_road_target`: ISO 8608
+    profile of ``length_m`` m scaled to ``iri_m_per_km`` m/km, seeded, at ``speed_mps`` m/s, ``fs``
+    Hz), made on first use and cached like the default target (:func:`road_target_path`)."""
+    path = road_target_path(iri_m_per_km=iri_m_per_km, speed_mps=speed_mps, length_m=length_m,
+                            seed=seed, fs=fs)
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_road_target(path, make_road_target(iri_m_per_km=iri_m_per_km, speed_mps=speed_mps,
+                                                 length_m=length_m, seed=seed, fs=fs))
+    return path
 
 
 def _is_shipped(bus: BusParameters | None) -> bool:

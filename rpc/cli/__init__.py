@@ -24,6 +24,7 @@ from ._play import play_cmd
 from ._compare import compare_cmd
 from ._paper import paper_cmd
 from ._study import study_cmd
+from ._schedule import schedule_cmd
 from ._vehicle import vehicle_group
 
 __all__ = ["main"]
@@ -180,6 +181,7 @@ main.add_command(play_cmd)
 main.add_command(compare_cmd)
 main.add_command(paper_cmd)
 main.add_command(study_cmd)
+main.add_command(schedule_cmd)
 main.add_command(vehicle_group)
 
 
