@@ -16,7 +16,7 @@ import rpc
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA_FILES = ("vehicles/bus_12m.toml", "actuator_fourposter.toml", "rig.toml", "paper_results.toml", "realistic.toml",
-              "studies/example.toml")
+              "studies/example.toml", "schedules/example.toml")
 
 
 def test_version_is_written_once() -> None:

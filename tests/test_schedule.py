@@ -200,7 +200,7 @@ def test_a_drive_not_at_rest_is_refused_by_name(two_blocks):
     out.mkdir()
     (out / "keep.txt").write_text("old")
     r = _invoke("schedule", str(spec()), "-o", str(out), "--force")
-    _one_line_error(r, "block 'alpha' refused", "not at rest")
+    _one_line_error(r, "block 'alpha' refused", "its drive is not at rest at both ends")
     assert "beta" not in r.output
     assert [p.name for p in out.iterdir()] == ["keep.txt"]           # --force, refused: untouched
 
@@ -218,6 +218,10 @@ def test_a_run_file_of_another_target_is_refused(two_blocks):
     (lambda s: s.replace('"b.h5"', '"missing.h5"'), ("block 'beta'", "no such file", "missing.h5")),
     (lambda s: s.replace("repeats = 2", "repeats = 0"), ("block 'beta'", "repeats = 0")),
     (lambda s: s.replace('name = "beta"', 'name = "alpha"'), ("used twice",)),
+    (lambda s: s.replace("[test]", "[damage]\nexponent = { spindle_XX_acc = 3 }\n[test]"),
+     ("exponent", "no channel spindle_XX_acc")),
+    (lambda s: s.replace("[test]", "[damage]\nexponent = -1\n[test]"), ("exponent = -1", "positive")),
+    (lambda s: s.replace("distance_km = 0.6", ""), ("no [test] distance_km",)),
     (lambda s: s.replace('run = "run_b.h5"', 'iterate = { method = "improved" }\nrun = "run_b.h5"'),
      ("block 'beta'", "one of the two")),
 ])

@@ -7,6 +7,9 @@
 - :mod:`rpc.campaigns.paper`: ``rpc paper``, the published figures reproduced (``_paper_report``);
 - :mod:`rpc.campaigns.study`: ``rpc study``, a grid of points run on Dask, its table, findings
   and report;
+- :mod:`rpc.campaigns.schedule`: ``rpc schedule``, a durability test of iterated blocks repeated
+  to a distance, its pseudo-damage against the road and the files a lab loads (its report:
+  ``_schedule_report``);
 - :mod:`rpc.campaigns.frf_quality`: the map study's numbers (FRF quality, the FRF from played
   pairs, ILC contraction, drift).
 

@@ -87,10 +87,13 @@ def report_text(res: Mapping[str, Any], *, command: str = "rpc schedule") -> str
               f"ratio of 1: " + ", ".join(f"{k} {v}" for k, v in sug["repeats"].items())
               + f"; {hms(sug['duration_s'])} of rig time; ratios "
               + ", ".join(f"{_short(c)} {_g(r, '.3f')}" for c, r in sug["ratio"].items()) + "."]
+    from ..iteration._taper import AT_REST
+
     L += ["", "## Checks and refusals", "",
           "Every block's final drive was checked before anything was written: converged (its run file "
-          "says so), at rest at both ends (|x| ≤ 10 µm, |x'| ≤ 1 mm/s, |x''| ≤ 0.5 m/s² at the first "
-          "and last sample), within the drive limits, and its run iterated on the block's target; a "
+          f"says so), at rest at both ends (|x| ≤ {AT_REST['position_m'] * 1e6:g} µm, "
+          f"|x'| ≤ {AT_REST['velocity_mps'] * 1e3:g} mm/s, |x''| ≤ {AT_REST['acceleration_mps2']:g} m/s² "
+          "at the first and last sample), within the drive limits, and its run iterated on the block's target; a "
           "block that fails any is refused by name and nothing is written. Each drive file was read "
           "back and checked at rest as written.", ""]
     refused = res.get("refused") or []

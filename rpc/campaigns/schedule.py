@@ -467,6 +467,16 @@ def prepare_blocks(spec: ScheduleSpec, run_dir: str | os.PathLike, *, rig: str |
     if lacking:
         raise ScheduleError(f"the reference {ref_path} has no channel {', '.join(lacking)} (the blocks are "
                             f"on {', '.join(first)})")
+    _exponents(spec, first)                      # the schedule's own checks, before any iteration
+    _reference_distance_km(spec, reference)
+    if spec.band == "control":
+        bands = {(b.name, tuple(float(x) for x in (blk.settings["band_hz"] if blk is not None
+                                                   else b.iterate["band"])))
+                 for b, blk in zip(spec.blocks, blocks)}
+        if len({bd for _, bd in bands}) > 1:
+            raise ScheduleError("the blocks are iterated in different control bands ("
+                                + ", ".join(f"{n} {bd[0]:g}-{bd[1]:g} Hz" for n, bd in sorted(bands))
+                                + "); give [damage] band = \"full\", or iterate them in one band")
     for b, tpath in zip(spec.blocks, targets):
         names = read_target(tpath, check_length=False).responses.names
         missing = [c for c in first if c not in names]
