@@ -277,6 +277,18 @@ def test_an_existing_folder_is_left_alone_without_force(two_blocks):
     assert not (out / "keep.txt").exists() and (out / "sequence.csv").is_file()
 
 
+def test_an_input_inside_the_output_folder_is_refused(two_blocks):
+    """--force replaces DIR at the end: a run file inside it would be lost."""
+    tmp, spec = two_blocks
+    out = tmp / "sched"
+    out.mkdir()
+    (tmp / "run_b.h5").rename(out / "run_b.h5")
+    text = spec().read_text().replace('run = "run_b.h5"', 'run = "sched/run_b.h5"')
+    r = _invoke("schedule", str(spec(text)), "-o", str(out), "--force")
+    _one_line_error(r, "the output folder holds the block 'beta' run file")
+    assert [p.name for p in out.iterdir()] == ["run_b.h5"]
+
+
 def test_the_example_schedule_reads():
     """data/schedules/example.toml: three blocks, each a generated road iterated now."""
     from plant.parameters import data_dir

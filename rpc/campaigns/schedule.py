@@ -767,6 +767,12 @@ def run_schedule(spec_path: str | os.PathLike, out_dir: str | os.PathLike, *, fo
     if out.is_dir() and any(out.iterdir()) and not force:
         raise OutputExistsError(out)
     spec = read_schedule_spec(spec_path)
+    from .._guard import refuse_inside
+
+    inputs: dict[str, Any] = {"schedule": spec.path, "reference target": spec.reference_target}
+    for b in spec.blocks:
+        inputs.update({f"block {b.name!r} target": b.target, f"block {b.name!r} run": b.run})
+    refuse_inside(out, inputs)          # DIR is replaced at the end: it may not hold an input
     say = progress or (lambda m: None)
     with OutputLock(out), StagedFolder(out, progress=say) as stage:
         blocks, reference = prepare_blocks(spec, stage.path / "runs", rig=rig, progress=say,
