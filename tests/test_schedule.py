@@ -222,6 +222,8 @@ def test_a_run_file_of_another_target_is_refused(two_blocks):
      ("exponent", "no channel spindle_XX_acc")),
     (lambda s: s.replace("[test]", "[damage]\nexponent = -1\n[test]"), ("exponent = -1", "positive")),
     (lambda s: s.replace("distance_km = 0.6", ""), ("no [test] distance_km",)),
+    (lambda s: s.replace('run = "run_b.h5"', 'iterate = { accept = "damage=1.3-0.8" }'),
+     ("block 'beta': iterate", "--accept")),
     (lambda s: s.replace('run = "run_b.h5"', 'iterate = { method = "improved" }\nrun = "run_b.h5"'),
      ("block 'beta'", "one of the two")),
 ])
@@ -314,7 +316,7 @@ def test_an_iterate_block_on_the_ideal_rig(tmp_path, short_road_target, ideal_nl
 [[block]]
 name = "road"
 target = "t.h5"
-iterate = { method = "improved", controller = "nlc", max_iter = 4, tol = "2%" }
+iterate = { method = "improved", controller = "nlc", max_iter = 4, accept = "rms<=2%,damage=0.8-1.25" }
 repeats = 4
 [reference]
 target = "t.h5"
@@ -327,6 +329,7 @@ distance_km = 0.4
     b = res["blocks"][0]
     assert b["iterated"] and b["run"] == "runs/01_road.h5" and b["converged"]
     run = read_run(tmp_path / "out" / b["run"])
+    assert "damage" in run.meta["history"][-1]["acceptance"]          # the block's --accept
     rec = run.meta["history"][-1]["damage_ratio"]
     for c in SPINDLE_CHANNELS:
         assert b["ratio_to_target"][c] == pytest.approx(rec[c]["m5"], rel=1e-9)

@@ -52,7 +52,7 @@ SPEC_KEYS: dict[str, tuple[str, ...]] = {
     "": ("title", "block", "reference", "test", "damage"),
     "block": ("name", "target", "road", "run", "iterate", "repeats"),
     "road": ("iri", "speed", "length", "seed"),
-    "iterate": ("method", "controller", "max_iter", "tol", "band", "channels"),
+    "iterate": ("method", "controller", "max_iter", "tol", "accept", "band", "channels"),
     "reference": ("target", "road", "distance_km"),
     "test": ("distance_km",),
     "damage": ("exponent", "band"),
@@ -79,7 +79,8 @@ class BlockSpec:
     ``target``: the target file (absolute), or None with ``road`` (the generated road's
     :func:`rpc.targets.make_road_target` keywords: ``iri_m_per_km`` m/km, ``speed_mps`` m/s,
     ``length_m`` m, ``seed``); ``run``: its run file, or None with ``iterate`` (the iteration's
-    options: ``method``, ``controller``, ``max_iter``, ``tol_pct`` %, ``band`` Hz, ``channels``);
+    options: ``method``, ``controller``, ``max_iter``, ``tol_pct`` % or None, ``accept`` (the text
+    of ``rpc iterate --accept``) or None, ``band`` Hz, ``channels``);
     ``repeats`` >= 1."""
 
     name: str
@@ -176,15 +177,30 @@ def _iterate_options(table: Any, where: str) -> dict[str, Any]:
         raise ScheduleError(f"{where}.max_iter = {mi!r}: must be an integer >= 1")
     out["max_iter"] = int(mi)
     try:
-        out["tol_pct"] = parse_tolerance(_text(table.get("tol", "2%"), f"{where}.tol"), f"{where}.tol")
+        out["tol_pct"] = (parse_tolerance(_text(table["tol"], f"{where}.tol"), f"{where}.tol")
+                          if "tol" in table else None)
         out["band"] = parse_band(_text(table.get("band", "0.5-50Hz"), f"{where}.band"))
     except QuantityError as exc:
         raise ScheduleError(f"{where}: {exc}") from None
+    out["accept"] = _text(table["accept"], f"{where}.accept") if "accept" in table else None
     ch = table.get("channels")
     if ch is not None and (not isinstance(ch, list) or not ch or not all(isinstance(c, str) and c for c in ch)):
         raise ScheduleError(f"{where}.channels = {ch!r}: must be a list of channel names")
     out["channels"] = None if ch is None else tuple(ch)
+    _settings_of(out, where)          # checked now (tolerance, acceptance, channels), before any work
     return out
+
+
+def _settings_of(o: Mapping[str, Any], where: str = "iterate") -> Any:
+    """The :class:`rpc.iteration.IterationSettings` of an ``iterate`` table's options (the taper
+    and the rest: ``rpc iterate``'s defaults)."""
+    from ..iteration import IterationError, IterationSettings
+
+    try:
+        return IterationSettings(method=o["method"], tol_pct=o["tol_pct"], max_iter=o["max_iter"],
+                                 band=o["band"], channels=o["channels"], accept=o["accept"])
+    except IterationError as exc:
+        raise ScheduleError(f"{where}: {exc}") from None
 
 
 def read_schedule_spec(path: str | os.PathLike) -> ScheduleSpec:
@@ -377,19 +393,19 @@ def _iterate_block(spec: BlockSpec, target_path: Path, run_path: Path, rig: str,
                    iterate_with: Mapping[str, Any] | None) -> None:
     """Iterate the block's target on the simulated rig (as ``rpc iterate`` does), writing its run
     file ``run_path``."""
-    from ..iteration import IterationSettings, iterate, prepare_target
+    from ..iteration import iterate, prepare_target
     from ..iteration._settings import check_band_lines
     from ..targets import read_target
 
     o = spec.iterate or {}
-    settings = IterationSettings(method=o["method"], tol_pct=o["tol_pct"], max_iter=o["max_iter"],
-                                 band=o["band"], channels=o["channels"])
+    settings = _settings_of(o, f"block {spec.name!r}: iterate")
     tg = read_target(target_path)
     yt = prepare_target(tg.responses, settings.channels, settings.band)
     check_band_lines(settings.band, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
     shape = replace(tg, responses=yt) if tg.wheel_inputs is not None else None
+    acc = "" if settings.accept is None else f", accept {settings.accept.text()}"
     say(f"block {spec.name!r}: iterating {target_path.name} ({o['method']} law, {o['controller']}, "
-        f"tol {o['tol_pct']:g} %, at most {o['max_iter']} drives, {rig} rig)")
+        f"tol {settings.tol_pct:g} %{acc}, at most {o['max_iter']} drives, {rig} rig)")
     kw = dict(iterate_with or {})
     if "simulate" not in kw:
         kw["rig"] = rig
