@@ -246,6 +246,16 @@ def test_blocks_on_other_channels_are_refused(two_blocks):
     _one_line_error(r, "block 'beta' is on the channels", "same channels")
 
 
+def test_an_iterate_block_whose_target_cannot_be_iterated_is_named(two_blocks):
+    """Checked before any rig is built: a 1 s target is shorter than the iteration's 2 s."""
+    tmp, spec = two_blocks
+    _write_target(tmp / "b.h5", _target(2, seconds=1.0))
+    text = spec().read_text().replace('run = "run_b.h5"', 'iterate = { max_iter = 2 }')
+    r = _invoke("schedule", str(spec(text)), "-o", str(tmp / "sched"))
+    _one_line_error(r, "block 'beta': its target", "cannot be iterated")
+    assert not (tmp / "sched").exists()
+
+
 def test_a_reference_without_the_channels_is_refused(two_blocks):
     tmp, spec = two_blocks
     _write_target(tmp / "road.h5", _target(3, 6.0, names=("body_FL_acc", "spindle_FR_acc",

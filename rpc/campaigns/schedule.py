@@ -400,8 +400,11 @@ def _iterate_block(spec: BlockSpec, target_path: Path, run_path: Path, rig: str,
     o = spec.iterate or {}
     settings = _settings_of(o, f"block {spec.name!r}: iterate")
     tg = read_target(target_path)
-    yt = prepare_target(tg.responses, settings.channels, settings.band)
-    check_band_lines(settings.band, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
+    try:
+        yt = prepare_target(tg.responses, settings.channels, settings.band)
+        check_band_lines(settings.band, np.fft.rfftfreq(yt.n_samples, 1 / yt.fs))
+    except ToolkitError as exc:
+        raise ScheduleError(f"block {spec.name!r}: its target {target_path} cannot be iterated: {exc}") from None
     shape = replace(tg, responses=yt) if tg.wheel_inputs is not None else None
     acc = "" if settings.accept is None else f", accept {settings.accept.text()}"
     say(f"block {spec.name!r}: iterating {target_path.name} ({o['method']} law, {o['controller']}, "
@@ -409,8 +412,11 @@ def _iterate_block(spec: BlockSpec, target_path: Path, run_path: Path, rig: str,
     kw = dict(iterate_with or {})
     if "simulate" not in kw:
         kw["rig"] = rig
-    iterate(yt, settings, controller=o["controller"], state_path=run_path, identify_target=shape,
-            progress=lambda m: say(f"block {spec.name!r}: {m}"), **kw)
+    try:
+        iterate(yt, settings, controller=o["controller"], state_path=run_path, identify_target=shape,
+                progress=lambda m: say(f"block {spec.name!r}: {m}"), **kw)
+    except ToolkitError as exc:         # e.g. an identification that cannot respect the limits
+        raise ScheduleError(f"block {spec.name!r}: the iteration failed: {exc}; nothing written") from None
 
 
 def _planned_channels(spec: BlockSpec) -> tuple[str, ...]:
