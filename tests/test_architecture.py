@@ -156,6 +156,7 @@ RPC_ROOMS = (
                                           # re-exports, rainflow and pseudo-damage
     ("io",),                              # file formats
     ("targets",),                         # target files read once, road targets made
+    ("editing",),                         # fatigue-sensitive editing of targets (reads targets)
     ("identify",),                        # the rig's identification (reads targets)
     ("iteration",),                       # the drive iteration (identifies, reads targets)
     ("lab",),                             # drive files, the lab's rig through files

@@ -15,6 +15,7 @@ from .. import __version__
 from ..bench import MAX_REPEATS
 from ._common import ToolkitGroup, fail as _fail, rig_option, vehicle_option
 from ._data import convert_cmd, validate_cmd
+from ._edit import edit_cmd
 from plant.units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
 
 from ._road import iri_cmd
@@ -174,6 +175,7 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, vehicle, force, as_j
 main.add_command(iri_cmd)
 main.add_command(validate_cmd)
 main.add_command(convert_cmd)
+main.add_command(edit_cmd)
 main.add_command(identify_cmd)
 main.add_command(iterate_cmd)
 main.add_command(play_cmd)
