@@ -17,12 +17,22 @@ The method is a lab's (nCode GlyphWorks' and MTS RPC Pro's fatigue editing):
    the same cuts on every channel, the wheel inputs included, so the record stays
    time-correlated.
 3. **Segments.**  A kept run shorter than the minimum segment is widened to it, a cut shorter
-   than the crossfade is kept (nothing to gain).
-4. **Joins.**  Consecutive segments are crossfaded over ``crossfade_s`` centred on each cut
-   point with the quintic smoothstep (:func:`crossfade_weight`; its first and second
-   derivatives vanish at both ends), so the edited wheel inputs and responses have no step in
-   position, velocity or acceleration.  The edited record is exactly as long as the segments
-   kept.
+   than the crossfade is kept (nothing to gain).  The record's first and last minimum segment
+   are kept: the edited record starts and ends as the original does, so the lead-in and
+   lead-out over which ``rpc iterate`` tapers the target to rest (holding its first and last
+   sample) meet the same samples.  (Cut elsewhere, an end lands where the damage is, on a large
+   acceleration held over the lead-out: the first drive of a 10-minute road's edit was refused,
+   11 cm against the 10 cm stroke limit, in the lead-out.)
+4. **Joins.**  Consecutive segments are crossfaded over ``crossfade_s`` in what is cut (each
+   kept run of windows is widened into the cut by half the crossfade, and the crossfade is
+   centred on that edge: the kept windows are copied whole) with the quintic smoothstep (:func:`crossfade_weight`; its first and second
+   derivatives vanish at both ends), every channel alike, so the edited wheel inputs (road
+   heights) have no step in position, velocity or acceleration, nor the responses in value,
+   slope or curvature.  The edited record is exactly as long as the segments kept.  (An
+   acceleration crossfaded so leaves its double integral a constant velocity offset per join,
+   content at 0 Hz outside any control band; crossfading its displacement instead adds an
+   acceleration transient at each join that moves one stretch's position to the next's, rougher
+   than the road: tried, and not kept.)
 5. **Measured, not estimated.**  The damage kept is the pseudo-damage of the edited record
    (:func:`rpc.fatigue.pseudo_damage`) over the original's, per channel: the joins re-pair
    cycles, and the widened segments add damage.  With a damage to keep, ``q`` is found by
@@ -50,10 +60,10 @@ from plant.signals import TimeHistory
 from .fatigue import DEFAULT_BASQUIN_EXPONENT, pseudo_damage, rainflow_cycles
 from .targets import Target
 
-__all__ = ["EditError", "edit_target", "edit_record", "write_edited_target", "plot_edit", "write_edit_plot",
-           "crossfade_weight",
-           "splice", "window_damage", "psd_change_pct", "kept_mask", "DEFAULT_KEEP_DAMAGE",
-           "DEFAULT_MIN_SEGMENT_S", "DEFAULT_CROSSFADE_S", "WINDOW_S", "PSD_SEGMENT_S", "SEARCH_STEPS"]
+__all__ = ["EditError", "edit_target", "edit_record", "write_edited_target", "plot_edit",
+           "write_edit_plot", "crossfade_weight", "splice", "window_damage", "psd_change_pct",
+           "kept_mask", "DEFAULT_KEEP_DAMAGE", "DEFAULT_MIN_SEGMENT_S", "DEFAULT_CROSSFADE_S",
+           "WINDOW_S", "PSD_SEGMENT_S", "SEARCH_STEPS"]
 
 #: The fraction of each counted channel's pseudo-damage kept when no length is asked: 95 %, the
 #: figure labs commonly edit to (the damage lost, 5 %, is within the scatter of a road's damage
@@ -137,7 +147,8 @@ def window_damage(x: np.ndarray, m: float, window_n: int) -> np.ndarray:
             + np.bincount((cyc[:, 3] // window_n).astype(int), d, n_win))
 
 
-def kept_mask(damage: np.ndarray, fraction: float, min_segment_w: int, min_gap_w: int) -> np.ndarray:
+def kept_mask(damage: np.ndarray, fraction: float, min_segment_w: int, min_gap_w: int, *,
+              keep_ends: bool = True) -> np.ndarray:
     """The windows kept (W,) bool, for the fraction ``fraction`` of every channel's damage.
 
     ``damage`` (c, W) is each counted channel's damage per window; each row is divided by its
@@ -145,7 +156,9 @@ def kept_mask(damage: np.ndarray, fraction: float, min_segment_w: int, min_gap_w
     over the channels, and the shortest run of the ranking that holds ``fraction`` of every
     channel's damage is kept.  Then every kept run is widened to ``min_segment_w`` windows
     (about its centre, within the record) and every cut between two runs shorter than
-    ``min_gap_w`` windows is kept.  More windows for a larger ``fraction``, never fewer."""
+    ``min_gap_w`` windows is kept.  With ``keep_ends`` the first and the last ``min_segment_w``
+    windows are kept too: the edited record starts and ends as the original does.  More windows
+    for a larger ``fraction``, never fewer."""
     totals = damage.sum(axis=1)
     share = damage[totals > 0] / totals[totals > 0, None]
     n_win = damage.shape[1]
@@ -156,6 +169,9 @@ def kept_mask(damage: np.ndarray, fraction: float, min_segment_w: int, min_gap_w
         k = int(np.argmax(reached)) + 1 if reached.any() else n_win
         keep[order[:k]] = True
     min_segment_w = min(min_segment_w, n_win)
+    if keep_ends:
+        keep[:min_segment_w] = True
+        keep[n_win - min_segment_w:] = True
     for _ in range(n_win + 1):           # each pass widens or fills: ends when nothing changes
         before = keep.copy()
         for s, e in _runs(keep):
@@ -320,9 +336,15 @@ def edit_target(target: Target, *, keep_damage: float = DEFAULT_KEEP_DAMAGE, len
     D = np.array([window_damage(data[i], m_of[c], win_n) for c, i in zip(chans, idx)])
     total = np.array([pseudo_damage(data[i], m_of[c]) for c, i in zip(chans, idx)])
 
+    h = n_fade // 2
+
     def segments_of(q: float) -> list[tuple[int, int]]:
-        keep = kept_mask(D, q, min_seg_w, min_gap_w)
-        return [(s * win_n, min(e * win_n, n)) for s, e in _runs(keep)]
+        """The segments spliced: the kept runs of windows, each widened into the cuts by half a
+        crossfade (the crossfade lies in what is cut; the kept windows are copied whole)."""
+        runs = _runs(kept_mask(D, q, min_seg_w, min_gap_w))
+        last = len(runs) - 1
+        return [(s * win_n - (h if k > 0 else 0), min(e * win_n + (h if k < last else 0), n))
+                for k, (s, e) in enumerate(runs)]
 
     measured: dict[tuple, bool] = {}
 

@@ -93,6 +93,9 @@ def test_the_same_cuts_on_every_channel_wheel_inputs_included(road) -> None:
     np.testing.assert_array_equal(edited.wheel_inputs.data[:, ed], tg.wheel_inputs.data[:, orig])
     # what the spindles did not count is cut alike: a body channel's damage is not asked for
     assert set(rec["channels"]) == set(SPINDLES)
+    # it starts and ends as the original does (what rpc iterate holds over its lead-in and -out)
+    assert rec["segments_s"][0][0] == 0.0 and rec["segments_s"][-1][1] == tg.responses.duration
+    np.testing.assert_array_equal(edited.responses.data[:, [0, -1]], tg.responses.data[:, [0, -1]])
 
 
 def test_joins_are_as_smooth_as_the_road(road) -> None:
