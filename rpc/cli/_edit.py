@@ -147,9 +147,8 @@ def edit_cmd(target: str, output: str, keep_damage: str | None, length: str | No
             _fail(f"{path}: file exists; refusing to overwrite (use --force)", EXIT_EXISTS)
     tg = read_target(target, check_length=False)
     length_s = None if length is None else _length(length, tg.responses.duration)
-    if not as_json:
-        click.echo(f"rpc edit: {tg.name}, {tg.responses.n_channels} response channels, "
-                   f"{tg.responses.duration:.2f} s at {tg.responses.fs:g} Hz ...", err=True)
+    click.echo(f"rpc edit: {tg.name}, {tg.responses.n_channels} response channels, "
+               f"{tg.responses.duration:.2f} s at {tg.responses.fs:g} Hz ...", err=True)
     kw: dict[str, Any] = {"length": length_s, "exponents": exps, "min_segment_s": min_seg,
                           "channels": chans, "crossfade_s": fade}
     if keep is not None:
