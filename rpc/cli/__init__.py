@@ -15,6 +15,7 @@ from .. import __version__
 from ..bench import MAX_REPEATS
 from ._common import ToolkitGroup, fail as _fail, rig_option, vehicle_option
 from ._data import convert_cmd, validate_cmd
+from ._edit import edit_cmd
 from plant.units import IN_PER_MILE_PER_M_PER_KM, parse_iri, parse_length, parse_speed
 
 from ._road import iri_cmd
@@ -25,6 +26,7 @@ from ._compare import compare_cmd
 from ._paper import paper_cmd
 from ._study import study_cmd
 from ._report import report_cmd
+from ._schedule import schedule_cmd
 from ._vehicle import vehicle_group
 
 __all__ = ["main"]
@@ -175,6 +177,7 @@ def road_cmd(iri, profile, speed, length, seed, fs, output, vehicle, force, as_j
 main.add_command(iri_cmd)
 main.add_command(validate_cmd)
 main.add_command(convert_cmd)
+main.add_command(edit_cmd)
 main.add_command(identify_cmd)
 main.add_command(iterate_cmd)
 main.add_command(play_cmd)
@@ -182,6 +185,7 @@ main.add_command(compare_cmd)
 main.add_command(paper_cmd)
 main.add_command(study_cmd)
 main.add_command(report_cmd)
+main.add_command(schedule_cmd)
 main.add_command(vehicle_group)
 
 
