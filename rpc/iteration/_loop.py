@@ -150,6 +150,8 @@ def _resume(engine: IterationEngine, state_path) -> str | None:
     if why:
         engine.message = why
         engine.say(why)
+    else:
+        engine.message = ""      # the saved run's last message ("not converged after 3 ...") is not this run's
     return why
 
 
