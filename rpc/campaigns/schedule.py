@@ -331,9 +331,10 @@ def _target_file(road: dict[str, Any] | None, path: Path | None, say: Progress, 
 
 def _read_run(path: Path, name: str) -> Any:
     from ..io import FileFormatError, read_run
+    from ..iteration._state import is_played
 
     try:
-        run = read_run(path)
+        run = read_run(path, skip_arrays=is_played)   # not every drive played: the final one is a signal
     except (FileFormatError, OSError, ValueError) as exc:
         raise ScheduleError(f"block {name!r}: run file {path}: {exc}") from None
     missing = [s for s in ("target", "drive_final", "response_final") if s not in run.signals]

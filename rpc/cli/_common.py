@@ -90,6 +90,22 @@ def fail(message: str, code: int = 1) -> NoReturn:
     sys.exit(code)
 
 
+def parse_seconds(text: str, option: str, *, zero: bool = True) -> float:
+    """``1s``, ``1.5 s`` or ``1`` -> seconds, finite and >= 0 (> 0 when not ``zero``); else one
+    line naming ``option`` and exit 1."""
+    import math
+
+    t = str(text).strip().lower()
+    t = t[:-1].strip() if t.endswith("s") else t
+    try:
+        v = float(t)
+    except ValueError:
+        fail(f"{option} {text!r}: expected seconds, e.g. 1s" + (" or 0" if zero else ""))
+    if not math.isfinite(v) or v < 0 or (v == 0 and not zero):
+        fail(f"{option} {text!r}: must be {'>=' if zero else '>'} 0 s")
+    return v
+
+
 def _option(tokens: list[str], names: tuple[str, ...], default: str) -> str:
     """The value of an option among a command's raw arguments (the last one given)."""
     value = default

@@ -15,22 +15,9 @@ from typing import Any
 
 import click
 
-from ._common import EXIT_EXISTS, fail as _fail
+from ._common import EXIT_EXISTS, fail as _fail, parse_seconds
 
 __all__ = ["edit_cmd"]
-
-
-def _seconds(text: str, option: str, *, zero: bool = False) -> float:
-    """``1s``, ``1.5 s`` or ``1`` -> seconds; > 0 (>= 0 with ``zero``), finite."""
-    t = str(text).strip().lower()
-    t = t[:-1].strip() if t.endswith("s") else t
-    try:
-        v = float(t)
-    except ValueError:
-        _fail(f"{option} {text!r}: expected seconds, e.g. 1s")
-    if not math.isfinite(v) or v < 0 or (v == 0 and not zero):
-        _fail(f"{option} {text!r}: must be {'>=' if zero else '>'} 0 s")
-    return v
 
 
 def _percent(text: str, option: str) -> float:
@@ -57,7 +44,7 @@ def _length(text: str, duration: float) -> float:
         if not (math.isfinite(v) and 0 < v < 100):
             _fail(f"--length {text!r}: a percentage of the record must be in (0, 100) %")
         return v / 100 * duration
-    return _seconds(text, "--length")
+    return parse_seconds(text, "--length", zero=False)
 
 
 def _exponents(text: str | None) -> float | dict[str, float] | None:
@@ -130,8 +117,8 @@ def edit_cmd(target: str, output: str, keep_damage: str | None, length: str | No
     if keep_damage is not None and length is not None:
         _fail("give --keep-damage or --length, not both")
     keep = _percent(keep_damage, "--keep-damage") if keep_damage is not None else None
-    min_seg = _seconds(min_segment, "--min-segment")
-    fade = _seconds(crossfade, "--crossfade", zero=True)
+    min_seg = parse_seconds(min_segment, "--min-segment", zero=False)
+    fade = parse_seconds(crossfade, "--crossfade")
     exps = _exponents(exponent)
     chans = None if channels is None else [c.strip() for c in channels.split(",") if c.strip()]
     if chans is not None and not chans:

@@ -17,8 +17,8 @@ from dataclasses import replace
 import click
 import numpy as np
 
-from ._common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, json_printed, rig_option, \
-    vehicle_option
+from ._common import EXIT_ABORTED, EXIT_NOT_CONVERGED, EXIT_WAITING, fail as _fail, json_printed, parse_seconds, \
+    rig_option, vehicle_option
 from ._safety import safety_from_options, safety_options
 
 __all__ = ["iterate_cmd", "EXIT_NOT_CONVERGED"]
@@ -141,7 +141,7 @@ def iterate_cmd(target, controller, frf_path, gain, tol, accept, max_iter, band,
         _fail("--gain is the classic law's step; the improved law takes full steps on its model "
               "and halves them when the error grows (leave --gain out)")
     gain = 0.5 if gain is None else gain
-    taper_s = _parse_seconds(taper, "--taper")
+    taper_s = parse_seconds(taper, "--taper")
     tol_pct = None if tol is None else parse_tolerance(tol, "--tol")
     band_hz = parse_band(band)
     chans = None if channels is None else tuple(c.strip() for c in channels.split(",") if c.strip())
@@ -260,20 +260,6 @@ def iterate_cmd(target, controller, frf_path, gain, tol, accept, max_iter, band,
         sys.exit(EXIT_ABORTED)
     sys.exit(0 if res.converged else EXIT_NOT_CONVERGED)
 
-
-
-def _parse_seconds(text: str, option: str) -> float:
-    """``1s``, ``1.5 s`` or ``0`` -> seconds (refused: negative, not a number)."""
-    t = str(text).strip().lower()
-    t = t[:-1].strip() if t.endswith("s") else t
-    try:
-        v = float(t)
-    except ValueError:
-        _fail(f"{option} {text!r}: expected seconds, e.g. 1s or 0")
-    import math
-    if not math.isfinite(v) or v < 0:
-        _fail(f"{option} {text!r}: must be >= 0 s")
-    return v
 
 
 def _echo_acceptance(summary) -> None:
