@@ -483,8 +483,14 @@ def default_target_path(bus: BusParameters | None = None) -> Path:
     base = cache_dir()
     if _is_shipped(bus):
         return Path(base) / "default_road_response_55mph.h5"
+    return Path(base) / f"default_road_response_{_vehicle_tag(bus)}.h5"
+
+
+def _vehicle_tag(bus: BusParameters) -> str:
+    """A vehicle in a cached target's name: its file's stem and the first 12 hex digits of its
+    SHA-256 (an edited file: a new name)."""
     rec = vehicle_record(bus)
-    return Path(base) / f"default_road_response_{rec['name']}_{rec['sha256'][:12]}.h5"
+    return f"{rec['name']}_{rec['sha256'][:12]}"
 
 
 def cache_dir() -> Path:
@@ -495,24 +501,28 @@ def cache_dir() -> Path:
 
 
 def road_target_path(*, iri_m_per_km: float, speed_mps: float, length_m: float, seed: int,
-                     fs: float = 1024.0) -> Path:
-    """Where :func:`cached_road_target` keeps the shipped bus's target of a generated road: in
-    :func:`cache_dir`, named by the road (IRI in m/km, speed in m/s, length in m, seed, rate in Hz)."""
+                     fs: float = 1024.0, bus: BusParameters | None = None) -> Path:
+    """Where :func:`cached_road_target` keeps a vehicle's target of a generated road: in
+    :func:`cache_dir`, named by the road (IRI in m/km, speed in m/s, length in m, seed, rate in Hz)
+    and, for another vehicle than the shipped bus, by its file's stem and the first 12 hex digits
+    of its SHA-256 (as :func:`default_target_path`)."""
+    tag = "" if _is_shipped(bus) else f"_{_vehicle_tag(bus)}"
     return cache_dir() / (f"road_response_iri{iri_m_per_km:.6g}_v{speed_mps:.6g}_L{length_m:.6g}"
-                          f"_seed{int(seed)}_fs{fs:g}.h5")
+                          f"_seed{int(seed)}_fs{fs:g}{tag}.h5")
 
 
 def cached_road_target(*, iri_m_per_km: float, speed_mps: float, length_m: float, seed: int,
-                       fs: float = 1024.0) -> Path:
-    """The target file of the shipped bus on a generated road (:func:`make_road_target`: ISO 8608
-    profile of ``length_m`` m scaled to ``iri_m_per_km`` m/km, seeded, at ``speed_mps`` m/s, ``fs``
-    Hz), made on first use and cached like the default target (:func:`road_target_path`)."""
+                       fs: float = 1024.0, bus: BusParameters | None = None) -> Path:
+    """The target file of ``bus`` (default the shipped bus) on a generated road
+    (:func:`make_road_target`: ISO 8608 profile of ``length_m`` m scaled to ``iri_m_per_km`` m/km,
+    seeded, at ``speed_mps`` m/s, ``fs`` Hz), made on first use and cached like the default target
+    (:func:`road_target_path`)."""
     path = road_target_path(iri_m_per_km=iri_m_per_km, speed_mps=speed_mps, length_m=length_m,
-                            seed=seed, fs=fs)
+                            seed=seed, fs=fs, bus=bus)
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         write_road_target(path, make_road_target(iri_m_per_km=iri_m_per_km, speed_mps=speed_mps,
-                                                 length_m=length_m, seed=seed, fs=fs))
+                                                 length_m=length_m, seed=seed, fs=fs, bus=bus))
     return path
 
 

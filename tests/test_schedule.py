@@ -347,3 +347,40 @@ distance_km = 0.4
     assert all(v == pytest.approx(1.0, rel=1e-9) for v in res["target_ratio"].values())
     v = CliRunner().invoke(main, ["validate", str(tmp_path / "out" / b["run"])])
     assert v.exit_code == 0, v.output
+
+
+def test_vehicle_names_the_results_and_warns_on_targets_of_another(two_blocks):
+    """``--vehicle``: the schedule's results and report name it; a block target or the reference
+    made with another vehicle (here the shipped bus's record) gets a warning line."""
+    from plant.parameters import default_bus
+    from plant.vehicles import vehicle_record
+
+    tmp, spec = two_blocks
+    bus_meta = {"speed_mps": 20.0, "vehicle": vehicle_record(default_bus())}
+    write_signals(tmp / "a.h5", {"responses": _target(1)}, meta=bus_meta, force=True)
+    out = tmp / "sched"
+    r = _invoke("schedule", str(spec()), "-o", str(out), "--vehicle", "car_midsize")
+    assert r.exit_code == 0, r.output
+    warn = [ln for ln in r.output.splitlines() if "warning" in ln]
+    assert len(warn) == 1 and "block 'alpha'" in warn[0] and "bus_12m" in warn[0] and "car_midsize" in warn[0]
+    res = json.loads((out / "results.json").read_text())
+    assert res["vehicle"]["name"] == "car_midsize"
+    assert "vehicle car_midsize" in (out / "report.md").read_text()
+    r = _invoke("schedule", str(spec()), "-o", str(tmp / "sched2"))          # the shipped bus: no warning
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
+
+
+def test_generated_roads_are_cached_per_vehicle(tmp_path, monkeypatch):
+    """A generated road block is driven by the schedule's vehicle: its cached target names the
+    vehicle and records it, apart from the shipped bus's target of the same road."""
+    from plant.vehicles import load_vehicle
+    from rpc.targets import cached_road_target, read_target, road_target_path
+
+    monkeypatch.setenv("RPC_CACHE_DIR", str(tmp_path))
+    car = load_vehicle("car_midsize")
+    road = dict(iri_m_per_km=2.68, speed_mps=20.0, length_m=80.0, seed=3)
+    p = cached_road_target(**road, bus=car)
+    assert p == road_target_path(**road, bus=car) != road_target_path(**road)
+    assert "car_midsize" in p.name and read_target(p).meta["vehicle"]["name"] == "car_midsize"
+    stamp = p.stat().st_mtime_ns
+    assert cached_road_target(**road, bus=car) == p and p.stat().st_mtime_ns == stamp   # made once

@@ -34,7 +34,9 @@ def report_text(res: Mapping[str, Any], *, command: str = "rpc schedule") -> str
     band = (f"in the control band {res['band_hz'][0]:g}-{res['band_hz'][1]:g} Hz (as the iteration's "
             f"records)" if res["band"] == "control" else "over the whole band of the files")
     L: list[str] = [f"# Test schedule{': ' + res['title'] if res.get('title') else ''}", ""]
+    veh = res.get("vehicle") or {}
     L += [f"`{command}` on `{res['spec']}`" + (f", iterated blocks on the {res['rig']} rig" if res.get("rig") else "")
+          + (f", vehicle {veh['name']} (SHA-256 {veh['sha256'][:12]}...)" if veh.get("name") else "")
           + (f"; {res['wall_time_s']:.0f} s" if res.get("wall_time_s") is not None else "") + ".", ""]
     worst = min((r for r in res["ratio"].values() if r is not None), default=None)
     L += [f"**{len(blocks)} blocks, {sum(b['repeats'] for b in blocks)} passes, "

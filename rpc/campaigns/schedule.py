@@ -316,17 +316,19 @@ class Block:
         return self.run.signals["drive_final"]
 
 
-def _target_file(road: dict[str, Any] | None, path: Path | None, say: Progress, what: str) -> Path:
-    """The target file of a block or the reference: given, or its generated road's (cached)."""
+def _target_file(road: dict[str, Any] | None, path: Path | None, say: Progress, what: str,
+                 bus: Any = None) -> Path:
+    """The target file of a block or the reference: given, or its generated road's driven by
+    ``bus`` (default the shipped bus; cached)."""
     if path is not None:
         return path
     from ..targets import cached_road_target, road_target_path
 
     assert road is not None
-    if not road_target_path(**road).exists():
+    if not road_target_path(**road, bus=bus).exists():
         say(f"{what}: making the road target ({road['length_m']:g} m at {road['speed_mps'] * 3.6:.1f} km/h, "
             f"IRI {road['iri_m_per_km']:.3g} m/km, seed {road['seed']}; cached)")
-    return cached_road_target(**road)
+    return cached_road_target(**road, bus=bus)
 
 
 def _read_run(path: Path, name: str) -> Any:
@@ -391,7 +393,7 @@ def _same_target(block: Block) -> str | None:
 
 
 def _iterate_block(spec: BlockSpec, target_path: Path, run_path: Path, rig: str, say: Progress,
-                   iterate_with: Mapping[str, Any] | None) -> None:
+                   iterate_with: Mapping[str, Any] | None, bus: Any = None) -> None:
     """Iterate the block's target on the simulated rig (as ``rpc iterate`` does), writing its run
     file ``run_path``."""
     from ..iteration import iterate, prepare_target
@@ -413,6 +415,7 @@ def _iterate_block(spec: BlockSpec, target_path: Path, run_path: Path, rig: str,
     kw = dict(iterate_with or {})
     if "simulate" not in kw:
         kw["rig"] = rig
+        kw["bus"] = bus
     try:
         iterate(yt, settings, controller=o["controller"], state_path=run_path, identify_target=shape,
                 progress=lambda m: say(f"block {spec.name!r}: {m}"), **kw)
@@ -426,9 +429,31 @@ def _planned_channels(spec: BlockSpec) -> tuple[str, ...]:
     return tuple(response_channels((spec.iterate or {}).get("channels")))
 
 
+def _warn_other_vehicles(spec: ScheduleSpec, targets: Sequence[Path], ref_path: Path, reference: Any,
+                         bus: Any, say: Progress) -> None:
+    """One warning line for each block target or the reference made with another vehicle than
+    ``bus`` (default the shipped bus): their damage would be another vehicle's.  (A run block's
+    run file is checked against its target by :func:`_same_target`.)"""
+    from plant.parameters import default_bus
+
+    from ..targets import read_target, vehicle_mismatch
+
+    bus = bus or default_bus()
+    why = vehicle_mismatch(reference.meta, bus, f"the reference {ref_path.name}")
+    if why:
+        say(f"warning: {why}")
+    for b, tpath in zip(spec.blocks, targets):
+        if b.target is not None:
+            why = vehicle_mismatch(read_target(tpath, check_length=False).meta, bus,
+                                   f"block {b.name!r}'s target {tpath.name}")
+            if why:
+                say(f"warning: {why}")
+
+
 def prepare_blocks(spec: ScheduleSpec, run_dir: str | os.PathLike, *, rig: str | None = None,
                    progress: Progress | None = None,
-                   iterate_with: Mapping[str, Any] | None = None) -> tuple[list[Block], Any]:
+                   iterate_with: Mapping[str, Any] | None = None,
+                   bus: Any = None) -> tuple[list[Block], Any]:
     """Every block's run (its run file read, or its target iterated now into
     ``run_dir/NN_<name>.h5``) checked, and the reference target read.
 
@@ -445,6 +470,10 @@ def prepare_blocks(spec: ScheduleSpec, run_dir: str | os.PathLike, *, rig: str |
     iterate_with : mapping, optional
         Further keywords of :func:`rpc.iteration.iterate` for the ``iterate`` blocks (e.g. a
         linear stand-in ``simulate`` with ``frf``, ``half_stroke`` and ``rated_current``).
+    bus : plant.BusParameters, optional
+        The vehicle (``--vehicle``, :func:`plant.vehicles.load_vehicle`) that drives the generated
+        roads and that the ``iterate`` blocks' rig carries; default the shipped bus.  A warning
+        (``progress``) for a block target or the reference made with another vehicle.
 
     Returns
     -------
@@ -466,9 +495,10 @@ def prepare_blocks(spec: ScheduleSpec, run_dir: str | os.PathLike, *, rig: str |
 
     say = progress or (lambda m: None)
     rig = rig or DEFAULT_RIG
-    targets = [_target_file(b.road, b.target, say, f"block {b.name!r}") for b in spec.blocks]
-    ref_path = _target_file(spec.reference_road, spec.reference_target, say, "reference")
+    targets = [_target_file(b.road, b.target, say, f"block {b.name!r}", bus) for b in spec.blocks]
+    ref_path = _target_file(spec.reference_road, spec.reference_target, say, "reference", bus)
     reference = read_target(ref_path, check_length=False)
+    _warn_other_vehicles(spec, targets, ref_path, reference, bus, say)
     # the channels every block iterates, the same for all and in the reference
     blocks: list[Block | None] = []
     chans: list[tuple[str, tuple[str, ...]]] = []
@@ -522,7 +552,7 @@ def prepare_blocks(spec: ScheduleSpec, run_dir: str | os.PathLike, *, rig: str |
         if blk is None:
             Path(run_dir).mkdir(parents=True, exist_ok=True)
             rpath = Path(run_dir) / f"{k:02d}_{b.name}.h5"
-            _iterate_block(b, tpath, rpath, rig, say, iterate_with)
+            _iterate_block(b, tpath, rpath, rig, say, iterate_with, bus)
             blk = Block(b, tpath, rpath, _read_run(rpath, b.name), iterated=True)
             _check_block(blk)
             if blk.refusal:
@@ -771,15 +801,15 @@ def write_schedule(results: dict[str, Any], blocks: Sequence[Block], out_dir: st
 
 def run_schedule(spec_path: str | os.PathLike, out_dir: str | os.PathLike, *, force: bool = False,
                  rig: str | None = None, progress: Progress | None = None, command: str = "rpc schedule",
-                 iterate_with: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                 iterate_with: Mapping[str, Any] | None = None, bus: Any = None) -> dict[str, Any]:
     """Read the schedule file ``spec_path``, prepare and check its blocks, compute its figures and
     write its folder ``out_dir`` (built aside, put in place at the end); returns the results dict
     (:func:`schedule_results`, with the files written: paths relative to ``out_dir``).
 
     Raises :class:`rpc.io.OutputExistsError` when ``out_dir`` exists and is not empty (unless
     ``force``), :class:`ScheduleError` for a bad schedule, :class:`ScheduleRefusal` naming a
-    refused block; in each case ``out_dir`` is left as it was.  ``rig``, ``iterate_with``: see
-    :func:`prepare_blocks`."""
+    refused block; in each case ``out_dir`` is left as it was.  ``rig``, ``iterate_with``, ``bus``:
+    see :func:`prepare_blocks`."""
     from ..io import OutputExistsError
     from ..io._lock import OutputLock, StagedFolder
 
@@ -799,12 +829,16 @@ def run_schedule(spec_path: str | os.PathLike, out_dir: str | os.PathLike, *, fo
     say = progress or (lambda m: None)
     with OutputLock(out), StagedFolder(out, progress=say) as stage:
         blocks, reference = prepare_blocks(spec, stage.path / "runs", rig=rig, progress=say,
-                                           iterate_with=iterate_with)
+                                           iterate_with=iterate_with, bus=bus)
         for b in blocks:            # the run files as the folder will hold them
             if b.iterated:
                 b.run_path = out / b.run_path.relative_to(stage.path)
         res = schedule_results(spec, blocks, reference)
         res["rig"] = rig if any(b.iterated for b in blocks) else None
+        from plant.parameters import default_bus
+        from plant.vehicles import vehicle_record
+
+        res["vehicle"] = vehicle_record(bus or default_bus())
         res["wall_time_s"] = time.perf_counter() - t0
         for ob, b in zip(res["blocks"], blocks):
             if b.iterated:

@@ -14,7 +14,7 @@ import sys
 
 import click
 
-from ._common import fail as _fail, rig_option
+from ._common import fail as _fail, rig_option, vehicle_option
 
 __all__ = ["schedule_cmd"]
 
@@ -26,15 +26,17 @@ __all__ = ["schedule_cmd"]
               help="Folder to write: drives/NN_<block>.drv (RPC III), sequence.csv, sequence.json, "
                    "report.md, results.json, runs/ (the blocks iterated now).")
 @rig_option
+@vehicle_option
 @click.option("--force", is_flag=True, help="Replace DIR if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout.")
-def schedule_cmd(spec: str, out_dir: str, rig_name: str, force: bool, as_json: bool) -> None:
+def schedule_cmd(spec: str, out_dir: str, rig_name: str, vehicle, force: bool, as_json: bool) -> None:
     """Blocks (targets with their iterated drives, or iterated now on the simulated rig, each
     repeated) against the unedited road scaled to a test distance: the test's duration and
     pseudo-damage per channel, and the drive files in sequence (docs/schedule.md).
 
     A block whose drive is not converged, not at rest or over a limit is refused by name and
-    nothing is written.  --rig: the rig the iterate blocks play on."""
+    nothing is written.  --rig: the rig the iterate blocks play on; --vehicle: the vehicle that
+    drives the generated roads and that the iterate blocks' rig carries."""
     from .._json import jsonable
     from ..campaigns._schedule_report import hms
     from ..campaigns.schedule import run_schedule
@@ -48,7 +50,8 @@ def schedule_cmd(spec: str, out_dir: str, rig_name: str, force: bool, as_json: b
     say = lambda m: click.echo(f"rpc schedule: {m}", err=True)  # noqa: E731
     command = "rpc schedule" + "".join(" " + shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 1 and sys.argv[1] == "schedule" else "rpc schedule"
-    res = run_schedule(spec, out_dir, force=force, rig=rig_name, progress=say, command=command)
+    res = run_schedule(spec, out_dir, force=force, rig=rig_name, progress=say, command=command,
+                       bus=vehicle)
     if as_json:
         click.echo(json.dumps(jsonable({**res, "output": out_dir}), indent=2))
         return
