@@ -117,13 +117,6 @@ def _trace(x: np.ndarray, fs: float, cap: int, t0: float = 0.0) -> dict[str, Any
             "b": base64.b64encode(q.tobytes()).decode("ascii")}
 
 
-def _band_limit(y: np.ndarray, inb: np.ndarray, n: int) -> np.ndarray:
-    """``y`` (o, n) with its spectrum zeroed outside the band lines ``inb`` (as the metrics)."""
-    Y = np.fft.rfft(y, n=n, axis=1)
-    Y[:, ~inb] = 0
-    return np.fft.irfft(Y, n=n, axis=1)
-
-
 def _exceedance(x: np.ndarray) -> dict[str, list]:
     """Rainflow range exceedance of ``x``: cycles (cumulative count) with a range at least
     ``range`` (:func:`rpc.fatigue.rainflow_cycles`), at most :data:`EXCEEDANCE_POINTS` points."""
@@ -190,7 +183,7 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
     ``budget`` time-trace values shared by ``n_traces_total`` traces (this file's when None)."""
     from ..io import read_run
     from ..iteration._metrics import _welch
-    from ..iteration._taper import at_rest, pad_target, taper_window
+    from ..iteration._taper import at_rest, band_record, limit_to_lines
 
     # no array of the state is needed; the record of each drive is read one array at a time
     run = read_run(path, skip_arrays=lambda name: True)
@@ -218,12 +211,9 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
     final_drive = sigs.get("drive_final")
     n = int(settings.get("n_samples") or (final_resp.n_samples if final_resp is not None else n_span))
     n = max(n, n_span)
-    window = taper_window(n_span, pad, n) if pad else None
     band = tuple(settings.get("band_hz") or (0.5, 50.0))
-    f = np.fft.rfftfreq(n, 1 / fs)
-    inb = (f >= band[0]) & (f <= band[1])
-    yt_rec = pad_target(target.data, pad, window) if pad else np.pad(target.data, ((0, 0), (0, n - n_test)))
-    yt_band = _band_limit(yt_rec, inb, n)
+    # the target as the run measured against it (rpc.iteration._taper.band_record)
+    _, _, _, inb, _, yt_band = band_record(target.data, fs, band, pad, n)
     method = str(settings.get("method") or "")
     best = _result_iteration(history, method)
     resp: dict[int, Any] = dict(played.resp)
@@ -254,7 +244,7 @@ def run_section(path: str | os.PathLike, budget: int = MAX_TRACE_VALUES,
     shown = best if best in resp else (iters[-1] if iters else None)
     kept = None
     for k in iters:                       # one drive's record in memory at a time
-        y = _band_limit(fit(played.read(resp[k]) if isinstance(resp[k], str) else resp[k]), inb, n)
+        y = limit_to_lines(fit(played.read(resp[k]) if isinstance(resp[k], str) else resp[k]), inb, n)
         psd["drives"][str(k)] = [_nums(p[fm], 4) for p in _welch(y[:, test], fs)[1]]
         time["drives"][str(k)] = [_trace(y[j, :n_span], fs, cap) for j in range(len(chans))]
         if k == shown:

@@ -587,18 +587,14 @@ def _band_of(blocks: Sequence[Block]) -> tuple[float, float]:
 
 def _span_limited(x: np.ndarray, fs: float, band: tuple[float, float] | None, pad: int) -> np.ndarray:
     """``x`` (o, n) band-limited as the iteration limits its target: held at its edges over
-    ``pad`` samples each side, tapered (:func:`rpc.iteration._taper.pad_target`), brick-wall
-    limited to ``band`` on the record's FFT, its own span cut back out; ``band`` None: ``x``."""
+    ``pad`` samples each side, tapered, brick-wall limited to ``band`` on the record's FFT
+    (:func:`rpc.iteration._taper.band_record`, the iteration's own), its own span cut back out;
+    ``band`` None: ``x``."""
     if band is None:
         return np.asarray(x, float)
-    from ..iteration._taper import pad_target, record_length, taper_window
-    from .pipeline import band_limit
+    from ..iteration._taper import band_record
 
-    n = x.shape[1]
-    n_span = n + 2 * pad
-    n_rec = record_length(n_span, pad)
-    rec = pad_target(np.asarray(x, float), pad, taper_window(n_span, pad, n_rec)) if pad else x
-    return band_limit(rec, fs, band)[:, pad:pad + n]
+    return band_record(np.asarray(x, float), fs, band, pad).y[:, pad:pad + x.shape[1]]
 
 
 def _block_signals(block: Block, band: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray]:

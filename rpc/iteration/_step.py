@@ -22,7 +22,7 @@ from ._preplay import abort_levels_for, played_peaks, predict
 from ._progress import law_note
 from ._records import IterationRecord
 from ._settings import FS, IterationSettings
-from ._taper import pad_target, record_length, taper_window
+from ._taper import band_record
 from .laws import LAWS, Played
 from .models import plate_records
 
@@ -114,15 +114,9 @@ def setup_run(target: TimeHistory, cfg: IterationSettings, controller: str, half
         vmax, fmax, transfer = rig.deliverable_velocity(), rated_force(rig.actuator), rig.plate_transfer
     fs = FS
     pad = int(round(cfg.taper_s * fs))
-    n_span = target.n_samples + 2 * pad
-    n = record_length(n_span, pad)      # a fast FFT length (rest added after the lead-out) if need be
-    window = taper_window(n_span, pad, n) if pad else None
-    f = np.fft.rfftfreq(n, 1 / fs)
-    band = cfg.band
-    inb = (f >= band[0]) & (f <= band[1])
-    Yt = np.fft.rfft(pad_target(target.data, pad, window), axis=1)
-    Yt[:, ~inb] = 0
-    yt_band = np.fft.irfft(Yt, n=n, axis=1)[:, pad:pad + target.n_samples]
+    # a fast FFT length (rest added after the lead-out) if need be: record_length
+    n, window, f, inb, Yt, yt_rec = band_record(target.data, fs, cfg.band, pad)
+    yt_band = yt_rec[:, pad:pad + target.n_samples]
     run = RunSetup(cfg=cfg, controller=controller, target=target, half_stroke=float(half_stroke),
                    rated_current=float(rated_current), fs=fs, n=n, f=f, inb=inb, Yt=Yt,
                    yt_band=yt_band, deliverable_velocity=np.asarray(vmax, float),

@@ -14,12 +14,13 @@ metrics are computed on the target's span only (the *test part*, ``error_window_
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 __all__ = ["smoothstep", "taper_window", "pad_target", "at_rest", "AT_REST", "record_length",
-           "FFT_MAX_WORK", "LONG_RECORD", "largest_prime_factor"]
+           "FFT_MAX_WORK", "LONG_RECORD", "largest_prime_factor", "BandRecord", "band_record",
+           "limit_to_lines"]
 
 #: A record of n samples whose largest prime factor p has n p above this gets zeros after its
 #: lead-out up to the next 2-3-5-smooth length (:func:`record_length`): numpy's FFT (pocketfft)
@@ -94,6 +95,41 @@ def record_length(n_span: int, pad: int) -> int:
     from scipy.fft import next_fast_len
 
     return int(next_fast_len(int(n_span), real=True))
+
+
+class BandRecord(NamedTuple):
+    """A target on the record the iteration works on, band-limited (:func:`band_record`)."""
+
+    n: int                      #: samples of the record
+    window: np.ndarray | None   #: (n,) the taper window, None without a taper
+    f: np.ndarray               #: (n // 2 + 1,) Hz, the record's FFT lines
+    inb: np.ndarray             #: (n // 2 + 1,) bool, the lines in the band
+    Y: np.ndarray               #: (o, n // 2 + 1) the padded, tapered target's spectrum, zero off the band
+    y: np.ndarray               #: (o, n) its band-limited time history over the whole record
+
+
+def limit_to_lines(y: np.ndarray, inb: np.ndarray, n: int) -> np.ndarray:
+    """``y`` (o, m <= n) with its spectrum over ``n`` samples zeroed outside the lines ``inb``
+    (brick wall, as the metrics limit every response): (o, n)."""
+    Y = np.fft.rfft(y, n=n, axis=1)
+    Y[:, ~inb] = 0
+    return np.fft.irfft(Y, n=n, axis=1)
+
+
+def band_record(y: np.ndarray, fs: float, band: tuple[float, float], pad: int,
+                n: int | None = None) -> BandRecord:
+    """The target ``y`` (o, n_target) as the iteration measures against it: held over ``pad``
+    samples each side and tapered (:func:`pad_target`), on a record of ``n`` samples (default
+    :func:`record_length` of the span; zeros after it), brick-wall limited to ``band`` (Hz) at
+    ``fs`` Hz.  Its span is ``y[:, pad:pad + n_target]`` of the result."""
+    n_span = y.shape[1] + 2 * pad
+    n = record_length(n_span, pad) if n is None else int(n)
+    window = taper_window(n_span, pad, n) if pad else None
+    f = np.fft.rfftfreq(n, 1 / fs)
+    inb = (f >= band[0]) & (f <= band[1])
+    Y = np.fft.rfft(pad_target(y, pad, window), n=n, axis=1)
+    Y[:, ~inb] = 0
+    return BandRecord(n, window, f, inb, Y, np.fft.irfft(Y, n=n, axis=1))
 
 
 def at_rest(drive: np.ndarray, fs: float, limits: dict[str, float] | None = None) -> dict[str, Any]:
