@@ -38,6 +38,7 @@ import numpy as np
 from plant.errors import InputError
 
 from .. import __version__
+from .._json import jsonable, round_sig
 
 __all__ = ["ReportError", "write_html_report", "html_report", "run_section", "report_inputs",
            "MAX_TRACE_VALUES", "MAX_VALUES_PER_TRACE"]
@@ -67,32 +68,16 @@ class ReportError(InputError):
 # --- numbers for the page ------------------------------------------------------------------------
 def _num(v: Any, sig: int = 5) -> Any:
     """A JSON number rounded to ``sig`` significant digits (None for NaN, inf or None)."""
-    if v is None:
-        return None
-    v = float(v)
-    if not math.isfinite(v):
-        return None
-    if v == 0:
-        return 0.0
-    return float(f"{v:.{sig}g}")
+    return round_sig(v, sig)
 
 
 def _nums(a: Any, sig: int = 5) -> list:
-    return [_num(v, sig) for v in np.asarray(a, float).ravel()]
+    return [round_sig(v, sig) for v in np.asarray(a, float).ravel()]
 
 
 def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)) or obj is None or isinstance(obj, str):
-        return bool(obj) if isinstance(obj, np.bool_) else obj
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return _num(obj)
-    return str(obj)
+    """Plain JSON values (:func:`rpc._json.jsonable`), floats to 5 significant digits."""
+    return jsonable(obj, sig=5)
 
 
 def _trace(x: np.ndarray, fs: float, cap: int, t0: float = 0.0) -> dict[str, Any]:
