@@ -26,7 +26,6 @@ docs/schedule.md.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -40,6 +39,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from plant.errors import ToolkitError
+from plant.parameters import file_hash
 from plant.signals import TimeHistory
 
 __all__ = ["ScheduleError", "ScheduleRefusal", "ScheduleSpec", "BlockSpec", "Block", "read_schedule_spec",
@@ -736,14 +736,6 @@ def schedule_results(spec: ScheduleSpec, blocks: Sequence[Block], reference: Any
 
 
 # -- the files a lab loads -------------------------------------------------------------------------
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 SEQUENCE_COLUMNS = ("order", "block", "drive_file", "sha256", "repeats", "duration_s", "total_s",
                     "start_s", "cumulative_s")
 
@@ -768,7 +760,7 @@ def write_schedule(results: dict[str, Any], blocks: Sequence[Block], out_dir: st
         back = read_timehistory_any(path)
         rest = at_rest(back.data, back.fs)
         ob["drive_file"] = rel
-        ob["sha256"] = _sha256(path)
+        ob["sha256"] = file_hash(path)
         ob["file_check"] = {"read": True, "at_rest": bool(rest["ok"]), "over": rest["over"],
                             "samples": int(back.n_samples), "fs_hz": float(back.fs)}
         if not rest["ok"]:

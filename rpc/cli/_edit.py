@@ -20,30 +20,25 @@ from ._common import EXIT_EXISTS, fail as _fail, parse_seconds
 __all__ = ["edit_cmd"]
 
 
-def _percent(text: str, option: str) -> float:
-    """``95%`` or ``95`` -> 0.95, in (0, 1]."""
+def _percent(text: str, option: str, *, whole: bool = True,
+             expected: str = "a percentage, e.g. 95%", what: str = "") -> float:
+    """``95%`` or ``95`` -> 0.95: in (0, 1] (``whole``), else in (0, 1)."""
     t = str(text).strip()
     t = t[:-1].strip() if t.endswith("%") else t
     try:
         v = float(t)
     except ValueError:
-        _fail(f"{option} {text!r}: expected a percentage, e.g. 95%")
-    if not (math.isfinite(v) and 0 < v <= 100):
-        _fail(f"{option} {text!r}: must be in (0, 100] %")
+        _fail(f"{option} {text!r}: expected {expected}")
+    if not (math.isfinite(v) and 0 < v and (v <= 100 if whole else v < 100)):
+        _fail(f"{option} {text!r}: {what}must be in (0, 100{']' if whole else ')'} %")
     return v / 100
 
 
 def _length(text: str, duration: float) -> float:
     """``--length``: ``50%`` of the record, or seconds (``300s``, ``300``)."""
     if str(text).strip().endswith("%"):
-        t = str(text).strip()[:-1]
-        try:
-            v = float(t)
-        except ValueError:
-            _fail(f"--length {text!r}: expected a percentage of the record (50%) or seconds (300s)")
-        if not (math.isfinite(v) and 0 < v < 100):
-            _fail(f"--length {text!r}: a percentage of the record must be in (0, 100) %")
-        return v / 100 * duration
+        return duration * _percent(text, "--length", whole=False, what="a percentage of the record ",
+                                   expected="a percentage of the record (50%) or seconds (300s)")
     return parse_seconds(text, "--length", zero=False)
 
 
