@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["DEFAULT_BASQUIN_EXPONENT", "rainflow_cycles", "pseudo_damage"]
+__all__ = ["DEFAULT_BASQUIN_EXPONENT", "rainflow_cycles", "pseudo_damage", "damage_key"]
 
 #: The Basquin exponent m (S-N slope -1/m) used when none is given per channel: 5, the slope of
 #: the S-N curves of EN 1993-1-9 (Eurocode 3, fatigue) beyond the constant-amplitude knee at
@@ -43,3 +43,9 @@ def pseudo_damage(x: np.ndarray, m: float | Sequence[float] = DEFAULT_BASQUIN_EX
     if np.ndim(m) == 0:
         return float(np.sum(cyc[:, 1] * cyc[:, 0] ** m))
     return np.array([np.sum(cyc[:, 1] * cyc[:, 0] ** e) for e in m])
+
+
+def damage_key(m: float) -> str:
+    """The name of the pseudo-damage ratio with exponent ``m`` in the iteration's records
+    (``damage_ratio``) and acceptance: ``m3``, ``m5``, ``m4.5``."""
+    return f"m{float(m):g}"

@@ -32,7 +32,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from ..fatigue import DEFAULT_BASQUIN_EXPONENT
+from ..fatigue import DEFAULT_BASQUIN_EXPONENT, damage_key
 from ._errors import IterationError
 
 __all__ = ["AcceptCriteria", "Criterion", "parse_accept", "acceptance_summary", "damage_key",
@@ -43,12 +43,6 @@ ACCEPT_KINDS = ("rms", "peak", "damage")
 _ORDER = {k: i for i, k in enumerate(ACCEPT_KINDS)}
 _ITEM = re.compile(r"^(?P<kind>[a-z_]+)\s*(?:\((?P<arg>[^)]*)\))?\s*(?:\[(?P<ch>[^\]]*)\])?\s*"
                    r"(?P<op><=|=)\s*(?P<val>.*)$", re.IGNORECASE)
-
-
-def damage_key(m: float) -> str:
-    """The key of the pseudo-damage ratio with exponent ``m`` in a record's ``damage_ratio``
-    (``m3``, ``m5``, ``m4.5``)."""
-    return f"m{float(m):g}"
 
 
 def _err(item: str, why: str) -> Exception:

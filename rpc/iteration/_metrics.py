@@ -8,7 +8,7 @@ import numpy as np
 
 from plant.channels import CORNERS
 
-from ..fatigue import pseudo_damage
+from ..fatigue import damage_key, pseudo_damage
 
 from ._lawsettings import DIVISION_FLOOR
 
@@ -99,8 +99,6 @@ def rms_error_pct(e: np.ndarray, target_rms: np.ndarray) -> np.ndarray:
     return 100 * np.sqrt(np.mean(e ** 2, axis=1)) / np.maximum(target_rms, DIVISION_FLOOR)
 
 
-def _damage(x: np.ndarray, exponents: Sequence[float] = DAMAGE_EXPONENTS) -> np.ndarray:
-    return pseudo_damage(x, exponents)
 
 
 def damage_exponents(extra: Sequence[float] = ()) -> tuple[float, ...]:
@@ -129,20 +127,16 @@ def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: f
     and any other of ``exponents``: :func:`damage_exponents`; keys :func:`damage_key`),
     TRAC (:func:`trac`, 1 = the same waveform up to a scale).
     """
-    from ._accept import damage_key
-
     tc = target_cache if target_cache is not None else {}
     exponents = tuple(exponents)
-    if "rms" in tc and tc.get("damage_m", DAMAGE_EXPONENTS) != exponents:
-        tc["damage"] = np.array([_damage(row, exponents) for row in yt_band])
-        tc["damage_m"] = exponents
     if "rms" not in tc:
         tc["rms"] = np.sqrt(np.mean(yt_band ** 2, axis=1))
         f, p = _welch(yt_band, fs)
         tc["fmask"] = (f >= band[0]) & (f <= band[1])
         tc["psd"] = p[:, tc["fmask"]]
         tc["peak"] = np.max(np.abs(yt_band), axis=1)
-        tc["damage"] = np.array([_damage(row, exponents) for row in yt_band])
+    if tc.get("damage_m") != exponents:          # the target's pseudo-damage for these exponents
+        tc["damage"] = np.array([pseudo_damage(row, exponents) for row in yt_band])
         tc["damage_m"] = exponents
     e = y_band - yt_band
     rms = rms_error_pct(e, tc["rms"])
@@ -150,7 +144,7 @@ def metrics(y_band: np.ndarray, yt_band: np.ndarray, names: Sequence[str], fs: f
     p = p[:, tc["fmask"]]
     psd = 100 * np.linalg.norm(p - tc["psd"], axis=1) / np.maximum(np.linalg.norm(tc["psd"], axis=1), DIVISION_FLOOR)
     peak = 100 * (np.max(np.abs(y_band), axis=1) - tc["peak"]) / np.maximum(tc["peak"], DIVISION_FLOOR)
-    dmg = np.array([_damage(row, exponents) for row in y_band]) / np.maximum(tc["damage"], DIVISION_FLOOR)
+    dmg = np.array([pseudo_damage(row, exponents) for row in y_band]) / np.maximum(tc["damage"], DIVISION_FLOOR)
     tr = trac(yt_band, y_band)
     return {"error_pct": {n: float(v) for n, v in zip(names, rms)},
             "psd_error_pct": {n: float(v) for n, v in zip(names, psd)},
